@@ -1,0 +1,367 @@
+"""The wire format of DESIGN.md: msgpack maps, validated on decode; the only module that knows msgpack.
+
+Every message is a map with ``tick`` (int) and ``t`` (sim time, s). Floats are float64. Decoding never
+lets a non-finite number, a wrong type or a missing field through: it raises :class:`DecodeError`
+naming the field, and the caller logs and drops the sample.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+
+from .errors import DecodeError
+
+#: QP status values of the cmd message.
+QP_STATUSES = ("optimal", "unconstrained", "relaxed", "hold")
+
+#: Upper bound on list lengths accepted on the wire (a hostile payload cannot make us allocate more).
+MAX_ITEMS = 4096
+#: Upper bound on payload size accepted on the wire, bytes.
+MAX_PAYLOAD = 4 * 1024 * 1024
+
+
+@dataclass(frozen=True)
+class Detections:
+    """What drone ``id`` senses at tick ``tick``: own odometry pose (world) and body-frame neighbours."""
+
+    tick: int
+    t: float
+    pose: tuple[float, float, float]
+    neighbors: tuple[tuple[int, float, float], ...]
+
+
+@dataclass(frozen=True)
+class QpReport:
+    """Diagnostics of one CBF QP solve, as carried in the cmd message."""
+
+    status: str
+    solve_us: float
+    used: tuple[int, ...] = ()
+    h: tuple[tuple[int, float, float, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class Command:
+    """The body-frame command of one drone for tick ``tick``."""
+
+    tick: int
+    t: float
+    u: tuple[float, float, float]
+    u_des: tuple[float, float, float]
+    qp: QpReport
+
+
+@dataclass(frozen=True)
+class WorldState:
+    """Ground truth of tick ``tick``: poses and directed detection edges ``(i, j)`` (i detects j)."""
+
+    tick: int
+    t: float
+    poses: tuple[tuple[int, float, float, float], ...]
+    edges: tuple[tuple[int, int], ...]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------------- encode
+
+
+def _pack(obj: dict[str, Any]) -> bytes:
+    return msgpack.packb(obj, use_bin_type=True)
+
+
+def _f(x: float) -> float:
+    return float(x)
+
+
+def encode_detections(msg: Detections) -> bytes:
+    """Encode a detections message."""
+    return _pack(
+        {
+            "tick": int(msg.tick),
+            "t": _f(msg.t),
+            "pose": [_f(v) for v in msg.pose],
+            "neighbors": [[int(j), _f(x), _f(y)] for j, x, y in msg.neighbors],
+        }
+    )
+
+
+def cmd_to_map(msg: Command) -> dict[str, Any]:
+    """The cmd message as a plain map (what goes on the wire)."""
+    return {
+        "tick": int(msg.tick),
+        "t": _f(msg.t),
+        "u": [_f(v) for v in msg.u],
+        "u_des": [_f(v) for v in msg.u_des],
+        "qp": {
+            "status": str(msg.qp.status),
+            "solve_us": _f(msg.qp.solve_us),
+            "used": [int(j) for j in msg.qp.used],
+            "h": [[int(j), _f(a), _f(b), _f(c)] for j, a, b, c in msg.qp.h],
+        },
+    }
+
+
+def encode_cmd(msg: Command) -> bytes:
+    """Encode a cmd message."""
+    return _pack(cmd_to_map(msg))
+
+
+def encode_world_state(msg: WorldState) -> bytes:
+    """Encode a world/state message (``extra`` keys are merged in, e.g. the world's counters)."""
+    body: dict[str, Any] = dict(msg.extra)
+    body.update(
+        {
+            "tick": int(msg.tick),
+            "t": _f(msg.t),
+            "poses": [[int(i), _f(x), _f(y), _f(th)] for i, x, y, th in msg.poses],
+            "edges": [[int(i), int(j)] for i, j in msg.edges],
+        }
+    )
+    return _pack(body)
+
+
+def encode_config(scenario_map: dict[str, Any]) -> bytes:
+    """Encode the config message (the resolved scenario as a map)."""
+    return _pack(scenario_map)
+
+
+# ---------------------------------------------------------------------------------------------- decode
+
+
+def unpack(kind: str, payload: bytes | bytearray | memoryview) -> dict[str, Any]:
+    """msgpack-decode ``payload`` into a map, or raise :class:`DecodeError`."""
+    data = bytes(payload)
+    if len(data) > MAX_PAYLOAD:
+        raise DecodeError(kind, f"payload of {len(data)} bytes exceeds {MAX_PAYLOAD}")
+    try:
+        obj = msgpack.unpackb(
+            data, raw=False, strict_map_key=False, max_array_len=MAX_ITEMS * 4, max_map_len=MAX_ITEMS
+        )
+    except Exception as exc:  # msgpack raises several unrelated types on garbage
+        raise DecodeError(kind, f"not msgpack ({type(exc).__name__}: {exc})") from None
+    if not isinstance(obj, dict):
+        raise DecodeError(kind, f"expected a map, got {type(obj).__name__}")
+    return obj
+
+
+def _get(kind: str, obj: dict[str, Any], name: str) -> Any:
+    if name not in obj:
+        raise DecodeError(kind, "missing field", name)
+    return obj[name]
+
+
+def _int(kind: str, value: Any, name: str, minimum: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise DecodeError(kind, f"expected int, got {type(value).__name__}", name)
+    if minimum is not None and value < minimum:
+        raise DecodeError(kind, f"must be >= {minimum}, got {value}", name)
+    if abs(value) > 2**62:
+        raise DecodeError(kind, "integer out of range", name)
+    return value
+
+
+def _float(kind: str, value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise DecodeError(kind, f"expected a number, got {type(value).__name__}", name)
+    out = float(value)
+    if not math.isfinite(out):
+        raise DecodeError(kind, f"non-finite number {out}", name)
+    return out
+
+
+def _list(kind: str, value: Any, name: str, length: int | None = None) -> list[Any]:
+    if not isinstance(value, list | tuple):
+        raise DecodeError(kind, f"expected a list, got {type(value).__name__}", name)
+    if length is not None and len(value) != length:
+        raise DecodeError(kind, f"expected {length} items, got {len(value)}", name)
+    if len(value) > MAX_ITEMS:
+        raise DecodeError(kind, f"{len(value)} items exceed {MAX_ITEMS}", name)
+    return list(value)
+
+
+def _vec(kind: str, value: Any, name: str, length: int) -> tuple[float, ...]:
+    return tuple(_float(kind, v, f"{name}[{i}]") for i, v in enumerate(_list(kind, value, name, length)))
+
+
+def _stamp(kind: str, obj: dict[str, Any]) -> tuple[int, float]:
+    tick = _int(kind, _get(kind, obj, "tick"), "tick", minimum=0)
+    t = _float(kind, _get(kind, obj, "t"), "t")
+    if t < 0:
+        raise DecodeError(kind, f"must be >= 0, got {t}", "t")
+    return tick, t
+
+
+def detections_from_map(obj: dict[str, Any]) -> Detections:
+    """Validate a decoded detections map."""
+    kind = "detections"
+    tick, t = _stamp(kind, obj)
+    pose = _vec(kind, _get(kind, obj, "pose"), "pose", 3)
+    neighbors = []
+    for n, item in enumerate(_list(kind, _get(kind, obj, "neighbors"), "neighbors")):
+        row = _list(kind, item, f"neighbors[{n}]", 3)
+        neighbors.append(
+            (
+                _int(kind, row[0], f"neighbors[{n}][0]", minimum=0),
+                _float(kind, row[1], f"neighbors[{n}][1]"),
+                _float(kind, row[2], f"neighbors[{n}][2]"),
+            )
+        )
+    return Detections(tick, t, pose, tuple(neighbors))  # type: ignore[arg-type]
+
+
+def cmd_from_map(obj: dict[str, Any]) -> Command:
+    """Validate a decoded cmd map."""
+    kind = "cmd"
+    tick, t = _stamp(kind, obj)
+    u = _vec(kind, _get(kind, obj, "u"), "u", 3)
+    u_des = _vec(kind, _get(kind, obj, "u_des"), "u_des", 3)
+    qp = _get(kind, obj, "qp")
+    if not isinstance(qp, dict):
+        raise DecodeError(kind, f"expected a map, got {type(qp).__name__}", "qp")
+    status = _get(kind, qp, "status")
+    if status not in QP_STATUSES:
+        raise DecodeError(kind, f"unknown status {status!r}", "qp.status")
+    solve_us = _float(kind, _get(kind, qp, "solve_us"), "qp.solve_us")
+    used = tuple(
+        _int(kind, j, f"qp.used[{n}]", minimum=0) for n, j in enumerate(_list(kind, qp.get("used", []), "qp.used"))
+    )
+    h = []
+    for n, item in enumerate(_list(kind, qp.get("h", []), "qp.h")):
+        row = _list(kind, item, f"qp.h[{n}]", 4)
+        h.append(
+            (_int(kind, row[0], f"qp.h[{n}][0]", minimum=0),)
+            + tuple(_float(kind, v, f"qp.h[{n}][{k + 1}]") for k, v in enumerate(row[1:]))
+        )
+    return Command(tick, t, u, u_des, QpReport(status, solve_us, used, tuple(h)))  # type: ignore[arg-type]
+
+
+def world_state_from_map(obj: dict[str, Any]) -> WorldState:
+    """Validate a decoded world/state map."""
+    kind = "world_state"
+    tick, t = _stamp(kind, obj)
+    poses = []
+    for n, item in enumerate(_list(kind, _get(kind, obj, "poses"), "poses")):
+        row = _list(kind, item, f"poses[{n}]", 4)
+        poses.append(
+            (_int(kind, row[0], f"poses[{n}][0]", minimum=0),)
+            + tuple(_float(kind, v, f"poses[{n}][{k + 1}]") for k, v in enumerate(row[1:]))
+        )
+    edges = []
+    for n, item in enumerate(_list(kind, _get(kind, obj, "edges"), "edges")):
+        row = _list(kind, item, f"edges[{n}]", 2)
+        edges.append((_int(kind, row[0], f"edges[{n}][0]", 0), _int(kind, row[1], f"edges[{n}][1]", 0)))
+    extra = {k: v for k, v in obj.items() if k not in ("tick", "t", "poses", "edges")}
+    return WorldState(tick, t, tuple(poses), tuple(edges), extra)  # type: ignore[arg-type]
+
+
+def decode_detections(payload: bytes | bytearray | memoryview) -> Detections:
+    """Decode and validate a detections payload; raise :class:`DecodeError` on any defect."""
+    return detections_from_map(unpack("detections", payload))
+
+
+def decode_cmd(payload: bytes | bytearray | memoryview) -> Command:
+    """Decode and validate a cmd payload; raise :class:`DecodeError` on any defect."""
+    return cmd_from_map(unpack("cmd", payload))
+
+
+def decode_world_state(payload: bytes | bytearray | memoryview) -> WorldState:
+    """Decode and validate a world/state payload; raise :class:`DecodeError` on any defect."""
+    return world_state_from_map(unpack("world_state", payload))
+
+
+def decode_config(payload: bytes | bytearray | memoryview) -> dict[str, Any]:
+    """Decode a config payload into the scenario map (validated later by :mod:`scenario`)."""
+    return unpack("config", payload)
+
+
+DECODERS = {
+    "detections": decode_detections,
+    "cmd": decode_cmd,
+    "world_state": decode_world_state,
+    "config": decode_config,
+}
+
+
+def decode(kind: str, payload: bytes | bytearray | memoryview) -> Any:
+    """Decode a payload of message kind ``kind`` (``detections``, ``cmd``, ``world_state``, ``config``)."""
+    try:
+        decoder = DECODERS[kind]
+    except KeyError:
+        raise DecodeError(kind, "unknown message kind") from None
+    return decoder(payload)
+
+
+# ---------------------------------------------------------------------------------------------- schemas
+
+_NUM = {"type": "number"}
+_INT = {"type": "integer"}
+_STAMP = {"tick": {"type": "integer", "minimum": 0}, "t": {"type": "number", "minimum": 0}}
+
+
+def _vec_schema(n: int, items: dict[str, Any] = _NUM) -> dict[str, Any]:
+    return {"type": "array", "items": items, "minItems": n, "maxItems": n}
+
+
+def _tuple_schema(*items: dict[str, Any]) -> dict[str, Any]:
+    return {"type": "array", "prefixItems": list(items), "minItems": len(items), "maxItems": len(items)}
+
+
+SCHEMAS: dict[str, dict[str, Any]] = {
+    "detections": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "swarm.Detections",
+        "description": "What one drone senses at a tick: own world pose, neighbours in its body frame.",
+        "type": "object",
+        "required": ["tick", "t", "pose", "neighbors"],
+        "properties": {
+            **_STAMP,
+            "pose": _vec_schema(3),
+            "neighbors": {"type": "array", "items": _tuple_schema(_INT, _NUM, _NUM)},
+        },
+    },
+    "cmd": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "swarm.Command",
+        "description": "One drone's body-frame velocity command and its CBF QP diagnostics.",
+        "type": "object",
+        "required": ["tick", "t", "u", "u_des", "qp"],
+        "properties": {
+            **_STAMP,
+            "u": _vec_schema(3),
+            "u_des": _vec_schema(3),
+            "qp": {
+                "type": "object",
+                "required": ["status", "solve_us", "used", "h"],
+                "properties": {
+                    "status": {"enum": list(QP_STATUSES)},
+                    "solve_us": _NUM,
+                    "used": {"type": "array", "items": _INT},
+                    "h": {"type": "array", "items": _tuple_schema(_INT, _NUM, _NUM, _NUM)},
+                },
+            },
+        },
+    },
+    "world_state": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "swarm.WorldState",
+        "description": "Ground truth of a tick: poses [id, x, y, theta] and directed edges [i, j] (i detects j).",
+        "type": "object",
+        "required": ["tick", "t", "poses", "edges"],
+        "properties": {
+            **_STAMP,
+            "poses": {"type": "array", "items": _tuple_schema(_INT, _NUM, _NUM, _NUM)},
+            "edges": {"type": "array", "items": _tuple_schema(_INT, _INT)},
+        },
+    },
+    "config": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "swarm.Config",
+        "description": "The resolved scenario of the run, as a map (the TOML file's structure).",
+        "type": "object",
+        "required": ["name", "dt", "duration", "seed", "mode", "world", "cbf", "task", "drones"],
+    },
+}

@@ -63,7 +63,11 @@ class CbfParams:
             raise ParameterError(f"beta_deg must be in (0, 180) degrees, got {self.beta_deg!r}")
         for name in ("safe_distance", "v_max", "omega_max", "gamma_f", "gamma_s", "slack_weight"):
             positive(name)
-        if isinstance(self.max_neighbors, bool) or not isinstance(self.max_neighbors, int) or self.max_neighbors < 0:
+        if (
+            isinstance(self.max_neighbors, bool)
+            or not isinstance(self.max_neighbors, int)
+            or self.max_neighbors < 0
+        ):
             raise ParameterError(f"max_neighbors must be an int >= 0, got {self.max_neighbors!r}")
         if (
             isinstance(self.speed_polygon_sides, bool)
@@ -390,10 +394,14 @@ class FovCbf:
             self._A_relaxed[:m_cbf, 3:] = np.eye(m_cbf)
             self._A_relaxed[m_cbf : 2 * m_cbf, 3:] = np.eye(m_cbf)
             self._A_relaxed[2 * m_cbf :, :3] = self._A_hard[m_cbf:]
-            self._lower_relaxed = np.concatenate((np.full(m_cbf, -np.inf), np.zeros(m_cbf), self._lower_hard[m_cbf:]))
+            self._lower_relaxed = np.concatenate(
+                (np.full(m_cbf, -np.inf), np.zeros(m_cbf), self._lower_hard[m_cbf:])
+            )
             self._upper_relaxed = np.concatenate((np.full(2 * m_cbf, np.inf), self._upper_hard[m_cbf:]))
 
-    def select(self, neighbors: Sequence[tuple[int, float, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def select(
+        self, neighbors: Sequence[tuple[int, float, float]]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pick the at most ``max_neighbors`` neighbours with the lowest margin.
 
         Returns

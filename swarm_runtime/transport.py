@@ -14,15 +14,19 @@ client mode (a star). With credentials, the router authenticates every client by
 
 What the router denies it drops silently; the sender gets no error. A drone that puts another drone's
 command, or the world state, raises nothing: the sample goes nowhere. A subscriber on a key its owner may
-not read is accepted locally and receives nothing; a liveliness token on another's key is never seen.
+not read (or wider than its grant, e.g. ``swarm/<run>/**`` for a drone) is accepted locally and refused by
+the router as a whole: it receives only what its session gets anyway for its allowed subscribers. A
+liveliness token on another's key is never seen; a query on a key not granted gets no reply.
 A wrong password, an unknown user or no credentials at all make :func:`open_session` fail at once (the
 router refuses the session); so do credentials offered to an open router (one started without them).
 
 A declared publisher of a client (:func:`block_publisher`) sends only while it knows of a matching
-subscriber, and it learns of one only through the router's ``declare_subscriber`` egress rule. A drone is
-told of subscribers declared as ``swarm/<run>/drone/*/cmd`` (:func:`keys.cmd_all`) or on its own command
-key, so the world must subscribe to commands with one of these two: with ``swarm/<run>/**`` the drone's
-publisher would stay silent. ``session.put`` without a declared publisher always sends.
+subscriber, and it learns of one only through the router's ``declare_subscriber`` egress rule, which
+matches the subscriber's key expression as declared. A drone is told of subscribers declared on
+``swarm/<run>/drone/*/cmd`` (:func:`keys.cmd_all`) or on a key within it (``keys.cmd(run, i)``), so the
+world must subscribe to commands with one of these: with only ``swarm/<run>/**`` the drone's publisher
+stays silent. ``session.put`` without a declared publisher always sends. Likewise a drone's declared
+querier is told of a config queryable declared on ``swarm/<run>/config``.
 
 Without credentials the router is open (anyone who reaches the endpoint may do anything); callers warn.
 """
@@ -30,6 +34,7 @@ Without credentials the router is open (anyone who reaches the endpoint may do a
 from __future__ import annotations
 
 import atexit
+import contextlib
 import json
 import os
 import re
@@ -355,10 +360,8 @@ def _write_private(path: Path, text: str) -> None:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        try:
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        except FileNotFoundError:
-            pass
         raise
 
 
@@ -492,10 +495,8 @@ class _PrivateFile:
 
     def remove(self) -> None:
         """Delete the file (idempotent)."""
-        try:
+        with contextlib.suppress(FileNotFoundError):
             self.path.unlink()
-        except FileNotFoundError:
-            pass
 
 
 _private_files: list[_PrivateFile] = []

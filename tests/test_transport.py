@@ -275,6 +275,27 @@ def test_a_drone_command_reaches_the_world(net: Net) -> None:
         assert all(s.timestamp is not None for s in remote.samples)
 
 
+def test_a_a_drone_publisher_needs_the_world_on_cmd_keys(net: Net) -> None:
+    """Pitfall pinned: a world subscribed only to ``swarm/<run>/**`` is not announced to a drone, whose
+    declared publisher then sends nothing (``session.put`` still does)."""
+    c = net.creds
+    wide = Inbox(net.router.declare_subscriber(keys.run_all(RUN)))
+    with net.client(c.drones[1], "drone 1") as d1:
+        pub = block_publisher(d1, keys.cmd(RUN, 1))
+        d1.put(keys.cmd(RUN, 1), b"via-session-put")
+        wide.wait_payload(b"via-session-put")
+        assert not pub.matching_status.matching
+        pub.put(b"via-publisher")
+        d1.put(keys.cmd(RUN, 1), b"sentinel")
+        wide.wait_payload(b"sentinel")
+        wide.settle()
+        assert b"via-publisher" not in [p for _, p in wide.got()]
+        narrow = Inbox(net.router.declare_subscriber(keys.cmd_all(RUN)))
+        wait_matching(pub, "drone 1's cmd")
+        pub.put(b"via-publisher-2")
+        narrow.wait_payload(b"via-publisher-2")
+
+
 def test_b_a_forged_command_is_dropped(net: Net) -> None:
     c = net.creds
     world = Inbox(net.router.declare_subscriber(keys.cmd_all(RUN)))
@@ -318,7 +339,9 @@ def test_c_detections_reach_only_their_drone(net: Net) -> None:
     assert d1_own.got() == [(keys.detections(RUN, 1), b"det-1")]
     assert d2_own.got() == [(keys.detections(RUN, 2), b"det-2")]
     assert d2_spy.got() == []
-    assert d2_wild.got() == []  # a subscriber wider than its grant is refused as a whole
+    # A subscriber wider than its grant is refused at the router; locally it still sees what its session
+    # receives for drone 2's other, allowed, subscriber, and nothing else.
+    assert d2_wild.got() == [(keys.detections(RUN, 2), b"det-2")]
 
 
 def test_d_a_drone_cannot_put_world_state_or_config(net: Net) -> None:
@@ -382,7 +405,11 @@ def test_f_the_recorder_reads_everything_and_writes_nothing(net: Net) -> None:
         cmd_pub.put(b"sentinel")
         world_cmds.wait_payload(b"sentinel")
         world_all.settle()
-    assert {k for k, _ in recorded.got()} >= {keys.world_state(RUN), keys.detections(RUN, 1), keys.cmd(RUN, 1)}
+    assert {k for k, _ in recorded.got()} >= {
+        keys.world_state(RUN),
+        keys.detections(RUN, 1),
+        keys.cmd(RUN, 1),
+    }
     assert all(b"recorder-forged" not in p for _, p in world_all.got())
     assert all(b"recorder-forged" not in p for _, p in world_cmds.got())
 
@@ -409,9 +436,9 @@ def test_g_the_config_queryable_answers_drones(net: Net) -> None:
             wait_for(lambda: bool(querier.matching_status.matching), what="the config queryable")
             assert [r.ok.payload.to_bytes() for r in querier.get() if r.ok] == [b"the-scenario"]
             # The recorder may query the world state; a drone may not: its query is dropped, no reply.
-            assert [r.ok.payload.to_bytes() for r in rec.get(keys.world_state(RUN), timeout=WAIT) if r.ok] == [
-                b"the-state"
-            ]
+            assert [
+                r.ok.payload.to_bytes() for r in rec.get(keys.world_state(RUN), timeout=WAIT) if r.ok
+            ] == [b"the-state"]
             assert list(d1.get(keys.world_state(RUN), timeout=0.5)) == []
     finally:
         cfg_q.undeclare()
@@ -434,7 +461,11 @@ def test_h_liveliness_of_a_drone(net: Net) -> None:
                 wait_for(lambda: (keys.drone_alive(RUN, 1), "PUT") in seen.events(), what="drone 1's token")
                 # The drone sees the world's token, by subscription and by query.
                 wait_for(lambda: (keys.world_alive(RUN), "PUT") in watch.events(), what="the world's token")
-                alive = [str(r.ok.key_expr) for r in d1.liveliness().get(keys.world_alive(RUN), timeout=WAIT) if r.ok]
+                alive = [
+                    str(r.ok.key_expr)
+                    for r in d1.liveliness().get(keys.world_alive(RUN), timeout=WAIT)
+                    if r.ok
+                ]
                 assert alive == [keys.world_alive(RUN)]
             # Drone 1's session closed: its token goes, although drone 2 still "declares" it.
             wait_for(lambda: (keys.drone_alive(RUN, 1), "DELETE") in seen.events(), what="drone 1 gone")

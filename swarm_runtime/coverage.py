@@ -1,0 +1,368 @@
+"""Coverage control on range-limited Voronoi cells (eqs. 12-14) and the locational cost.
+
+The cell of drone i (eq. 12) is the bounds polygon Q cut by the bisector half-planes of the neighbours
+it detects, intersected with its sensing disc. The cell is convex, so its boundary is a sequence of
+straight pieces (inside the disc) and circular arcs; every integral over the cell is a signed sum over
+a fan from the drone's position: triangles for straight pieces, circular sectors for arcs. For a uniform
+density those sums are closed-form (exact); for a Gaussian density each triangle and sector is
+integrated with a tensor Gauss-Legendre rule.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import ParameterError
+
+Point = tuple[float, float]
+
+#: Gauss-Legendre order per direction for triangles and sectors (Gaussian density).
+QUADRATURE_ORDER = 10
+_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(QUADRATURE_ORDER)
+# Nodes mapped to [0, 1].
+_U = 0.5 * (_GL_NODES + 1.0)
+_W = 0.5 * _GL_WEIGHTS
+
+
+@dataclass(frozen=True)
+class Density:
+    """The importance density phi(q) of eq. (13): uniform, or an isotropic Gaussian.
+
+    The Gaussian is unnormalised, ``phi(q) = exp(-||q - mean||^2 / (2 sigma^2))``; centroids do not
+    depend on the normalisation and costs are comparable across runs of one scenario.
+    """
+
+    kind: str = "uniform"
+    mean: Point = (0.0, 0.0)
+    sigma: float = 1.0
+
+    @classmethod
+    def of(cls, spec: Any) -> Density:
+        """Build from a ``Density``, a mapping ``{"kind": ..., "mean": ..., "sigma": ...}`` or an object
+        with those attributes (e.g. the scenario's ``DensityConfig``)."""
+        if isinstance(spec, Density):
+            return spec
+        if spec is None:
+            return cls()
+        get = spec.get if isinstance(spec, Mapping) else (lambda k, d=None: getattr(spec, k, d))
+        kind = get("kind", "uniform")
+        if kind == "uniform":
+            return cls()
+        if kind == "gaussian":
+            mean, sigma = get("mean"), get("sigma")
+            if mean is None or sigma is None or not float(sigma) > 0:
+                raise ParameterError("gaussian density needs mean [x, y] and sigma > 0")
+            return cls("gaussian", (float(mean[0]), float(mean[1])), float(sigma))
+        raise ParameterError(f"unknown density kind {kind!r}")
+
+
+# ------------------------------------------------------------------------------------- the cell polygon
+
+
+def clip_half_plane(polygon: list[Point], normal: Point, offset: float) -> list[Point]:
+    """Keep the part of a convex polygon with ``normal . q <= offset`` (Sutherland-Hodgman)."""
+    nx, ny = normal
+    out: list[Point] = []
+    count = len(polygon)
+    for k in range(count):
+        ax, ay = polygon[k]
+        bx, by = polygon[(k + 1) % count]
+        da = nx * ax + ny * ay - offset
+        db = nx * bx + ny * by - offset
+        if da <= 0.0:
+            out.append((ax, ay))
+        if (da < 0.0 < db) or (db < 0.0 < da):
+            s = da / (da - db)
+            out.append((ax + s * (bx - ax), ay + s * (by - ay)))
+    return out
+
+
+def ccw(polygon: Sequence[Sequence[float]]) -> list[Point]:
+    """The polygon's vertices as float tuples in counter-clockwise order."""
+    pts = [(float(x), float(y)) for x, y in polygon]
+    area2 = sum(pts[k][0] * pts[k - 1][1] - pts[k - 1][0] * pts[k][1] for k in range(len(pts)))
+    return pts if area2 <= 0.0 else pts[::-1]
+
+
+def voronoi_polygon(
+    p: Sequence[float], neighbors: Sequence[Sequence[float]], bounds: Sequence[Sequence[float]]
+) -> list[Point]:
+    """Q cut by the bisector half-planes ``||q - p|| <= ||q - p_j||`` of each neighbour (eq. 12 without the disc).
+
+    Returns the convex cell polygon, counter-clockwise, in world coordinates (empty if nothing is left).
+    """
+    px, py = float(p[0]), float(p[1])
+    polygon = ccw(bounds)
+    for nb in neighbors:
+        jx, jy = float(nb[0]), float(nb[1])
+        nx, ny = jx - px, jy - py
+        if nx == 0.0 and ny == 0.0:
+            continue  # a neighbour on top of us defines no bisector
+        offset = nx * (px + jx) / 2.0 + ny * (py + jy) / 2.0
+        polygon = clip_half_plane(polygon, (nx, ny), offset)
+        if len(polygon) < 3:
+            return []
+    return polygon
+
+
+# --------------------------------------------------------------- fan decomposition of cell = polygon ∩ disc
+
+
+@dataclass(frozen=True)
+class CellPieces:
+    """The cell as a signed fan about the drone: triangles ``(0, a, b)`` and sectors ``(theta0, dtheta)``.
+
+    Coordinates are relative to the drone position ``origin`` (world frame axes).
+    """
+
+    origin: Point
+    radius: float
+    triangles: np.ndarray  # (k, 2, 2): a, b
+    sectors: np.ndarray  # (s, 2): start angle, CCW sweep in (0, 2 pi]
+
+
+def _segment_circle_params(ax: float, ay: float, bx: float, by: float, r: float) -> list[float]:
+    """Parameters s in (0, 1) where the segment a + s (b - a) crosses the circle of radius r about 0."""
+    dx, dy = bx - ax, by - ay
+    qa = dx * dx + dy * dy
+    qb = 2.0 * (ax * dx + ay * dy)
+    qc = ax * ax + ay * ay - r * r
+    disc = qb * qb - 4.0 * qa * qc
+    if qa == 0.0 or disc <= 0.0:
+        return []
+    root = math.sqrt(disc)
+    return [s for s in sorted(((-qb - root) / (2 * qa), (-qb + root) / (2 * qa))) if 0.0 < s < 1.0]
+
+
+def cell_pieces(p: Sequence[float], polygon: Sequence[Point], sensing_radius: float) -> CellPieces:
+    """Decompose ``polygon ∩ disc(p, sensing_radius)`` (eq. 12) into a signed fan about ``p``."""
+    px, py = float(p[0]), float(p[1])
+    r = float(sensing_radius)
+    rel = [(x - px, y - py) for x, y in polygon]
+    inside_segments: list[tuple[Point, Point]] = []
+    any_outside = False
+    for k in range(len(rel)):
+        ax, ay = rel[k]
+        bx, by = rel[(k + 1) % len(rel)]
+        cuts = [0.0, *_segment_circle_params(ax, ay, bx, by, r), 1.0]
+        for s0, s1 in zip(cuts[:-1], cuts[1:], strict=True):
+            sm = 0.5 * (s0 + s1)
+            mx, my = ax + sm * (bx - ax), ay + sm * (by - ay)
+            start = (ax + s0 * (bx - ax), ay + s0 * (by - ay))
+            end = (ax + s1 * (bx - ax), ay + s1 * (by - ay))
+            if mx * mx + my * my <= r * r:
+                inside_segments.append((start, end))
+            else:
+                any_outside = True
+    sectors: list[tuple[float, float]] = []
+    if not inside_segments:
+        if rel and _contains_origin(rel):
+            sectors.append((0.0, 2.0 * math.pi))  # the whole disc lies inside the polygon
+    elif any_outside:
+        # Walk the boundary: where one inside piece ends and the next begins, the boundary follows the
+        # circle counter-clockwise.
+        count = len(inside_segments)
+        for k in range(count):
+            end = inside_segments[k][1]
+            nxt = inside_segments[(k + 1) % count][0]
+            if (end[0] - nxt[0]) ** 2 + (end[1] - nxt[1]) ** 2 > 1e-24:
+                a0 = math.atan2(end[1], end[0])
+                a1 = math.atan2(nxt[1], nxt[0])
+                sweep = (a1 - a0) % (2.0 * math.pi)
+                if sweep > 0.0:
+                    sectors.append((a0, sweep))
+    triangles = np.array(inside_segments, dtype=float).reshape(-1, 2, 2)
+    return CellPieces((px, py), r, triangles, np.array(sectors, dtype=float).reshape(-1, 2))
+
+
+def _contains_origin(polygon: Sequence[Point]) -> bool:
+    count = len(polygon)
+    for k in range(count):
+        ax, ay = polygon[k]
+        bx, by = polygon[(k + 1) % count]
+        if ax * by - ay * bx < 0.0:
+            return False
+    return True
+
+
+# ------------------------------------------------------------------------------------------ integrals
+
+
+@dataclass(frozen=True)
+class CellMoments:
+    """Integrals of phi over the cell: mass, first moment (world frame) and polar second moment about p."""
+
+    mass: float
+    first: Point
+    second: float
+
+    @property
+    def centroid(self) -> Point:
+        """Eq. (13): the centroid ``C_V = (1 / M_V) int q phi(q) dq`` (world frame)."""
+        return (self.first[0] / self.mass, self.first[1] / self.mass)
+
+
+def _uniform_moments(pieces: CellPieces) -> tuple[float, float, float, float]:
+    tri, sec, r = pieces.triangles, pieces.sectors, pieces.radius
+    mass = mx = my = second = 0.0
+    if tri.size:
+        a, b = tri[:, 0], tri[:, 1]
+        area = 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+        mass += float(area.sum())
+        mx += float((area * (a[:, 0] + b[:, 0]) / 3.0).sum())
+        my += float((area * (a[:, 1] + b[:, 1]) / 3.0).sum())
+        second += float((area / 6.0 * ((a * a).sum(1) + (b * b).sum(1) + (a * b).sum(1))).sum())
+    if sec.size:
+        theta0, sweep = sec[:, 0], sec[:, 1]
+        area = 0.5 * r * r * sweep
+        # Centroid of a sector at distance 4 r sin(sweep/2) / (3 sweep) along its bisector.
+        first = (2.0 / 3.0) * r**3 * np.sin(sweep / 2.0)
+        mid = theta0 + sweep / 2.0
+        mass += float(area.sum())
+        mx += float((first * np.cos(mid)).sum())
+        my += float((first * np.sin(mid)).sum())
+        second += float((r**4 * sweep / 4.0).sum())
+    return mass, mx, my, second
+
+
+def _gaussian_moments(pieces: CellPieces, density: Density) -> tuple[float, float, float, float]:
+    ox, oy = pieces.origin
+    cx, cy = density.mean[0] - ox, density.mean[1] - oy
+    inv2s2 = 1.0 / (2.0 * density.sigma**2)
+    xs_all, ys_all, ws_all = [], [], []
+    tri = pieces.triangles
+    if tri.size:
+        # Collapsed (Duffy) map of the unit square onto triangle (0, a, b): q = u (a + v (b - a)),
+        # Jacobian u * cross(a, b) (signed).
+        a, b = tri[:, 0], tri[:, 1]
+        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        uu, vv = np.meshgrid(_U, _U, indexing="ij")
+        ww = np.outer(_W, _W) * uu
+        edge = b - a
+        px = uu[None] * (a[:, 0, None, None] + vv[None] * edge[:, 0, None, None])
+        py = uu[None] * (a[:, 1, None, None] + vv[None] * edge[:, 1, None, None])
+        xs_all.append(px.ravel())
+        ys_all.append(py.ravel())
+        ws_all.append((ww[None] * cross[:, None, None]).ravel())
+    sec = pieces.sectors
+    if sec.size:
+        r = pieces.radius
+        rho, frac = np.meshgrid(_U * r, _U, indexing="ij")
+        theta = sec[:, 0, None, None] + frac[None] * sec[:, 1, None, None]
+        ww = np.outer(_W, _W)[None] * (rho[None] * r) * sec[:, 1, None, None]
+        xs_all.append((rho[None] * np.cos(theta)).ravel())
+        ys_all.append((rho[None] * np.sin(theta)).ravel())
+        ws_all.append(ww.ravel())
+    if not xs_all:
+        return 0.0, 0.0, 0.0, 0.0
+    xs, ys, ws = np.concatenate(xs_all), np.concatenate(ys_all), np.concatenate(ws_all)
+    wphi = ws * np.exp(-((xs - cx) ** 2 + (ys - cy) ** 2) * inv2s2)
+    return (
+        float(wphi.sum()),
+        float((wphi * xs).sum()),
+        float((wphi * ys).sum()),
+        float((wphi * (xs * xs + ys * ys)).sum()),
+    )
+
+
+def cell_moments(
+    p: Sequence[float],
+    neighbors: Sequence[Sequence[float]],
+    bounds: Sequence[Sequence[float]],
+    sensing_radius: float,
+    density: Any = None,
+) -> CellMoments:
+    """Mass, first and polar second moment of phi over the range-limited Voronoi cell of eq. (12).
+
+    Parameters
+    ----------
+    p : (x, y)
+        The drone's world position.
+    neighbors : sequence of (x, y)
+        World positions of the neighbours it detects.
+    bounds : sequence of (x, y)
+        The convex environment polygon Q.
+    sensing_radius : float
+        Radius of the sensing disc, m.
+    density : Density, mapping or DensityConfig, optional
+        phi; uniform when omitted.
+    """
+    dens = Density.of(density)
+    polygon = voronoi_polygon(p, neighbors, bounds)
+    if not polygon:
+        return CellMoments(0.0, (float(p[0]), float(p[1])), 0.0)
+    pieces = cell_pieces(p, polygon, sensing_radius)
+    if dens.kind == "uniform":
+        mass, mx, my, second = _uniform_moments(pieces)
+    else:
+        mass, mx, my, second = _gaussian_moments(pieces, dens)
+    ox, oy = pieces.origin
+    return CellMoments(mass, (mx + ox * mass, my + oy * mass), second)
+
+
+def voronoi_centroid(
+    p: Sequence[float],
+    neighbors: Sequence[Sequence[float]],
+    bounds: Sequence[Sequence[float]],
+    sensing_radius: float,
+    density: Any = None,
+) -> Point:
+    """Eqs. (12)-(13): the centroid of the range-limited Voronoi cell of a drone at ``p`` (world frame).
+
+    A cell of (numerically) zero mass, e.g. a drone outside Q or far from all density, has no centroid:
+    ``p`` itself is returned, so the control law commands no motion.
+    """
+    moments = cell_moments(p, neighbors, bounds, sensing_radius, density)
+    if moments.mass <= 1e-12:
+        return (float(p[0]), float(p[1]))
+    return moments.centroid
+
+
+def coverage_law(p: Sequence[float], centroid: Sequence[float], k_prop: float) -> Point:
+    """Eq. (14): ``u* = -k_prop (p - C_V)``, world frame, m/s."""
+    return (-k_prop * (float(p[0]) - centroid[0]), -k_prop * (float(p[1]) - centroid[1]))
+
+
+def coverage_law_body(pose: Sequence[float], centroid: Sequence[float], k_prop: float) -> Point:
+    """Eq. (14) expressed in the body frame of ``pose``: ``iR_w u*``."""
+    vx, vy = coverage_law(pose, centroid, k_prop)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return (c * vx + s * vy, -s * vx + c * vy)
+
+
+def density_mass(bounds: Sequence[Sequence[float]], density: Any = None) -> float:
+    """``int_Q phi``: the total mass of the density over the environment."""
+    polygon = ccw(bounds)
+    cx = sum(x for x, _ in polygon) / len(polygon)
+    cy = sum(y for _, y in polygon) / len(polygon)
+    radius = 2.0 * max(math.hypot(x - cx, y - cy) for x, y in polygon) + 1.0
+    return cell_moments((cx, cy), [], polygon, radius, density).mass
+
+
+def coverage_cost(
+    positions: Sequence[Sequence[float]],
+    bounds: Sequence[Sequence[float]],
+    sensing_radius: float,
+    density: Any = None,
+) -> float:
+    """The range-limited locational cost of a configuration (lower is better).
+
+    ``H = sum_i int_{V_i ∩ B(p_i, r)} ||q - p_i||^2 phi(q) dq + r^2 int_{Q minus the union of B(p_i, r)} phi``
+    with V_i the Voronoi cells of all drones (global knowledge: for metrics, not for control). The sets
+    ``V_i ∩ B(p_i, r)`` tile ``Q ∩ union B``, so the second term is ``r^2 (M_Q - sum_i M_i)``.
+    """
+    pts = [(float(x), float(y)) for x, y in positions]
+    r = float(sensing_radius)
+    covered_mass = 0.0
+    cost = 0.0
+    for i, p in enumerate(pts):
+        others = pts[:i] + pts[i + 1 :]
+        m = cell_moments(p, others, bounds, r, density)
+        covered_mass += m.mass
+        cost += m.second
+    return cost + r * r * max(density_mass(bounds, density) - covered_mass, 0.0)

@@ -1,0 +1,216 @@
+"""An independent, exact reference for the FOV CBF QP (DESIGN.md "The QP, precisely").
+
+Written from the design text, not from ``swarm_runtime/cbf.py``: it shares no code with it. The QP has
+three decision variables ``u = (vx, vy, omega)``, so its exact optimum can be found by brute force: every
+row is written as ``g . u >= b``; for every linearly independent set of at most three rows the equality
+constrained KKT system is solved; the candidates that are primal feasible and whose multipliers are
+nonnegative are KKT points of a strictly convex QP, i.e. *the* optimum. (If the optimum has more than
+three active rows, Caratheodory's theorem for cones still gives a linearly independent subset of at most
+three of them that carries the KKT conditions, so the enumeration is complete.) No candidate means the
+hard QP is infeasible.
+
+Everything here is plain numpy and vectorised over the candidate active sets.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RefParams:
+    """The QP's parameters, mirrored independently of ``CbfParams``."""
+
+    beta_deg: float = 100.0
+    safe_distance: float = 0.5
+    v_max: float = 0.1
+    omega_max: float = 1.0
+    gamma_f: float = 1.0
+    gamma_s: float = 2.0
+    max_neighbors: int = 5
+    H: tuple[float, float, float] = (1.0, 1.0, 0.05)
+    sides: int = 8
+    slack_weight: float = 100.0
+
+    @property
+    def t(self) -> float:
+        return math.tan(math.radians(self.beta_deg) / 2.0)
+
+
+def barrier(x: float, y: float, p: RefParams) -> tuple[float, float, float]:
+    """Eq. (3)."""
+    t = p.t
+    return (t * x + y, t * x - y, x * x + y * y - p.safe_distance**2)
+
+
+def barrier_grad(x: float, y: float, p: RefParams) -> np.ndarray:
+    """d h_k / d p (rows), p the neighbour's body-frame position."""
+    t = p.t
+    return np.array([[t, 1.0], [t, -1.0], [2.0 * x, 2.0 * y]])
+
+
+def margin(x: float, y: float, p: RefParams) -> float:
+    """min_k h_k / ||grad h_k||."""
+    h = barrier(x, y, p)
+    side = math.sqrt(p.t**2 + 1.0)
+    r = math.hypot(x, y)
+    m3 = h[2] / (2.0 * r) if r > 0 else -math.inf
+    return min(h[0] / side, h[1] / side, m3)
+
+
+def select(neighbors: Sequence[tuple[int, float, float]], p: RefParams) -> list[tuple[int, float, float]]:
+    """The at most ``max_neighbors`` neighbours of lowest margin, lowest first (ties: by id)."""
+    ranked = sorted(neighbors, key=lambda n: (margin(n[1], n[2], p), n[0]))
+    return ranked[: p.max_neighbors]
+
+
+def cbf_rows(x: float, y: float, p: RefParams) -> tuple[np.ndarray, np.ndarray]:
+    """The three rows ``G u >= b`` of one neighbour, derived by hand.
+
+    Relative kinematics in the body frame: ``p_dot = -(vx, vy) + omega (y, -x) + v_j``. Then
+    ``d/dt (t x + y) = -t vx - vy + omega (t y - x)``, ``d/dt (t x - y) = -t vx + vy + omega (t y + x)``,
+    ``d/dt (x^2 + y^2 - D^2) = -2 x vx - 2 y vy``, each plus ``grad h_k . v_j`` whose worst case is
+    ``-v_max ||grad h_k||``. The condition ``h_dot >= -alpha(h)`` for the worst neighbour becomes
+    ``G u >= -alpha + v_max ||grad h_k||``.
+    """
+    t = p.t
+    G = np.array(
+        [
+            [-t, -1.0, t * y - x],
+            [-t, 1.0, t * y + x],
+            [-2.0 * x, -2.0 * y, 0.0],
+        ]
+    )
+    h1, h2, h3 = barrier(x, y, p)
+    alpha = np.array([p.gamma_f * h1**3, p.gamma_f * h2**3, p.gamma_s * h3])
+    gnorm = np.array([math.sqrt(t * t + 1.0), math.sqrt(t * t + 1.0), 2.0 * math.hypot(x, y)])
+    return G, -alpha + p.v_max * gnorm
+
+
+def limit_rows(p: RefParams) -> tuple[np.ndarray, np.ndarray]:
+    """Speed polygon (``sides`` sides inscribed in the disc ``v_max``, a vertex on +x) and ``|omega|``."""
+    rows, rhs = [], []
+    n = p.sides
+    verts = [(p.v_max * math.cos(2 * math.pi * k / n), p.v_max * math.sin(2 * math.pi * k / n)) for k in range(n)]
+    for k in range(n):
+        (ax, ay), (bx, by) = verts[k], verts[(k + 1) % n]
+        # Interior is to the left of the counter-clockwise edge a -> b: cross(b - a, u - a) >= 0.
+        ex, ey = bx - ax, by - ay
+        rows.append([-ey, ex, 0.0])
+        rhs.append(-ey * ax + ex * ay)
+    rows.append([0.0, 0.0, 1.0])
+    rhs.append(-p.omega_max)
+    rows.append([0.0, 0.0, -1.0])
+    rhs.append(-p.omega_max)
+    return np.array(rows), np.array(rhs)
+
+
+def all_rows(selected: Sequence[tuple[int, float, float]], p: RefParams) -> tuple[np.ndarray, np.ndarray]:
+    """Every row of the hard QP: three per selected neighbour, then the speed limits."""
+    Gs, bs = [], []
+    for _, x, y in selected:
+        G, b = cbf_rows(x, y, p)
+        Gs.append(G)
+        bs.append(b)
+    G, b = limit_rows(p)
+    Gs.append(G)
+    bs.append(b)
+    return np.vstack(Gs), np.concatenate(bs)
+
+
+def solve_qp(
+    G: np.ndarray,
+    b: np.ndarray,
+    H: Sequence[float],
+    u_star: Sequence[float],
+    feas_tol: float = 1e-9,
+    dual_tol: float = 1e-9,
+) -> tuple[np.ndarray | None, bool]:
+    """Exact ``argmin (u - u*)' diag(H) (u - u*)  s.t.  G u >= b`` by active-set enumeration.
+
+    Returns
+    -------
+    (u, feasible)
+        ``u`` is None when no KKT point exists (the QP is infeasible).
+    """
+    Hd = np.asarray(H, dtype=float)
+    Hinv = 1.0 / Hd
+    us = np.asarray(u_star, dtype=float)
+    norms = np.linalg.norm(G, axis=1)
+    keep = norms > 0
+    Gn = G[keep] / norms[keep, None]
+    bn = b[keep] / norms[keep]
+    m = Gn.shape[0]
+    # Unconstrained candidate.
+    candidates = [us[None, :]]
+    for k in (1, 2, 3):
+        if k > m:
+            break
+        S = np.array(list(itertools.combinations(range(m), k)))
+        GS = Gn[S]  # (N, k, 3)
+        bS = bn[S]  # (N, k)
+        M = np.einsum("nij,j,nlj->nil", GS, Hinv, GS)  # (N, k, k) = G Hinv G'
+        det = np.linalg.det(M)
+        ok = np.abs(det) > 1e-10
+        if not ok.any():
+            continue
+        GS, bS, M = GS[ok], bS[ok], M[ok]
+        r = bS - GS @ us  # (N, k)
+        mu = np.linalg.solve(M, r[..., None])[..., 0]  # (N, k)
+        dual_ok = np.all(mu >= -dual_tol, axis=1)
+        if not dual_ok.any():
+            continue
+        GS, mu = GS[dual_ok], mu[dual_ok]
+        u = us + np.einsum("nkj,nk->nj", GS, mu) * Hinv  # u = u* + Hinv G' mu
+        candidates.append(u)
+    U = np.vstack(candidates)
+    slack = U @ Gn.T - bn  # (N, m)
+    feasible = np.all(slack >= -feas_tol * (1.0 + np.abs(bn)), axis=1)
+    if not feasible.any():
+        return None, False
+    U = U[feasible]
+    cost = np.einsum("nj,j,nj->n", U - us, Hd, U - us)
+    return U[int(np.argmin(cost))], True
+
+
+def reference_solve(
+    neighbors: Sequence[tuple[int, float, float]], u_des: Sequence[float], p: RefParams
+) -> tuple[np.ndarray | None, bool, list[int]]:
+    """The exact answer of the FOV CBF QP.
+
+    Returns
+    -------
+    (u, feasible, used_ids)
+    """
+    sel = select(neighbors, p)
+    G, b = all_rows(sel, p)
+    u, feasible = solve_qp(G, b, p.H, u_des)
+    return u, feasible, [n[0] for n in sel]
+
+
+def max_violation(u: Sequence[float], neighbors, p: RefParams, speed_only: bool = False) -> float:
+    """Largest violation ``max(b - G u, 0)`` of the hard QP's rows at ``u`` (rows scaled to unit norm)."""
+    sel = [] if speed_only else select(neighbors, p)
+    G, b = all_rows(sel, p)
+    norms = np.linalg.norm(G, axis=1)
+    keep = norms > 0
+    viol = (b[keep] - G[keep] @ np.asarray(u, dtype=float)) / norms[keep]
+    return float(max(0.0, viol.max()))
+
+
+def relaxed_cost(u: Sequence[float], u_des, neighbors, p: RefParams) -> float:
+    """Cost of the slack relaxation at ``u``, the slacks at their optimum ``s = max(0, b - G u)``."""
+    sel = select(neighbors, p)
+    u = np.asarray(u, dtype=float)
+    d = u - np.asarray(u_des, dtype=float)
+    cost = float(d @ (np.asarray(p.H) * d))
+    for _, x, y in sel:
+        G, b = cbf_rows(x, y, p)
+        s = np.maximum(0.0, b - G @ u)
+        cost += p.slack_weight * float(s @ s)
+    return cost

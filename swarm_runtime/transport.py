@@ -25,7 +25,8 @@ subscriber, and it learns of one only through the router's ``declare_subscriber`
 matches the subscriber's key expression as declared. A drone is told of subscribers declared on
 ``swarm/<run>/drone/*/cmd`` (:func:`keys.cmd_all`) or on a key within it (``keys.cmd(run, i)``), so the
 world must subscribe to commands with one of these: with only ``swarm/<run>/**`` the drone's publisher
-stays silent. ``session.put`` without a declared publisher always sends. Likewise a drone's declared
+stays silent, and so does ``session.put`` on a key for which the session has declared a publisher
+(``session.put`` on a key without one always sends). Likewise a drone's declared
 querier is told of a config queryable declared on ``swarm/<run>/config``.
 
 Without credentials the router is open (anyone who reaches the endpoint may do anything); callers warn.

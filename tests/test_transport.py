@@ -277,23 +277,23 @@ def test_a_drone_command_reaches_the_world(net: Net) -> None:
 
 def test_a_a_drone_publisher_needs_the_world_on_cmd_keys(net: Net) -> None:
     """Pitfall pinned: a world subscribed only to ``swarm/<run>/**`` is not announced to a drone, whose
-    declared publisher then sends nothing (``session.put`` still does)."""
+    declared publisher then sends nothing; once the world also subscribes ``swarm/<run>/drone/*/cmd`` it
+    does."""
     c = net.creds
     wide = Inbox(net.router.declare_subscriber(keys.run_all(RUN)))
     with net.client(c.drones[1], "drone 1") as d1:
         pub = block_publisher(d1, keys.cmd(RUN, 1))
-        d1.put(keys.cmd(RUN, 1), b"via-session-put")
-        wide.wait_payload(b"via-session-put")
-        assert not pub.matching_status.matching
-        pub.put(b"via-publisher")
-        d1.put(keys.cmd(RUN, 1), b"sentinel")
-        wide.wait_payload(b"sentinel")
-        wide.settle()
-        assert b"via-publisher" not in [p for _, p in wide.got()]
+        end = time.monotonic() + GRACE
+        while time.monotonic() < end:
+            assert not pub.matching_status.matching
+            time.sleep(0.01)
+        pub.put(b"unannounced")
         narrow = Inbox(net.router.declare_subscriber(keys.cmd_all(RUN)))
         wait_matching(pub, "drone 1's cmd")
-        pub.put(b"via-publisher-2")
-        narrow.wait_payload(b"via-publisher-2")
+        pub.put(b"announced")
+        narrow.wait_payload(b"announced")
+        wide.wait_payload(b"announced")  # same publisher, in order: "unannounced" would be here by now
+    assert [p for _, p in wide.got()] == [b"announced"]
 
 
 def test_b_a_forged_command_is_dropped(net: Net) -> None:

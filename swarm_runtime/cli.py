@@ -1,0 +1,296 @@
+"""``swarm``: the command line. Thin: each verb parses, calls the library, prints, returns an exit code.
+
+Exit codes: 0 success; 1 failure of the run or the check; 2 bad input (scenario, file, arguments);
+3 lossy recovery (``swarm recover``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from .errors import RecordingError, ScenarioError, SwarmError
+
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_LOSSY = 0, 1, 2, 3
+
+
+def _err(msg: str) -> None:
+    print(f"swarm: {msg}", file=sys.stderr)
+
+
+def _console(stderr: bool = True):
+    from rich.console import Console
+
+    return Console(stderr=stderr, highlight=False)
+
+
+# ------------------------------------------------------------------------------------------------ run
+
+
+def _load(args: argparse.Namespace):
+    from .scenario import load_scenario
+
+    return load_scenario(args.scenario).with_overrides(
+        duration=args.duration,
+        mode=args.mode,
+        cbf_enabled=False if getattr(args, "no_cbf", False) else None,
+        seed=args.seed,
+    )
+
+
+def print_metrics(metrics, as_json: bool, extra: dict[str, Any] | None = None) -> None:
+    """The run summary: one JSON object, or a table."""
+    from .metrics import summary_rows
+
+    if as_json:
+        out = metrics.to_dict()
+        out.update(extra or {})
+        print(json.dumps(out, sort_keys=True))
+        return
+    from rich.table import Table
+
+    table = Table(show_header=False, box=None, pad_edge=False)
+    table.add_column(style="bold")
+    table.add_column()
+    for label, value in summary_rows(metrics):
+        table.add_row(label, value)
+    for label, value in (extra or {}).items():
+        table.add_row(label, str(value))
+    _console(stderr=False).print(table)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .metrics import compute
+    from .orchestrator import run_scenario
+    from .recording import Recording
+
+    try:
+        scenario = _load(args)
+    except ScenarioError as exc:
+        _err(f"bad scenario: {exc}")
+        return EXIT_USAGE
+    out = Path(args.out) if args.out else Path("recordings") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    # SIGTERM behaves as Ctrl-C: stop the children in order and keep the recording.
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+
+    progress = None
+    bar = None
+    if sys.stderr.isatty() and not args.json:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        bar = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            TextColumn("{task.fields[sim]}"),
+            TextColumn("{task.fields[rate]}"),
+            TimeElapsedColumn(),
+            console=_console(),
+            transient=True,
+        )
+        task = bar.add_task(scenario.name, total=scenario.ticks, sim="", rate="")
+        bar.start()
+
+        def progress(event: dict) -> None:
+            if event.get("event") == "tick" and event.get("wall", 0) > 0:
+                tick, t, wall = event["tick"] + 1, event["t"], event["wall"]
+                bar.update(
+                    task,
+                    completed=tick,
+                    sim=f"{t:6.1f}/{scenario.duration:.0f} s sim",
+                    rate=f"{tick / wall:7.0f} ticks/s  {t / wall:5.1f}x real time",
+                )
+    else:
+        print(f"swarm run: {scenario.name}, {len(scenario.drones)} drones, {scenario.mode}, "
+              f"{scenario.ticks} ticks -> {out}", file=sys.stderr)
+    try:
+        outcome = run_scenario(scenario, out, progress)
+    finally:
+        if bar is not None:
+            bar.stop()
+    if not outcome.ok:
+        what = f"{outcome.failed_child} failed: " if outcome.failed_child else ""
+        _err(f"run stopped: {what}{outcome.reason}")
+        if outcome.failed_tail:
+            print(f"--- last lines of {outcome.failed_child}'s stderr ---\n{outcome.failed_tail}", file=sys.stderr)
+    if not out.exists():
+        _err(f"no recording was written at {out}")
+        return EXIT_FAIL
+    try:
+        rec = Recording.open(out)
+        metrics = compute(rec)
+    except (SwarmError, ValueError) as exc:
+        _err(f"cannot read the recording {out}: {exc}")
+        return EXIT_FAIL
+    print_metrics(metrics, args.json, {"recording": str(out), "completed": outcome.ok})
+    if outcome.reason == "interrupted":
+        return 130
+    return EXIT_OK if outcome.ok else EXIT_FAIL
+
+
+# ------------------------------------------------------------------------------------------- the parts
+
+
+def cmd_world(args: argparse.Namespace, rest: list[str]) -> int:
+    from world_server.server import main as world_main
+
+    return world_main(rest)
+
+
+def cmd_agent(args: argparse.Namespace, rest: list[str]) -> int:
+    from drone_agent.agent import main as agent_main
+
+    return agent_main(rest)
+
+
+def cmd_record(args: argparse.Namespace, rest: list[str]) -> int:
+    from .recorder import main as recorder_main
+
+    return recorder_main(rest)
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from rich.table import Table
+
+    from .scenario import builtin_summary
+
+    rows = builtin_summary()
+    if args.json:
+        print(json.dumps([{"name": n, "drones": k, "task": t, "description": d} for n, k, t, d in rows]))
+        return EXIT_OK
+    table = Table("scenario", "drones", "task", "description", box=None)
+    for name, n, task, desc in rows:
+        table.add_row(name, str(n), task, desc)
+    _console(stderr=False).print(table)
+    return EXIT_OK
+
+
+def cmd_credentials(args: argparse.Namespace) -> int:
+    from . import keys, transport
+    from .scenario import load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+        run = keys.check_run_id(args.run)
+    except (ScenarioError, ValueError) as exc:
+        _err(str(exc))
+        return EXIT_USAGE
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    creds = transport.RunCredentials.generate(run, scenario.drone_ids)
+    creds.to_file(out / "run.json")
+    for i in scenario.drone_ids:
+        transport._write_private(out / f"drone-{i}.json", json.dumps(creds.for_drone(i), indent=2) + "\n")
+    transport._write_private(
+        out / "recorder.json", json.dumps({"run": run, **creds.recorder.to_dict()}, indent=2) + "\n"
+    )
+    print(f"wrote {out}/run.json (world: --credentials), recorder.json and drone-<id>.json for drones "
+          f"{list(scenario.drone_ids)} (each host gets only its own file; all mode 0600)")
+    return EXIT_OK
+
+
+# ------------------------------------------------------------------------------------------ recordings
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from .metrics import compute
+    from .recording import Recording
+
+    try:
+        rec = Recording.open(args.file)
+        metrics = compute(rec)
+    except (RecordingError, ValueError, ScenarioError) as exc:
+        _err(f"{args.file}: {exc}")
+        return EXIT_USAGE
+    channels = [
+        {"topic": c.topic, "encoding": c.message_encoding, "schema": c.schema_name, "messages": c.count}
+        for c in rec.channels
+    ]
+    start, end = rec.start_ns, rec.end_ns
+    duration = (end - start) / 1e9 if start is not None and end is not None else None
+    if args.json:
+        out = {"file": str(args.file), "duration": duration, "channels": channels, "metrics": metrics.to_dict(),
+               "scenario": rec.scenario_toml, "truncated": rec.truncated}
+        print(json.dumps(out, sort_keys=True))
+        return EXIT_OK
+    from rich.table import Table
+
+    con = _console(stderr=False)
+    con.print(f"[bold]file[/bold]      {args.file}" + ("  [red](truncated: run `swarm recover`)[/red]" if rec.truncated else ""))
+    con.print(f"[bold]duration[/bold]  {duration:.3f} s" if duration is not None else "[bold]duration[/bold]  -")
+    table = Table("topic", "encoding", "schema", "messages", box=None)
+    for c in channels:
+        table.add_row(c["topic"], c["encoding"], c["schema"] or "-", str(c["messages"]))
+    con.print(table)
+    print_metrics(metrics, False)
+    return EXIT_OK
+
+
+# ------------------------------------------------------------------------------------------------ main
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="swarm", description="FOV-CBF drone swarm runtime over Zenoh, recorded to MCAP.")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = p.add_subparsers(dest="verb", required=True, metavar="VERB")
+
+    r = sub.add_parser("run", help="run a scenario: world, recorder and one agent per drone")
+    r.add_argument("scenario", help="built-in scenario name (see `swarm list`) or TOML file")
+    r.add_argument("--out", help="recording file (default recordings/<name>-<time>.mcap)")
+    r.add_argument("--duration", type=float, help="override the duration, s")
+    r.add_argument("--mode", choices=("lockstep", "realtime"), help="override the clock mode")
+    r.add_argument("--no-cbf", action="store_true", help="run without the CBF (the paper's Fig. 9)")
+    r.add_argument("--seed", type=int, help="override the seed")
+    r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    r.set_defaults(func=cmd_run)
+
+    for name, helptext, func in (
+        ("world", "run the world server (router) by hand; see `swarm world -h`", cmd_world),
+        ("agent", "run one drone agent by hand; see `swarm agent -h`", cmd_agent),
+        ("record", "record a run to MCAP by hand; see `swarm record -h`", cmd_record),
+    ):
+        q = sub.add_parser(name, help=helptext, add_help=False)
+        q.set_defaults(func=func, passthrough=True)
+
+    c = sub.add_parser("credentials", help="write per-run credentials for a run spread over hosts")
+    c.add_argument("scenario")
+    c.add_argument("--run", required=True, help="the run id the world will serve")
+    c.add_argument("--out", required=True, help="directory for run.json, recorder.json, drone-<id>.json")
+    c.set_defaults(func=cmd_credentials)
+
+    ls = sub.add_parser("list", help="list the built-in scenarios")
+    ls.add_argument("--json", action="store_true")
+    ls.set_defaults(func=cmd_list)
+
+    i = sub.add_parser("info", help="what a recording holds, and its metrics")
+    i.add_argument("file")
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=cmd_info)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    # world/agent/record forward their arguments to the process's own parser.
+    if argv and argv[0] in ("world", "agent", "record"):
+        args = argparse.Namespace(verb=argv[0])
+        return {"world": cmd_world, "agent": cmd_agent, "record": cmd_record}[argv[0]](args, argv[1:])
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, stream=sys.stderr)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        return 130
+    except SwarmError as exc:
+        _err(str(exc))
+        return EXIT_FAIL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,200 @@
+"""Run metrics computed from a recording: the one source of ``swarm run``'s summary and ``swarm info``."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import frames
+from .coverage import coverage_cost
+from .recording import Recording
+from .scenario import Scenario, scenario_from_toml
+
+
+@dataclass
+class RunMetrics:
+    """What a run did, from its recording. Distances in m, times in s unless named otherwise."""
+
+    scenario: str
+    run: str | None
+    mode: str
+    cbf_enabled: bool
+    ticks: int
+    drones: int
+    sim_time: float
+    initial_edges: list[tuple[int, int]]
+    initial_edges_lost: list[tuple[int, int]]
+    min_fov_margin: float | None
+    min_pair_distance_guarded: float | None
+    min_pair_distance_all: float | None
+    collisions_guarded: int
+    collisions_unguarded: int
+    qp_status: dict[str, int]
+    solve_us_p50: float | None
+    solve_us_p99: float | None
+    initial_coverage_cost: float | None
+    final_coverage_cost: float | None
+    wall_time: float | None
+    real_time_factor: float | None
+    hover_ticks: dict[int, int] = field(default_factory=dict)
+    rejected_by_world: int = 0
+    messages: int = 0
+    decode_errors: int = 0
+    truncated: bool = False
+    tick_wait_us_p50: float | None = None
+    tick_wait_us_p99: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able map (edges as [i, j] lists, drone keys as strings)."""
+        out = asdict(self)
+        out["initial_edges"] = [list(e) for e in self.initial_edges]
+        out["initial_edges_lost"] = [list(e) for e in self.initial_edges_lost]
+        out["hover_ticks"] = {str(k): v for k, v in self.hover_ticks.items()}
+        return out
+
+
+def _fov_margins(poses: dict[int, tuple[float, float, float]], pairs, tan_half: float) -> float:
+    norm = math.sqrt(tan_half * tan_half + 1.0)
+    worst = math.inf
+    for i, j in pairs:
+        x, y = frames.world_to_body(poses[i], poses[j][:2])
+        worst = min(worst, (tan_half * x - abs(y)) / norm)
+    return worst
+
+
+def compute(rec: Recording, scenario: Scenario | None = None) -> RunMetrics:
+    """Metrics of the run recorded in ``rec`` (scenario from the recording unless given)."""
+    if scenario is None:
+        if rec.scenario_toml is None:
+            raise ValueError("the recording holds no scenario")
+        scenario = scenario_from_toml(rec.scenario_toml, source="recording")
+    states = rec.world_states()
+    ids = list(scenario.drone_ids)
+    D = scenario.cbf.safe_distance
+    tan_half = scenario.cbf.half_fov_tan
+    E0: list[tuple[int, int]] = sorted(tuple(e) for e in states[0].edges) if states else []  # type: ignore[misc]
+    guarded = {(min(i, j), max(i, j)) for i, j in E0}
+    lost: set[tuple[int, int]] = set()
+    min_fov = math.inf
+    min_guarded = math.inf
+    min_all = math.inf
+    close_guarded: set[tuple[int, int]] = set()
+    close_unguarded: set[tuple[int, int]] = set()
+    hover: Counter[int] = Counter()
+    rejected = 0
+    waits = []
+    for st in states:
+        poses = {int(r[0]): (r[1], r[2], r[3]) for r in st.poses}
+        edges = {tuple(e) for e in st.edges}
+        lost.update(e for e in E0 if e not in edges)
+        if E0:
+            min_fov = min(min_fov, _fov_margins(poses, E0, tan_half))
+        pts = np.array([poses[i][:2] for i in ids])
+        if len(ids) > 1:
+            d = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
+            iu = np.triu_indices(len(ids), 1)
+            for a, b, dist in zip(iu[0], iu[1], d[iu], strict=True):
+                pair = (min(ids[a], ids[b]), max(ids[a], ids[b]))
+                min_all = min(min_all, dist)
+                if pair in guarded:
+                    min_guarded = min(min_guarded, dist)
+                    if dist < D:
+                        close_guarded.add(pair)
+                elif dist < D:
+                    close_unguarded.add(pair)
+        extra = st.extra
+        for i in extra.get("hover", []) or []:
+            if isinstance(i, int):
+                hover[i] += 1
+        if isinstance(extra.get("rejected"), int):
+            rejected = max(rejected, extra["rejected"])
+        if isinstance(extra.get("wait_us"), int | float) and extra["wait_us"] > 0:
+            waits.append(float(extra["wait_us"]))
+    status: Counter[str] = Counter()
+    solve = []
+    for cmds in rec.commands().values():
+        for _, c in cmds:
+            status[c.qp.status] += 1
+            solve.append(c.qp.solve_us)
+
+    def cost_at(state) -> float | None:
+        if state is None or scenario.task.kind != "coverage":
+            return None
+        pos = [(r[1], r[2]) for r in state.poses]
+        return coverage_cost(pos, scenario.world.bounds, scenario.task.sensing_radius, scenario.task.density)
+
+    wall = None
+    rtf = None
+    state_times = [m.log_time_ns for m in rec.messages(kinds=["world_state"])]
+    if len(state_times) > 1:
+        wall = (state_times[-1] - state_times[0]) / 1e9
+        sim = (len(state_times) - 1) * scenario.dt
+        rtf = sim / wall if wall > 0 else None
+
+    def pct(values, q):
+        return float(np.percentile(values, q)) if values else None
+
+    return RunMetrics(
+        scenario=scenario.name,
+        run=rec.run_id,
+        mode=scenario.mode,
+        cbf_enabled=scenario.cbf_enabled,
+        ticks=len(states),
+        drones=len(ids),
+        sim_time=len(states) * scenario.dt,
+        initial_edges=E0,
+        initial_edges_lost=sorted(lost),
+        min_fov_margin=None if math.isinf(min_fov) else float(min_fov),
+        min_pair_distance_guarded=None if math.isinf(min_guarded) else float(min_guarded),
+        min_pair_distance_all=None if math.isinf(min_all) else float(min_all),
+        collisions_guarded=len(close_guarded),
+        collisions_unguarded=len(close_unguarded),
+        qp_status=dict(status),
+        solve_us_p50=pct(solve, 50),
+        solve_us_p99=pct(solve, 99),
+        initial_coverage_cost=cost_at(states[0] if states else None),
+        final_coverage_cost=cost_at(states[-1] if states else None),
+        wall_time=wall,
+        real_time_factor=rtf,
+        hover_ticks=dict(sorted(hover.items())),
+        rejected_by_world=rejected,
+        messages=rec.total,
+        decode_errors=rec.decode_errors,
+        truncated=rec.truncated,
+        tick_wait_us_p50=pct(waits, 50),
+        tick_wait_us_p99=pct(waits, 99),
+    )
+
+
+def summary_rows(m: RunMetrics) -> list[tuple[str, str]]:
+    """(label, value) rows of the human summary."""
+
+    def f(v, fmt="{:.3f}", unit=""):
+        return "-" if v is None else fmt.format(v) + unit
+
+    lost = f"{len(m.initial_edges_lost)}" + (f"  {m.initial_edges_lost[:8]}" if m.initial_edges_lost else "")
+    status = ", ".join(f"{k} {v}" for k, v in sorted(m.qp_status.items())) or "-"
+    hover = ", ".join(f"{k}: {v}" for k, v in m.hover_ticks.items() if v) or "none"
+    return [
+        ("scenario", f"{m.scenario}  ({m.mode}, CBF {'on' if m.cbf_enabled else 'off'})"),
+        ("run", m.run or "-"),
+        ("ticks", f"{m.ticks}  ({m.sim_time:.2f} s sim)"),
+        ("drones", str(m.drones)),
+        ("initial edges", str(len(m.initial_edges))),
+        ("initial edges lost", lost),
+        ("min FOV margin", f(m.min_fov_margin, unit=" m")),
+        ("min pair distance", f"{f(m.min_pair_distance_guarded, unit=' m')} guarded, {f(m.min_pair_distance_all, unit=' m')} all"),
+        ("collisions (< D)", f"{m.collisions_guarded} guarded pairs, {m.collisions_unguarded} unguarded pairs"),
+        ("QP status", status),
+        ("QP solve p50 / p99", f"{f(m.solve_us_p50, '{:.0f}')} / {f(m.solve_us_p99, '{:.0f}')} us"),
+        ("coverage cost", f"{f(m.initial_coverage_cost)} -> {f(m.final_coverage_cost)}"),
+        ("wall time", f(m.wall_time, "{:.2f}", " s")),
+        ("real-time factor", f(m.real_time_factor, "{:.1f}", "x")),
+        ("hover ticks", hover),
+        ("rejected messages", str(m.rejected_by_world)),
+        ("messages recorded", f"{m.messages}" + ("  (TRUNCATED file)" if m.truncated else "")),
+    ]

@@ -1,0 +1,273 @@
+"""``swarm run``: one world, one recorder and N agents as child processes, then the summary.
+
+Children are fresh interpreters (never forked from a Zenoh process), each in its own session so a
+terminal's Ctrl-C reaches only us and we stop them in order: the world first (agents and recorder leave
+when its token goes, the recorder finishing its file), then anything still up, by PID. Each child is
+also told to die with us (``PR_SET_PDEATHSIG``), so not even a SIGKILLed orchestrator leaves orphans.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import queue
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import keys, transport
+from .errors import SwarmError
+from .process import parse_status
+from .scenario import Scenario
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec: no Zenoh, no threads there
+    with contextlib.suppress(Exception):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+@dataclass
+class Child:
+    """One child process and the tail of its stderr."""
+
+    name: str
+    proc: subprocess.Popen
+    log_path: Path
+    expected_exit: bool = False
+
+    def tail(self, lines: int = 8) -> str:
+        try:
+            with open(self.log_path, encoding="utf-8", errors="replace") as fh:
+                return "".join(deque(fh, maxlen=lines)).rstrip()
+        except OSError:
+            return ""
+
+
+@dataclass
+class RunOutcome:
+    """How ``swarm run`` ended."""
+
+    ok: bool
+    out: Path
+    reason: str
+    wall_time: float
+    failed_child: str | None = None
+    failed_tail: str = ""
+    world_done: dict = field(default_factory=dict)
+
+
+class RunError(SwarmError):
+    """A child failed to start or died (``args[1]``, when present, is the :class:`Child`)."""
+
+
+class Orchestrator:
+    """Start and supervise the processes of one run.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The resolved scenario (overrides applied).
+    out : Path
+        The recording to write.
+    progress : callable, optional
+        Called with each world status event (``tick``, ``done``...).
+    """
+
+    def __init__(self, scenario: Scenario, out: Path, progress=None, start_timeout: float = 60.0) -> None:
+        self.scenario = scenario
+        self.out = Path(out)
+        self.progress = progress
+        self.start_timeout = start_timeout
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        safe = "".join(ch if ch.isalnum() or ch in "-_" else "-" for ch in scenario.name)
+        self.run = keys.check_run_id(f"{safe}-{stamp}-{os.urandom(2).hex()}")
+        self.children: list[Child] = []
+        self._events: queue.Queue = queue.Queue()
+        self._tmp = tempfile.TemporaryDirectory(prefix="swarm-run-")
+        self.tmp = Path(self._tmp.name)
+        os.chmod(self.tmp, 0o700)
+
+    # ------------------------------------------------------------------------------------ spawning
+
+    def _spawn(self, name: str, argv: list[str], env_extra: dict[str, str], capture_stdout: bool = False) -> Child:
+        log_path = self.tmp / f"{name}.log"
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **env_extra}
+        # Only our children's own credentials travel, and never on the command line.
+        with open(log_path, "wb") as err:
+            proc = subprocess.Popen(
+                [sys.executable, *argv],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE if capture_stdout else subprocess.DEVNULL,
+                stderr=err,
+                env=env,
+                start_new_session=True,
+                preexec_fn=_die_with_parent,
+                close_fds=True,
+            )
+        child = Child(name, proc, log_path)
+        self.children.append(child)
+        return child
+
+    def _read_status(self, child: Child) -> None:
+        assert child.proc.stdout is not None
+        for raw in child.proc.stdout:
+            event = parse_status(raw.decode("utf-8", errors="replace"))
+            if event is not None:
+                self._events.put(event)
+        self._events.put({"event": "eof", "child": child.name})
+
+    def start(self) -> None:
+        """Start world, recorder and agents; return once the world is listening."""
+        sc = self.scenario
+        creds = transport.RunCredentials.generate(self.run, sc.drone_ids)
+        cred_file = creds.to_file(self.tmp / "credentials.json")
+        scenario_file = self.tmp / "scenario.toml"
+        scenario_file.write_text(sc.to_toml(), encoding="utf-8")
+        endpoint = transport.free_tcp_endpoint()
+        self.endpoint = endpoint
+        world = self._spawn(
+            "world",
+            ["-m", "world_server", str(scenario_file), "--listen", endpoint, "--run", self.run,
+             "--credentials", str(cred_file), "--wait-recorder", "--start-timeout", str(self.start_timeout)],
+            {},
+            capture_stdout=True,
+        )
+        self.world = world
+        threading.Thread(target=self._read_status, args=(world,), daemon=True).start()
+        self._wait_event("listening", timeout=30.0)
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        self._spawn(
+            "recorder",
+            ["-m", "swarm_runtime.recorder", "--connect", endpoint, "--run", self.run, "--out", str(self.out)],
+            creds.recorder.to_env(),
+        )
+        for i in sc.drone_ids:
+            self._spawn(
+                f"agent-{i}",
+                ["-m", "drone_agent", "--id", str(i), "--connect", endpoint, "--run", self.run],
+                {**creds.drone(i).to_env(), **transport.AGENT_RUNTIME_ENV},
+            )
+
+    def _wait_event(self, name: str, timeout: float) -> dict:
+        deadline = time.monotonic() + timeout
+        while True:
+            self._check_children()
+            try:
+                event = self._events.get(timeout=0.1)
+            except queue.Empty:
+                if time.monotonic() > deadline:
+                    raise RunError(f"the world did not report '{name}' within {timeout:.0f} s") from None
+                continue
+            if event.get("event") == name:
+                return event
+            if event.get("event") == "failed":
+                raise RunError(f"world: {event.get('reason')} (missing agents {event.get('missing')})")
+
+    def _check_children(self) -> None:
+        for child in self.children:
+            code = child.proc.poll()
+            if code is not None and not child.expected_exit:
+                child.expected_exit = True
+                raise RunError(f"{child.name} (pid {child.proc.pid}) exited with code {code}", child)
+
+    # ------------------------------------------------------------------------------------ running
+
+    def supervise(self) -> dict:
+        """Follow the world's progress until it reports ``done``; raise RunError if a child dies."""
+        while True:
+            self._check_children()
+            try:
+                event = self._events.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            kind = event.get("event")
+            if self.progress is not None:
+                self.progress(event)
+            if kind == "done":
+                for child in self.children:
+                    child.expected_exit = True
+                return event
+            if kind == "failed":
+                raise RunError(f"world: {event.get('reason')}: missing agents {event.get('missing')}")
+
+    def stop(self, grace: float = 10.0) -> None:
+        """Stop everything in order (world, then whoever is left), waiting ``grace`` s at each step."""
+        for child in self.children:
+            child.expected_exit = True
+        world = next((c for c in self.children if c.name == "world"), None)
+        if world is not None and world.proc.poll() is None:
+            self._signal(world, signal.SIGTERM)
+        if world is not None:
+            self._wait([world], grace)
+        rest = [c for c in self.children if c.name != "world"]
+        # Agents and the recorder leave by themselves once the world's token is gone.
+        self._wait(rest, grace)
+        agents = [c for c in rest if c.name != "recorder"]
+        for c in agents:
+            if c.proc.poll() is None:
+                self._signal(c, signal.SIGTERM)
+        self._wait(agents, 3.0)
+        for c in rest:
+            if c.proc.poll() is None:
+                self._signal(c, signal.SIGTERM)
+        self._wait(rest, grace)
+        for c in self.children:
+            if c.proc.poll() is None:
+                self._signal(c, signal.SIGKILL)
+                c.proc.wait(timeout=5.0)
+
+    @staticmethod
+    def _signal(child: Child, sig: int) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            child.proc.send_signal(sig)
+
+    @staticmethod
+    def _wait(children: list[Child], timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        for c in children:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+
+    def cleanup(self) -> None:
+        """Remove the private temp dir (credentials, logs)."""
+        for c in self.children:
+            if c.proc.stdout is not None:
+                with contextlib.suppress(Exception):
+                    c.proc.stdout.close()
+        self._tmp.cleanup()
+
+
+def run_scenario(scenario: Scenario, out: Path, progress=None, start_timeout: float = 60.0) -> RunOutcome:
+    """Run a scenario end to end; always leaves every child stopped and the recording finished."""
+    orch = Orchestrator(scenario, out, progress, start_timeout)
+    t0 = time.monotonic()
+    failed_child = None
+    tail = ""
+    try:
+        orch.start()
+        done = orch.supervise()
+        orch.stop()
+        return RunOutcome(True, orch.out, done.get("reason", "duration"), time.monotonic() - t0, world_done=done)
+    except RunError as exc:
+        child = exc.args[1] if len(exc.args) > 1 else None
+        if child is not None:
+            failed_child, tail = child.name, child.tail()
+        elif orch.children:
+            failed_child, tail = "world", orch.children[0].tail()
+        orch.stop()
+        return RunOutcome(False, orch.out, str(exc.args[0]), time.monotonic() - t0, failed_child, tail)
+    except KeyboardInterrupt:
+        orch.stop()
+        return RunOutcome(False, orch.out, "interrupted", time.monotonic() - t0)
+    finally:
+        orch.stop(grace=2.0)
+        orch.cleanup()

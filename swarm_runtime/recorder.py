@@ -1,0 +1,142 @@
+"""The recorder process (``swarm record``): every sample of a run into one MCAP file, losing none.
+
+It subscribes to ``swarm/<run>/**`` before announcing itself, writes each sample as it arrives (log time
+= its wall clock at receipt; publish time = the router's timestamp when the sample carries one), flushes
+the open chunk at least every second, records liveliness changes of the run's processes, and finishes
+the file when the world's token goes away, or on SIGINT / SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+
+import msgpack
+import zenoh
+
+from . import discovery, keys
+from .errors import ScenarioError, SwarmError
+from .process import emit_status, install_signal_handlers, setup_logging
+from .recording import RecordingWriter
+from .scenario import scenario_from_map
+
+log = logging.getLogger("recorder")
+
+#: After the world's token goes, keep draining this long: samples routed just before it may still land.
+DRAIN_S = 0.3
+#: Flush the open chunk at least this often, s (a kill loses at most this much at low rates).
+FLUSH_EVERY_S = 1.0
+
+
+def sample_publish_time_ns(sample: zenoh.Sample) -> int | None:
+    """The sample's Zenoh timestamp in ns since the epoch, if it carries one."""
+    ts = sample.timestamp
+    if ts is None:
+        return None
+    try:
+        return int(ts.get_time().timestamp() * 1e9)
+    except Exception:  # a timestamp we cannot read is no reason to lose the sample
+        return None
+
+
+class Recorder:
+    """Writes samples of one run into a :class:`RecordingWriter` (thread-safe)."""
+
+    def __init__(self, writer: RecordingWriter) -> None:
+        self.writer = writer
+        self.lock = threading.Lock()
+        self.closed = False
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        now = time.time_ns()
+        key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()
+        with self.lock:
+            if not self.closed:
+                self.writer.write(key, payload, log_time_ns=now, publish_time_ns=sample_publish_time_ns(sample))
+
+    def on_liveliness(self, sample: zenoh.Sample) -> None:
+        now = time.time_ns()
+        alive = sample.kind == zenoh.SampleKind.PUT
+        with self.lock:
+            if not self.closed:
+                self.writer.write(str(sample.key_expr), msgpack.packb({"alive": alive}), log_time_ns=now)
+
+    def flush(self) -> None:
+        with self.lock:
+            if not self.closed:
+                self.writer.flush()
+
+    def close(self) -> None:
+        with self.lock:
+            if self.closed:
+                return
+            self.closed = True
+            counts = self.writer.counts
+            self.writer.add_metadata("recorder", {"messages": str(self.writer.total), "channels": str(len(counts))})
+            self.writer.close()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="swarm record", description="Record every message of a run to MCAP.")
+    p.add_argument("--connect", required=True, help="the world's Zenoh endpoint")
+    p.add_argument("--out", required=True, help="MCAP file to write")
+    p.add_argument("--run", help="run id (default: the one run served at the endpoint)")
+    p.add_argument("--credentials", help="recorder credentials file (default: $SWARM_ZENOH_USER/PASSWORD)")
+    p.add_argument("--start-timeout", type=float, default=60.0, help="bound on finding the world, s")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m swarm_runtime.recorder`` and ``swarm record``."""
+    args = build_parser().parse_args(argv)
+    setup_logging("recorder")
+    stop = threading.Event()
+    install_signal_handlers(stop)
+    try:
+        creds = discovery.load_credentials(args.credentials)
+        session = discovery.connect(args.connect, creds, what="recorder", timeout=args.start_timeout)
+    except SwarmError as exc:
+        log.error("%s", exc)
+        return 1
+    recorder: Recorder | None = None
+    try:
+        run = keys.check_run_id(args.run) if args.run else discovery.discover_run(session, timeout=args.start_timeout)
+        config = discovery.fetch_config(session, run, timeout=args.start_timeout)
+        scenario_toml = scenario_from_map(config, source="config").to_toml()
+        recorder = Recorder(RecordingWriter(args.out, scenario_toml=scenario_toml))
+        with (
+            discovery.WorldWatch(session, run) as world,
+            session.declare_subscriber(keys.run_all(run), recorder.on_sample),
+            session.liveliness().declare_subscriber(keys.run_all(run), recorder.on_liveliness, history=True),
+        ):
+            token = session.liveliness().declare_token(keys.recorder_alive(run))
+            emit_status("ready", run=run, out=args.out)
+            log.info("recording run %s to %s", run, args.out)
+            try:
+                while not world.gone.wait(FLUSH_EVERY_S) and not stop.is_set():
+                    recorder.flush()
+                if world.gone.is_set():
+                    time.sleep(DRAIN_S)
+            finally:
+                token.undeclare()
+        recorder.close()
+        log.info("wrote %d messages on %d channels to %s", recorder.writer.total, len(recorder.writer.counts), args.out)
+        emit_status("closed", messages=recorder.writer.total, out=args.out)
+        return 0
+    except ScenarioError as exc:
+        log.error("the run's config is not a valid scenario: %s", exc)
+        return 2
+    except SwarmError as exc:
+        log.error("%s", exc)
+        return 1
+    finally:
+        if recorder is not None:
+            recorder.close()
+        session.close()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

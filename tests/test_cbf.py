@@ -1,0 +1,500 @@
+"""The FOV CBF QP (eqs. 3-11): the equations, the solver against an exact reference, a closed loop."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from swarm_runtime import cbf as cbf_mod
+from swarm_runtime.cbf import (
+    CbfParams,
+    FovCbf,
+    barrier_gradient_norms,
+    class_k,
+    constraint_matrix,
+    constraint_rhs,
+    fov_barrier,
+    fov_margin,
+    speed_polygon,
+    worst_case_neighbor_term,
+)
+from swarm_runtime.errors import ParameterError
+from swarm_runtime.frames import in_fov, integrate_body_velocity, vector_world_to_body, world_to_body
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import cbf_reference as ref  # noqa: E402
+
+# ------------------------------------------------------------------------------------------ helpers
+
+
+def _ref_params(p: CbfParams) -> ref.RefParams:
+    return ref.RefParams(
+        beta_deg=p.beta_deg,
+        safe_distance=p.safe_distance,
+        v_max=p.v_max,
+        omega_max=p.omega_max,
+        gamma_f=p.gamma_f,
+        gamma_s=p.gamma_s,
+        max_neighbors=p.max_neighbors,
+        H=tuple(p.H),
+        sides=p.speed_polygon_sides,
+        slack_weight=p.slack_weight,
+    )
+
+
+def _random_neighbors(rng, n: int, inside_deg: float = 55.0, first_id: int = 0) -> list[tuple[int, float, float]]:
+    """``n`` neighbours, mostly within +-inside_deg of the body x axis, 0.45-4 m away; a few anywhere."""
+    out = []
+    ids = rng.permutation(50)[:n] + first_id
+    for j in ids:
+        bearing = rng.uniform(-inside_deg, inside_deg) if rng.random() < 0.9 else rng.uniform(-180, 180)
+        d = rng.uniform(0.45, 4.0)
+        b = math.radians(bearing)
+        out.append((int(j), float(d * math.cos(b)), float(d * math.sin(b))))
+    return out
+
+
+def _random_u_des(rng, p: CbfParams) -> np.ndarray:
+    """Desired inputs from well inside to far beyond the speed limits."""
+    scale = rng.choice([0.3, 1.0, 3.0, 30.0])
+    v = rng.normal(size=2) * p.v_max * scale
+    w = rng.normal() * p.omega_max * scale
+    if rng.random() < 0.1:
+        w = 0.0
+    return np.array([v[0], v[1], w])
+
+
+PARAM_SETS = [
+    CbfParams(),  # the paper's
+    CbfParams(beta_deg=60.0, safe_distance=0.8, v_max=0.3, omega_max=0.5, gamma_f=2.0, gamma_s=1.0),
+    CbfParams(beta_deg=140.0, v_max=0.2, max_neighbors=3, H=(2.0, 0.5, 0.2)),
+    CbfParams(beta_deg=100.0, max_neighbors=8, H=(1.0, 1.0, 1.0), speed_polygon_sides=12, gamma_f=0.5),
+    CbfParams(beta_deg=90.0, v_max=0.05, omega_max=2.0, speed_polygon_sides=6, gamma_s=4.0),
+]
+
+# ------------------------------------------------------------------------------------------ the equations
+
+
+def test_fov_barrier_is_eq3():
+    rng = np.random.default_rng(0)
+    for beta in (30.0, 100.0, 170.0):
+        t = math.tan(math.radians(beta) / 2)
+        xs, ys = rng.uniform(-4, 4, 50), rng.uniform(-4, 4, 50)
+        h = fov_barrier(xs, ys, t, 0.5)
+        for k in range(50):
+            assert h[k] == pytest.approx(ref.barrier(xs[k], ys[k], ref.RefParams(beta_deg=beta)), abs=1e-12)
+
+
+def test_gradient_norms_class_k_rhs_margin():
+    rng = np.random.default_rng(1)
+    p = CbfParams(gamma_f=1.7, gamma_s=2.3, v_max=0.13)
+    rp = _ref_params(p)
+    t = p.half_fov_tan
+    xs, ys = rng.uniform(-4, 4, 40), rng.uniform(-4, 4, 40)
+    h = fov_barrier(xs, ys, t, p.safe_distance)
+    norms = barrier_gradient_norms(xs, ys, t)
+    rhs = constraint_rhs(h, norms, p)
+    alpha = class_k(h, p.gamma_f, p.gamma_s)
+    margins = fov_margin(h, norms)
+    for k in range(40):
+        g = ref.barrier_grad(xs[k], ys[k], rp)
+        assert norms[k] == pytest.approx(np.linalg.norm(g, axis=1), abs=1e-12)
+        hk = h[k]
+        assert alpha[k] == pytest.approx([1.7 * hk[0] ** 3, 1.7 * hk[1] ** 3, 2.3 * hk[2]], abs=1e-12)
+        G, b = ref.cbf_rows(xs[k], ys[k], rp)
+        assert rhs[k] == pytest.approx(b, abs=1e-12)
+        assert margins[k] == pytest.approx(ref.margin(xs[k], ys[k], rp), abs=1e-12)
+    assert constraint_matrix(xs, ys, t).shape == (40, 3, 3)
+    assert worst_case_neighbor_term(norms, 0.13) == pytest.approx(0.13 * norms)
+
+
+def test_speed_polygon_geometry():
+    for sides in (3, 6, 8, 12):
+        normals, offset = speed_polygon(0.1, sides)
+        assert normals.shape == (sides, 2)
+        assert np.allclose(np.linalg.norm(normals, axis=1), 1.0)
+        # Vertices: intersections of consecutive edges lie on the circle, one of them on +x.
+        verts = []
+        for k in range(sides):
+            A = np.array([normals[k - 1], normals[k]])
+            verts.append(np.linalg.solve(A, [offset, offset]))
+        verts = np.array(verts)
+        assert np.allclose(np.linalg.norm(verts, axis=1), 0.1)
+        assert np.min(np.linalg.norm(verts - [0.1, 0.0], axis=1)) < 1e-12
+        # The same polygon as the reference's.
+        G, b = ref.limit_rows(ref.RefParams(v_max=0.1, sides=sides))
+        for v in verts:
+            assert np.all(G[:sides] @ np.array([v[0], v[1], 0.0]) - b[:sides] >= -1e-12)
+
+
+def _h_of(pose_i, p_j, t, D):
+    x, y = world_to_body(pose_i, p_j)
+    return np.array([t * x + y, t * x - y, x * x + y * y - D * D])
+
+
+def test_eq10_against_finite_differences_of_the_kinematics():
+    """h_dot along the true motion = A_c u + grad h . (iR_w v_j), for random poses, inputs and v_j."""
+    rng = np.random.default_rng(2)
+    eps = 1e-4
+    for _ in range(300):
+        beta = float(rng.uniform(20, 170))
+        t = math.tan(math.radians(beta) / 2)
+        pose = (float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)), float(rng.uniform(-math.pi, math.pi)))
+        pj = np.array(pose[:2]) + rng.uniform(-4, 4, 2)
+        u = rng.normal(size=3) * np.array([0.5, 0.5, 2.0])
+        vj = rng.normal(size=2) * 0.5
+        h_plus = _h_of(integrate_body_velocity(pose, u, eps), pj + eps * vj, t, 0.5)
+        h_minus = _h_of(integrate_body_velocity(pose, u, -eps), pj - eps * vj, t, 0.5)
+        fd = (h_plus - h_minus) / (2 * eps)
+        x, y = world_to_body(pose, pj)
+        A = constraint_matrix(np.array([x]), np.array([y]), t)[0]
+        grad = np.array([[t, 1.0], [t, -1.0], [2 * x, 2 * y]])
+        vj_body = np.array(vector_world_to_body(pose[2], vj))
+        model = A @ u + grad @ vj_body
+        assert fd == pytest.approx(model, rel=1e-6, abs=1e-7)
+
+
+def test_worst_case_neighbor_motion():
+    """min over ||v_j|| <= v_max of h_dot = A_c u - v_max ||grad h||, checked on sampled directions."""
+    rng = np.random.default_rng(3)
+    eps = 1e-4
+    angles = np.linspace(0, 2 * math.pi, 721)[:-1]
+    for _ in range(40):
+        p = CbfParams(beta_deg=float(rng.uniform(30, 160)), v_max=float(rng.uniform(0.05, 0.5)))
+        t = p.half_fov_tan
+        pose = (float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)), float(rng.uniform(-math.pi, math.pi)))
+        pj = np.array(pose[:2]) + rng.uniform(-4, 4, 2)
+        u = rng.normal(size=3) * np.array([0.3, 0.3, 1.0])
+        x, y = world_to_body(pose, pj)
+        xs, ys = np.array([x]), np.array([y])
+        Au = constraint_matrix(xs, ys, t)[0] @ u
+        worst = worst_case_neighbor_term(barrier_gradient_norms(xs, ys, t), p.v_max)[0]
+        pose_p = integrate_body_velocity(pose, u, eps)
+        pose_m = integrate_body_velocity(pose, u, -eps)
+
+        def fd(vj, pose_p=pose_p, pose_m=pose_m, pj=pj, t=t, D=p.safe_distance):
+            return (_h_of(pose_p, pj + eps * vj, t, D) - _h_of(pose_m, pj - eps * vj, t, D)) / (2 * eps)
+
+        full = np.array([fd(p.v_max * np.array([math.cos(a), math.sin(a)])) for a in angles])
+        slower = np.array([fd(p.v_max * rng.random() * np.array([math.cos(a), math.sin(a)])) for a in angles])
+        bound = Au - worst
+        scale = 1.0 + np.abs(Au) + worst
+        # Never below the bound, at any speed up to v_max ...
+        assert np.all(full.min(axis=0) >= bound - 1e-6 * scale)
+        assert np.all(slower.min(axis=0) >= bound - 1e-6 * scale)
+        # ... and at full speed within the direction sampling's resolution (half a step) of it.
+        assert np.all(full.min(axis=0) <= bound + worst * (1 - math.cos(math.pi / 720)) + 1e-6 * scale)
+        # The bound is the CBF row: A_c u >= -alpha + worst  <=>  h_dot_worst >= -alpha.
+        h = fov_barrier(xs, ys, t, p.safe_distance)
+        rhs = constraint_rhs(h, barrier_gradient_norms(xs, ys, t), p)[0]
+        assert rhs == pytest.approx(-class_k(h, p.gamma_f, p.gamma_s)[0] + worst)
+
+
+# ------------------------------------------------------------------------------------------ the solver
+
+
+def _relaxed_reference_cost(nb, u_des, rp: ref.RefParams, start) -> float:
+    """Best cost of the slack relaxation a general NLP solver finds (speed limits hard)."""
+    G, b = ref.limit_rows(rp)
+    cons = [{"type": "ineq", "fun": lambda u: G @ u - b, "jac": lambda u: G}]
+    best = math.inf
+    for x0 in (np.asarray(start), np.zeros(3)):
+        res = minimize(
+            lambda u: ref.relaxed_cost(u, u_des, nb, rp),
+            x0,
+            method="SLSQP",
+            constraints=cons,
+            options={"ftol": 1e-14, "maxiter": 500},
+        )
+        if ref.max_violation(res.x, nb, rp, speed_only=True) < 1e-9:
+            best = min(best, ref.relaxed_cost(res.x, u_des, nb, rp))
+    return best
+
+
+def test_solve_matches_exact_reference():
+    """>= 500 random problems: the exact optimum where feasible, a valid relaxation where not."""
+    rng = np.random.default_rng(4)
+    n_problems = 0
+    n_feasible = n_infeasible = 0
+    relaxed_but_feasible = []
+    optimal_but_infeasible = []
+    worst_err = 0.0
+    for p in PARAM_SETS:
+        solver = FovCbf(p)  # one persistent instance per parameter set: warm starts as on a drone
+        rp = _ref_params(p)
+        for _ in range(140):
+            n = int(rng.integers(0, 9))
+            nb = _random_neighbors(rng, n)
+            u_des = _random_u_des(rng, p)
+            res = solver.solve(nb, u_des)
+            u_ref, feasible, used_ref = ref.reference_solve(nb, u_des, rp)
+            n_problems += 1
+            u = np.array(res.u)
+            assert np.all(np.isfinite(u))
+            assert res.solve_us > 0
+            # The selection and the reported h.
+            assert list(res.used) == used_ref
+            by_id = {j: (x, y) for j, x, y in nb}
+            assert [row[0] for row in res.h] == used_ref
+            for j, h1, h2, h3 in res.h:
+                assert (h1, h2, h3) == pytest.approx(ref.barrier(*by_id[j], rp), abs=1e-12)
+            if feasible:
+                n_feasible += 1
+                if res.status in ("optimal", "unconstrained"):
+                    assert res.status == ("optimal" if used_ref else "unconstrained")
+                    err = float(np.max(np.abs(u - u_ref)))
+                    worst_err = max(worst_err, err)
+                    assert err <= 1e-5, (p, nb, u_des.tolist(), res.u, u_ref.tolist())
+                    assert res.max_slack == 0.0
+                else:
+                    assert res.status == "relaxed", (res.status, p, nb, u_des.tolist())
+                    relaxed_but_feasible.append((p, nb, u_des.tolist()))
+            else:
+                n_infeasible += 1
+                assert used_ref, "without neighbours the speed set is never empty"
+                if res.status != "relaxed":
+                    optimal_but_infeasible.append((res.status, p, nb, u_des.tolist(), res.u))
+                    continue
+                assert ref.max_violation(u, nb, rp, speed_only=True) <= 1e-7
+                assert abs(u[2]) <= p.omega_max + 1e-7
+                assert res.max_slack > 0.0
+                # It is the optimum of the documented relaxation (slack cost slack_weight * s^2).
+                got = ref.relaxed_cost(u, u_des, nb, rp)
+                best = _relaxed_reference_cost(nb, u_des, rp, u)
+                assert got <= best + 1e-7 * (1.0 + best), (p, nb, u_des.tolist(), got, best)
+    assert n_problems >= 500
+    assert n_feasible > 300 and n_infeasible > 50, (n_feasible, n_infeasible)
+    # The hard QP reported infeasible although it is not: allowed only rarely (ADMM tolerance).
+    assert len(relaxed_but_feasible) <= 0.01 * n_feasible, relaxed_but_feasible
+    assert not optimal_but_infeasible, optimal_but_infeasible
+    assert worst_err <= 1e-5
+
+
+def test_used_are_the_lowest_margin_neighbors():
+    p = CbfParams(max_neighbors=3)
+    rp = _ref_params(p)
+    # Margins by construction: near the right border, near the left, too close, comfortable ones.
+    nb = [
+        (1, 2.0, 0.0),  # centre, far: big margin
+        (2, 1.0, 1.15),  # close to the left border
+        (3, 1.5, -1.7),  # close to the right border
+        (4, 0.55, 0.0),  # almost at D
+        (5, 3.0, 0.5),
+        (6, 1.0, 0.2),
+    ]
+    res = FovCbf(p).solve(nb, (0.0, 0.0, 0.0))
+    margins = {j: ref.margin(x, y, rp) for j, x, y in nb}
+    want = sorted(margins, key=margins.get)[:3]
+    assert list(res.used) == want
+    assert set(res.used) == {2, 3, 4}
+    assert [h[0] for h in res.h] == want
+    # All of them when there is room.
+    res = FovCbf(CbfParams(max_neighbors=8)).solve(nb, (0.0, 0.0, 0.0))
+    assert sorted(res.used) == [1, 2, 3, 4, 5, 6]
+    # None when max_neighbors is 0.
+    res = FovCbf(CbfParams(max_neighbors=0)).solve(nb, (0.05, 0.0, 0.0))
+    assert res.used == () and res.status == "unconstrained"
+
+
+def test_solve_never_writes_to_stdout(capfd):
+    rng = np.random.default_rng(5)
+    solvers = [FovCbf(p) for p in PARAM_SETS]
+    statuses = set()
+    for k in range(600):
+        s = solvers[k % len(solvers)]
+        nb = _random_neighbors(rng, int(rng.integers(0, 9)))
+        statuses.add(s.solve(nb, _random_u_des(rng, s.params)).status)
+    for bad in ([(1, float("nan"), 0.0)], [(1, 1.0, 0.0)]):
+        statuses.add(solvers[0].solve(bad, (float("inf"), 0.0, 0.0)).status)
+    FovCbf(CbfParams())  # setup prints nothing either
+    out, err = capfd.readouterr()
+    assert out == ""
+    assert err == ""
+    assert {"optimal", "unconstrained", "relaxed", "hold"} <= statuses
+
+
+@pytest.mark.parametrize(
+    "u_des",
+    [(float("nan"), 0.0, 0.0), (0.0, float("inf"), 0.0), (0.0, 0.0, -float("inf")), (float("nan"),) * 3],
+)
+def test_non_finite_u_des_holds(u_des):
+    solver = FovCbf(CbfParams())
+    for nb in ([], [(3, 1.5, 0.2)]):
+        res = solver.solve(nb, u_des)
+        assert res.status == "hold"
+        assert res.u == (0.0, 0.0, 0.0)
+        assert not res.found
+    # And the instance is still healthy afterwards.
+    res = solver.solve([(3, 1.5, 0.2)], (0.05, 0.0, 0.0))
+    assert res.status == "optimal"
+
+
+def test_non_finite_neighbor_holds():
+    res = FovCbf(CbfParams()).solve([(3, float("nan"), 0.2)], (0.05, 0.0, 0.0))
+    assert res.status == "hold" and res.u == (0.0, 0.0, 0.0)
+
+
+def test_no_neighbors_is_the_weighted_projection_onto_the_speed_set():
+    rng = np.random.default_rng(6)
+    for p in PARAM_SETS:
+        solver = FovCbf(p)
+        rp = _ref_params(p)
+        for _ in range(60):
+            u_des = _random_u_des(rng, p)
+            res = solver.solve([], u_des)
+            assert res.status == "unconstrained"
+            assert res.used == () and res.h == ()
+            u_ref, feasible, _ = ref.reference_solve([], u_des, rp)
+            assert feasible
+            assert np.max(np.abs(np.array(res.u) - u_ref)) <= 1e-7
+            # omega decouples: it is simply clipped.
+            assert res.u[2] == pytest.approx(np.clip(u_des[2], -p.omega_max, p.omega_max), abs=1e-9)
+    # Inside the set: unchanged. On the x axis beyond v_max: the vertex.
+    solver = FovCbf(CbfParams())
+    assert solver.solve([], (0.03, -0.02, 0.4)).u == pytest.approx((0.03, -0.02, 0.4), abs=1e-9)
+    assert solver.solve([], (5.0, 0.0, 0.0)).u == pytest.approx((0.1, 0.0, 0.0), abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"beta_deg": 0.0},
+        {"beta_deg": 180.0},
+        {"beta_deg": -10.0},
+        {"beta_deg": float("nan")},
+        {"safe_distance": -0.5},
+        {"safe_distance": 0.0},
+        {"v_max": 0.0},
+        {"v_max": float("inf")},
+        {"omega_max": -1.0},
+        {"gamma_f": 0.0},
+        {"gamma_s": -2.0},
+        {"max_neighbors": -1},
+        {"max_neighbors": 2.5},
+        {"max_neighbors": True},
+        {"H": (1.0, 1.0)},
+        {"H": (1.0, 1.0, 1.0, 1.0)},
+        {"H": (1.0, 0.0, 1.0)},
+        {"H": (1.0, -1.0, 1.0)},
+        {"H": (1.0, float("nan"), 1.0)},
+        {"speed_polygon_sides": 2},
+        {"slack_weight": 0.0},
+        {"beta_deg": "100"},
+    ],
+)
+def test_params_validation(kwargs):
+    with pytest.raises(ParameterError):
+        CbfParams(**kwargs)
+
+
+def test_params_accept_valid_and_normalise_h():
+    p = CbfParams(H=[1, 2, 3], beta_deg=120)
+    assert p.H == (1.0, 2.0, 3.0)
+    assert p.half_fov_tan == pytest.approx(math.tan(math.radians(60)))
+    assert isinstance(ParameterError("x"), ValueError)
+
+
+def test_instances_share_no_state():
+    p = CbfParams()
+    nb = [(1, 1.2, 0.3), (2, 2.0, -0.8), (3, 0.9, 0.6)]
+    u_des = (0.1, 0.05, 0.3)
+    a, b = FovCbf(p), FovCbf(p)
+    first = b.solve(nb, u_des)
+    # Hammer a with very different problems (incl. infeasible ones and other sizes).
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        a.solve(_random_neighbors(rng, int(rng.integers(0, 9))), _random_u_des(rng, p))
+    second = b.solve(nb, u_des)
+    assert second.u == pytest.approx(first.u, abs=1e-9)
+    assert second.status == first.status == "optimal"
+    assert second.used == first.used and second.h == first.h
+    # A fresh instance with other parameters does not disturb either.
+    FovCbf(CbfParams(beta_deg=60.0, max_neighbors=2)).solve(nb, u_des)
+    assert b.solve(nb, u_des).u == pytest.approx(first.u, abs=1e-9)
+    assert a.params is not b.params or a.params == b.params
+    assert cbf_mod.OSQP_SETTINGS["verbose"] is False
+
+
+# ------------------------------------------------------------------------------------------ closed loop
+
+
+def _simulate(scenario, use_cbf: bool):
+    """Pure-Python lockstep loop of `paper-validation` (no Zenoh): detections, task, CBF, eq. (2)."""
+    params = scenario.cbf
+    beta = math.radians(params.beta_deg)
+    rng_det = scenario.world.detection_range
+    drones = list(scenario.drones)
+    poses = {d.id: tuple(float(v) for v in d.pose) for d in drones}
+    solvers = {d.id: FovCbf(params) for d in drones}
+    projector = FovCbf(params)  # no neighbours: the projection onto the speed set
+    t_half = params.half_fov_tan
+    D = params.safe_distance
+    h_hist = []  # per tick: h1, h2 of drone 0 for neighbours 1 and 2 (from true poses)
+    edges_hist = []
+    for _ in range(scenario.ticks):
+        detections = {}
+        for d in drones:
+            seen = []
+            for e in drones:
+                if e.id == d.id:
+                    continue
+                pb = world_to_body(poses[d.id], poses[e.id][:2])
+                if in_fov(pb, beta, rng_det):
+                    seen.append((e.id, pb[0], pb[1]))
+            detections[d.id] = seen
+        edges_hist.append({(i, j) for i, s in detections.items() for j, _, _ in s})
+        row = []
+        for j in (1, 2):
+            x, y = world_to_body(poses[0], poses[j][:2])
+            row.extend((t_half * x + y, t_half * x - y, x * x + y * y - D * D))
+        h_hist.append(row)
+        commands = {}
+        for d in drones:
+            task = d.task
+            if task.kind == "waypoint":
+                gx, gy = task.goal
+                x, y, th = poses[d.id]
+                vb = vector_world_to_body(th, (task.k_prop * (gx - x), task.k_prop * (gy - y)))
+                u_des = (vb[0], vb[1], 0.0)
+            else:
+                u_des = (0.0, 0.0, 0.0)
+            if use_cbf:
+                res = solvers[d.id].solve(detections[d.id], u_des)
+                assert res.status in ("optimal", "unconstrained"), res
+                commands[d.id] = res.u
+            else:
+                commands[d.id] = projector.solve([], u_des).u
+        for d in drones:
+            poses[d.id] = integrate_body_velocity(poses[d.id], commands[d.id], scenario.dt)
+    return poses, np.array(h_hist), edges_hist
+
+
+def test_closed_loop_paper_validation():
+    from swarm_runtime.scenario import load_scenario
+
+    scenario = load_scenario("paper-validation")
+    assert scenario.ticks == round(40.0 / scenario.dt)
+    ids = [d.id for d in scenario.drones]
+    assert ids[:3] == [0, 1, 2]
+
+    poses, h, edges = _simulate(scenario, use_cbf=True)
+    gap_x = min(poses[1][0], poses[2][0])
+    assert poses[0][0] < gap_x - 0.3, poses[0]
+    assert poses[0][0] > scenario.drone(0).pose[0] + 0.5  # it did make progress towards the goal
+    fov_rows = h[:, [0, 1, 3, 4]]
+    assert fov_rows.min() >= -1e-3
+    assert h[:, [2, 5]].min() > 0.0  # and never closer than D
+    assert all({(0, 1), (0, 2)} <= e for e in edges)
+    # Holding drones stayed put.
+    for j in (1, 2):
+        assert poses[j][:2] == pytest.approx(scenario.drone(j).pose[:2], abs=1e-9)
+
+    poses_free, h_free, edges_free = _simulate(scenario, use_cbf=False)
+    assert poses_free[0][0] > gap_x  # it flies through the gap
+    assert h_free[:, [0, 1, 3, 4]].min() < -0.1
+    assert (0, 1) not in edges_free[-1] and (0, 2) not in edges_free[-1]

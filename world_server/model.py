@@ -1,0 +1,64 @@
+"""The world's ground truth: poses, mocap-derived detections, exact integration. Pure: no Zenoh here."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from swarm_runtime import frames
+from swarm_runtime.scenario import Scenario
+
+Command3 = tuple[float, float, float]
+HOVER: Command3 = (0.0, 0.0, 0.0)
+
+
+class WorldModel:
+    """Ground-truth poses of every drone of a scenario, and what each drone's camera sees.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Drone ids and initial poses, FOV angle, detection range, dt.
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.ids = tuple(d.id for d in scenario.drones)
+        self.poses: dict[int, frames.Pose] = {d.id: tuple(float(v) for v in d.pose) for d in scenario.drones}  # type: ignore[misc]
+        self.beta_rad = math.radians(scenario.cbf.beta_deg)
+        self.detection_range = scenario.world.detection_range
+        self.dt = scenario.dt
+
+    def detections(self, drone_id: int) -> list[tuple[int, float, float]]:
+        """Neighbours drone ``drone_id`` detects: ``(j, x, y)`` in its body frame, sorted by id.
+
+        j is detected iff it lies in the sector of angle beta about the drone's body x axis and within
+        ``detection_range`` (the boundary counts as inside).
+        """
+        pose = self.poses[drone_id]
+        seen = []
+        for j in self.ids:
+            if j == drone_id:
+                continue
+            rel = frames.world_to_body(pose, self.poses[j][:2])
+            if frames.in_fov(rel, self.beta_rad, self.detection_range):
+                seen.append((j, rel[0], rel[1]))
+        return seen
+
+    def all_detections(self) -> dict[int, list[tuple[int, float, float]]]:
+        """:meth:`detections` of every drone."""
+        return {i: self.detections(i) for i in self.ids}
+
+    @staticmethod
+    def edges(detections: Mapping[int, list[tuple[int, float, float]]]) -> list[tuple[int, int]]:
+        """Directed edges ``(i, j)``: i detects j."""
+        return [(i, j) for i, seen in sorted(detections.items()) for j, _, _ in seen]
+
+    def step(self, commands: Mapping[int, Command3]) -> None:
+        """Advance every drone by dt with its body command held constant (eq. 2, exact); missing -> hover."""
+        for i in self.ids:
+            u = commands.get(i, HOVER)
+            self.poses[i] = frames.integrate_body_velocity(self.poses[i], u, self.dt)
+
+    def pose_rows(self) -> list[tuple[int, float, float, float]]:
+        """``[id, x, y, theta]`` rows for world/state."""
+        return [(i, *self.poses[i]) for i in self.ids]

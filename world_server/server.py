@@ -1,0 +1,370 @@
+"""The world server process: the run's Zenoh router, its clock, and its ground truth.
+
+Each tick k it publishes every drone's detections (from the true poses), collects the commands, publishes
+``world/state`` for tick k (poses, edges and how each drone's command was applied), then integrates one
+``dt`` (eq. 2, exact). ``lockstep`` waits for tick k's command of every live agent; ``realtime`` ticks on
+the wall clock and holds the latest command (zero-order hold), replaced by hover once older than
+``stale_after``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+
+import zenoh
+
+from swarm_runtime import keys, messages, transport
+from swarm_runtime.errors import DecodeError, ScenarioError, SwarmError, TransportError
+from swarm_runtime.messages import Detections, WorldState
+from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
+from swarm_runtime.scenario import Scenario, load_scenario
+
+from .model import HOVER, Command3, WorldModel
+
+log = logging.getLogger("world")
+
+#: Exit codes.
+EXIT_OK, EXIT_USAGE, EXIT_STARTUP, EXIT_ERROR = 0, 2, 3, 1
+
+
+@dataclass
+class _Latest:
+    """The latest good command of one drone."""
+
+    tick: int = -1
+    u: Command3 = HOVER
+    received: float = -1.0  # time.monotonic() at receipt
+
+
+@dataclass
+class RunStats:
+    """What the world counts over a run (reported in the final status line and in world/state)."""
+
+    ticks: int = 0
+    rejected: int = 0
+    hover_ticks: dict[int, int] = field(default_factory=dict)
+    late_ticks: dict[int, int] = field(default_factory=dict)
+    agent_timeouts: dict[int, int] = field(default_factory=dict)
+    wait_us: list[float] = field(default_factory=list)
+
+
+class WorldServer:
+    """The world of one run, over an open router session.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The resolved scenario.
+    run : str
+        Run id.
+    session : zenoh.Session
+        The router session (the caller owns and closes it).
+    wait_recorder : bool
+        Wait for the recorder's liveliness token before tick 0.
+    start_timeout : float
+        Bound on the wait for agents (and recorder), s.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        run: str,
+        session: zenoh.Session,
+        *,
+        wait_recorder: bool = False,
+        start_timeout: float = 60.0,
+        progress_every: float = 0.25,
+    ) -> None:
+        self.scenario = scenario
+        self.run = run
+        self.session = session
+        self.wait_recorder = wait_recorder
+        self.start_timeout = start_timeout
+        self.progress_every = progress_every
+        self.model = WorldModel(scenario)
+        self.ids = self.model.ids
+        self.stats = RunStats(
+            hover_ticks=dict.fromkeys(self.ids, 0),
+            late_ticks=dict.fromkeys(self.ids, 0),
+            agent_timeouts=dict.fromkeys(self.ids, 0),
+        )
+        self.rejects = RejectLog(log)
+        self._cond = threading.Condition()
+        self._latest = {i: _Latest() for i in self.ids}
+        self._alive: set[int] = set()
+        self._recorder_alive = False
+        # Drones whose agent missed a lockstep deadline: not waited for until they answer again.
+        self._unresponsive: set[int] = set()
+        self._config_payload = messages.encode_config(scenario.to_map())
+        self._current_tick = 0
+
+    # ------------------------------------------------------------------------------------ callbacks
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            _, kind, drone_id = keys.parse(key)
+            if kind != "cmd" or drone_id not in self._latest:
+                raise DecodeError("cmd", f"no drone {drone_id} in this run")
+            cmd = messages.decode_cmd(sample.payload.to_bytes())
+        except (DecodeError, ValueError) as exc:
+            self.rejects.reject(key, exc)
+            return
+        with self._cond:
+            if cmd.tick > self._current_tick:
+                self.rejects.reject(key, f"tick {cmd.tick} is ahead of the world's tick {self._current_tick}")
+                return
+            latest = self._latest[drone_id]
+            if cmd.tick < latest.tick:
+                return  # an old answer overtaken by a newer one
+            latest.tick, latest.u, latest.received = cmd.tick, cmd.u, time.monotonic()
+            self._unresponsive.discard(drone_id)
+            self._cond.notify_all()
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            _, kind, drone_id = keys.parse(key)
+        except ValueError:
+            return
+        up = sample.kind == zenoh.SampleKind.PUT
+        with self._cond:
+            if kind == "drone/alive" and drone_id in self._latest:
+                if up:
+                    self._alive.add(drone_id)
+                    self._unresponsive.discard(drone_id)
+                else:
+                    self._alive.discard(drone_id)
+                log.info("agent %d %s", drone_id, "is alive" if up else "is gone")
+            elif kind == "recorder/alive":
+                self._recorder_alive = up
+                log.info("recorder %s", "is alive" if up else "is gone")
+            self._cond.notify_all()
+
+    def _on_config_query(self, query: zenoh.Query) -> None:
+        query.reply(keys.config(self.run), self._config_payload)
+
+    # ------------------------------------------------------------------------------------ the run
+
+    def serve(self) -> int:
+        """Declare everything, wait for the agents, run every tick; return an exit code."""
+        s = self.session
+        run = self.run
+        with (
+            s.declare_queryable(keys.config(run), self._on_config_query),
+            s.declare_subscriber(keys.cmd_all(run), self._on_cmd),
+            s.liveliness().declare_subscriber(keys.drone_alive_all(run), self._on_liveliness, history=True),
+            s.liveliness().declare_subscriber(keys.recorder_alive(run), self._on_liveliness, history=True),
+        ):
+            config_pub = transport.block_publisher(s, keys.config(run))
+            state_pub = transport.block_publisher(s, keys.world_state(run))
+            det_pubs = {i: transport.block_publisher(s, keys.detections(run, i)) for i in self.ids}
+            token = s.liveliness().declare_token(keys.world_alive(run))
+            emit_status("listening", run=run, drones=list(self.ids), ticks=self.scenario.ticks)
+            try:
+                if not self._wait_for_start():
+                    return EXIT_STARTUP
+                config_pub.put(self._config_payload)
+                emit_status("started", run=run)
+                if self.scenario.mode == "lockstep":
+                    self._run_lockstep(state_pub, det_pubs)
+                else:
+                    self._run_realtime(state_pub, det_pubs)
+                emit_status("done", reason="duration", **self._summary())
+                return EXIT_OK
+            except SystemExit:
+                emit_status("done", reason="interrupted", **self._summary())
+                raise
+            finally:
+                token.undeclare()
+                for pub in (config_pub, state_pub, *det_pubs.values()):
+                    pub.undeclare()
+
+    def _summary(self) -> dict:
+        st = self.stats
+        return {
+            "ticks": st.ticks,
+            "rejected": self.rejects.total,
+            "hover_ticks": {str(k): v for k, v in st.hover_ticks.items()},
+            "late_ticks": {str(k): v for k, v in st.late_ticks.items()},
+            "agent_timeouts": {str(k): v for k, v in st.agent_timeouts.items()},
+        }
+
+    def _wait_for_start(self) -> bool:
+        deadline = time.monotonic() + self.start_timeout
+        last_report = 0.0
+        with self._cond:
+            while True:
+                missing = [i for i in self.ids if i not in self._alive]
+                need_recorder = self.wait_recorder and not self._recorder_alive
+                if not missing and not need_recorder:
+                    return True
+                now = time.monotonic()
+                if now >= deadline:
+                    who = []
+                    if missing:
+                        who.append("agents of drones " + ", ".join(map(str, missing)))
+                    if need_recorder:
+                        who.append("the recorder")
+                    log.error(
+                        "gave up after %.0f s waiting for %s (run %s)", self.start_timeout, " and ".join(who), self.run
+                    )
+                    emit_status("failed", reason="start timeout", missing=missing, recorder=not need_recorder)
+                    return False
+                if now - last_report > 5.0:
+                    last_report = now
+                    log.info("waiting for %d agent(s)%s", len(missing), " and the recorder" if need_recorder else "")
+                self._cond.wait(timeout=min(0.5, deadline - now))
+
+    def _publish_detections(self, tick: int, t: float, det_pubs: dict) -> dict[int, list]:
+        seen = self.model.all_detections()
+        for i in self.ids:
+            msg = Detections(tick, t, self.model.poses[i], tuple(seen[i]))
+            det_pubs[i].put(messages.encode_detections(msg))
+        return seen
+
+    def _publish_state(self, tick: int, t: float, seen: dict, state_pub, hover: list[int], wait_us: float) -> None:
+        state = WorldState(
+            tick,
+            t,
+            tuple(self.model.pose_rows()),
+            tuple(WorldModel.edges(seen)),
+            {"hover": hover, "rejected": self.rejects.total, "wait_us": wait_us},
+        )
+        state_pub.put(messages.encode_world_state(state))
+
+    def _progress(self, tick: int, t: float, wall0: float, last: list[float]) -> None:
+        now = time.monotonic()
+        if now - last[0] >= self.progress_every:
+            last[0] = now
+            emit_status("tick", tick=tick, t=t, wall=now - wall0)
+
+    def _pending(self, tick: int) -> list[int]:
+        """Live, responsive agents whose command for ``tick`` has not arrived (call with the lock held)."""
+        return [
+            i for i in self.ids if i in self._alive and i not in self._unresponsive and self._latest[i].tick < tick
+        ]
+
+    def _run_lockstep(self, state_pub, det_pubs) -> None:
+        dt = self.scenario.dt
+        timeout = self.scenario.world.agent_timeout
+        wall0 = time.monotonic()
+        last = [0.0]
+        for tick in range(self.scenario.ticks):
+            t = tick * dt
+            with self._cond:
+                self._current_tick = tick
+            sent = time.perf_counter()
+            seen = self._publish_detections(tick, t, det_pubs)
+            deadline = time.monotonic() + timeout
+            with self._cond:
+                while self._pending(tick) and (left := deadline - time.monotonic()) > 0:
+                    self._cond.wait(timeout=left)
+                for i in self._pending(tick):
+                    log.warning("agent %d silent for %.1f s at tick %d: its drone hovers", i, timeout, tick)
+                    self._unresponsive.add(i)
+                    self.stats.agent_timeouts[i] += 1
+                commands = {i: self._latest[i].u for i in self.ids if self._latest[i].tick == tick}
+            wait_us = (time.perf_counter() - sent) * 1e6
+            hover = [i for i in self.ids if i not in commands]
+            for i in hover:
+                self.stats.hover_ticks[i] += 1
+            self._publish_state(tick, t, seen, state_pub, hover, wait_us)
+            self.model.step(commands)
+            self.stats.ticks = tick + 1
+            self._progress(tick, t, wall0, last)
+
+    def _run_realtime(self, state_pub, det_pubs) -> None:
+        dt = self.scenario.dt
+        stale_after = self.scenario.world.stale_after
+        wall0 = time.monotonic()
+        last = [0.0]
+        for tick in range(self.scenario.ticks):
+            t = tick * dt
+            with self._cond:
+                self._current_tick = tick
+            seen = self._publish_detections(tick, t, det_pubs)
+            # Sleep to the end of this tick's period (no busy wait), then apply what has arrived.
+            wake = wall0 + (tick + 1) * dt
+            time.sleep(max(0.0, wake - time.monotonic()))
+            now = time.monotonic()
+            commands: dict[int, Command3] = {}
+            hover = []
+            with self._cond:
+                for i in self.ids:
+                    latest = self._latest[i]
+                    if latest.tick < tick:
+                        self.stats.late_ticks[i] += 1
+                    if latest.received >= 0 and now - latest.received <= stale_after:
+                        commands[i] = latest.u
+                    else:
+                        hover.append(i)
+                        self.stats.hover_ticks[i] += 1
+            self._publish_state(tick, t, seen, state_pub, hover, 0.0)
+            self.model.step(commands)
+            self.stats.ticks = tick + 1
+            self._progress(tick, t, wall0, last)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="swarm world", description="Run the world server (the run's router).")
+    p.add_argument("scenario", help="built-in scenario name or TOML file")
+    p.add_argument("--listen", required=True, help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447")
+    p.add_argument("--run", help="run id (default: <scenario>-<time>)")
+    p.add_argument("--wait-recorder", action="store_true", help="wait for a recorder before tick 0")
+    p.add_argument("--duration", type=float, help="override the scenario's duration, s")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the clock mode")
+    p.add_argument("--no-cbf", action="store_true", help="run the task controllers without the CBF")
+    p.add_argument("--seed", type=int, help="override the seed")
+    p.add_argument("--credentials", help="run credentials file (from `swarm credentials`); none: open router")
+    p.add_argument("--start-timeout", type=float, default=60.0, help="bound on the wait for agents, s")
+    return p
+
+
+def default_run_id(name: str) -> str:
+    """``<name>-<YYYYmmdd-HHMMSS>``, a valid run id."""
+    safe = "".join(ch if ch.isalnum() or ch in "-_" else "-" for ch in name)
+    return f"{safe}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m world_server`` and ``swarm world``."""
+    args = build_parser().parse_args(argv)
+    setup_logging("world")
+    install_signal_handlers()
+    try:
+        scenario = load_scenario(args.scenario).with_overrides(
+            duration=args.duration, mode=args.mode, cbf_enabled=False if args.no_cbf else None, seed=args.seed
+        )
+    except ScenarioError as exc:
+        log.error("bad scenario: %s", exc)
+        return EXIT_USAGE
+    creds = None
+    try:
+        if args.credentials:
+            creds = transport.RunCredentials.from_file(args.credentials)
+            run = creds.run
+            if args.run and args.run != run:
+                log.error("--run %s does not match the credentials' run %s", args.run, run)
+                return EXIT_USAGE
+        else:
+            run = keys.check_run_id(args.run) if args.run else default_run_id(scenario.name)
+            log.warning("no --credentials: the router is OPEN, anyone who reaches %s can steer any drone", args.listen)
+        config = transport.router_config(args.listen, creds)
+        session = transport.open_session(config, what="world")
+    except (SwarmError, ValueError, OSError) as exc:
+        log.error("%s", exc)
+        return EXIT_USAGE if isinstance(exc, ValueError) else EXIT_ERROR
+    try:
+        log.info("run %s: %s, %d drones, %s, %d ticks", run, scenario.name, len(scenario.drones), scenario.mode, scenario.ticks)
+        server = WorldServer(scenario, run, session, wait_recorder=args.wait_recorder, start_timeout=args.start_timeout)
+        return server.serve()
+    except TransportError as exc:
+        log.error("%s", exc)
+        return EXIT_ERROR
+    finally:
+        session.close()

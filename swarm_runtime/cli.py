@@ -205,7 +205,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         rec = Recording.open(args.file)
         metrics = compute(rec)
     except (RecordingError, ValueError, ScenarioError) as exc:
-        _err(f"{args.file}: {exc}")
+        _err(str(exc) if str(args.file) in str(exc) else f"{args.file}: {exc}")
         return EXIT_USAGE
     channels = [
         {"topic": c.topic, "encoding": c.message_encoding, "schema": c.schema_name, "messages": c.count}
@@ -229,6 +229,29 @@ def cmd_info(args: argparse.Namespace) -> int:
     con.print(table)
     print_metrics(metrics, False)
     return EXIT_OK
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    from .recording import recover
+
+    src = Path(args.file)
+    dst = Path(args.out) if args.out else src.with_name(src.stem + "-recovered.mcap")
+    try:
+        report = recover(src, dst)
+    except RecordingError as exc:
+        _err(str(exc) if str(src) in str(exc) else f"{src}: {exc}")
+        return EXIT_USAGE
+    except Exception as exc:  # a file we could not rebuild at all
+        _err(f"{src}: recovery failed: {exc}")
+        return EXIT_FAIL
+    state = "LOSSY: the tail after the last complete chunk is gone" if report.lossy else "nothing lost"
+    print(
+        f"{dst}: kept {report.messages_kept} messages in {report.chunks_kept} chunks, "
+        f"{report.metadata_kept} metadata, {report.attachments_kept} attachments; "
+        f"{'truncated source, ' if report.truncated else ''}{state}"
+        + (f" ({report.lost_bytes} bytes dropped)" if report.lost_bytes else "")
+    )
+    return EXIT_LOSSY if report.lossy else EXIT_OK
 
 
 # ------------------------------------------------------------------------------------------------ main
@@ -271,7 +294,44 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("file")
     i.add_argument("--json", action="store_true")
     i.set_defaults(func=cmd_info)
+
+    rp = sub.add_parser("replay", help="publish a recording back onto Zenoh, timed as recorded")
+    rp.add_argument("file")
+    rp.add_argument("--rate", type=float, default=1.0, help="speed factor (10 = ten times faster)")
+    rp.add_argument("--connect", help="router endpoint to publish to (default: serve one at --listen)")
+    rp.add_argument("--listen", help="serve as a router at this endpoint instead of connecting")
+    rp.add_argument("--topics", nargs="+", metavar="PATTERN", help="only keys matching these glob patterns")
+    rp.add_argument("--loop", action="store_true", help="start over at the end, until Ctrl-C")
+    rp.add_argument("--credentials", help="credentials file (default: $SWARM_ZENOH_USER/PASSWORD)")
+    rp.set_defaults(func=lambda a: _lazy("replay", "cmd_replay", a))
+
+    v = sub.add_parser("verify", help="re-run the controllers on the recorded detections, compare")
+    v.add_argument("file")
+    v.add_argument("--tolerance", type=float, default=1e-6, help="max |du| allowed")
+    v.add_argument("--json", action="store_true")
+    v.set_defaults(func=lambda a: _lazy("verify", "cmd_verify", a))
+
+    pl = sub.add_parser("plot", help="trajectories, h over time, distances, coverage cost, QP (PNG)")
+    pl.add_argument("files", nargs="+", metavar="FILE", help="one recording, or two to compare side by side")
+    pl.add_argument("-o", "--out-dir", default=None, help="output directory (default: next to the first file)")
+    pl.set_defaults(func=lambda a: _lazy("plots", "cmd_plot", a))
+
+    ex = sub.add_parser("export", help="export a recording for Foxglove")
+    ex.add_argument("file")
+    ex.add_argument("--foxglove", required=True, metavar="OUT", help="the Foxglove-viewable MCAP to write")
+    ex.set_defaults(func=lambda a: _lazy("export", "cmd_export", a))
+
+    rc = sub.add_parser("recover", help="rebuild an indexed, finished MCAP from a truncated one")
+    rc.add_argument("file")
+    rc.add_argument("-o", "--out", help="output file (default: <file>-recovered.mcap)")
+    rc.set_defaults(func=cmd_recover)
     return p
+
+
+def _lazy(module: str, func: str, args: argparse.Namespace) -> int:
+    import importlib
+
+    return getattr(importlib.import_module(f"swarm_runtime.{module}"), func)(args)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -57,7 +57,7 @@ def machine_info() -> dict[str, str]:
     except OSError:
         pass
     try:
-        load = "%.2f %.2f %.2f" % os.getloadavg()
+        load = " ".join(f"{v:.2f}" for v in os.getloadavg())
     except OSError:
         load = "n/a"
     return {
@@ -142,9 +142,13 @@ def _percentiles(samples_ns: list[int]) -> tuple[float, float]:
     return float(np.percentile(us, 50)), float(np.percentile(us, 99))
 
 
-def _time_calls(call: Callable[[int], object], count: int, warmup: int) -> list[int]:
+def _time_calls(
+    call: Callable[[int], object], count: int, warmup: int, after_warmup: Callable[[], object] | None = None
+) -> list[int]:
     for k in range(warmup):
         call(k % count)
+    if after_warmup is not None:
+        after_warmup()
     out = []
     clock = time.perf_counter_ns
     for k in range(count):
@@ -171,7 +175,7 @@ def bench_cbf(params: CbfParams, count: int, warmup: int) -> list[dict[str, floa
             res = cbf.solve(*problems[k])
             statuses[res.status] = statuses.get(res.status, 0) + 1
 
-        lib = _time_calls(lib_call, count, warmup)
+        lib = _time_calls(lib_call, count, warmup, after_warmup=statuses.clear)
 
         # Precompute every problem's data (untimed).
         selector = FovCbf(params)
@@ -243,14 +247,21 @@ def bench_coverage(count: int) -> list[dict[str, object]] | None:
         return None
     law = getattr(coverage, "coverage_law_body", None)
     bounds = [(0.0, 0.0), (10.0, 0.0), (10.0, 6.0), (0.0, 6.0)]
-    densities = {"uniform": {"kind": "uniform"}, "gaussian": {"kind": "gaussian", "mean": [7.0, 3.0], "sigma": 1.0}}
+    densities = {
+        "uniform": {"kind": "uniform"},
+        "gaussian": {"kind": "gaussian", "mean": [7.0, 3.0], "sigma": 1.0},
+    }
     out = []
     for name, density in densities.items():
         for n in NEIGHBOR_COUNTS:
             rng = np.random.default_rng(2000 + n)
             cases = []
             for _ in range(count):
-                p = (float(rng.uniform(1.5, 8.5)), float(rng.uniform(1.5, 4.5)), float(rng.uniform(-math.pi, math.pi)))
+                p = (
+                    float(rng.uniform(1.5, 8.5)),
+                    float(rng.uniform(1.5, 4.5)),
+                    float(rng.uniform(-math.pi, math.pi)),
+                )
                 nbs = []
                 for _ in range(n):
                     a, d = rng.uniform(-math.pi, math.pi), rng.uniform(0.6, 3.5)
@@ -288,11 +299,13 @@ def _print_table(title: str, headers: list[str], rows: list[list[str]]) -> None:
         table.add_column(h, justify="right")
     for r in rows:
         table.add_row(*r)
-    Console().print(table)
+    Console(width=max(100, min(200, 14 * len(headers)))).print(table)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_control", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.bench_control", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--quick", action="store_true", help="300 timed solves per size instead of 3000")
     parser.add_argument("--no-coverage", action="store_true", help="skip the coverage benchmark")
     args = parser.parse_args(argv)
@@ -319,8 +332,8 @@ def main(argv: list[str] | None = None) -> int:
             "bare p99",
             "setup+solve p50",
             "setup+solve p99",
-            "FovCbf/bare p50",
-            "statuses",
+            "FovCbf/bare",
+            "FovCbf statuses",
         ],
         [
             [
@@ -333,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{r['fresh_p50']:.1f}",
                 f"{r['fresh_p99']:.1f}",
                 f"{r['ratio']:.2f}",
-                " ".join(f"{k}:{v}" for k, v in sorted(r["statuses"].items())),
+                " ".join(f"{k[:3]} {v}" for k, v in sorted(r["statuses"].items())),
             ]
             for r in res
         ],

@@ -6,10 +6,12 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from scipy.optimize import linprog
 
 from .errors import ParameterError
 
@@ -38,8 +40,6 @@ class CbfParams:
         Diagonal of the cost matrix of eq. (4), on (vx, vy, omega).
     speed_polygon_sides : int
         Sides of the regular polygon inscribed in the disc of radius v_max that bounds the planar speed.
-    slack_weight : float
-        Penalty per unit squared slack in the relaxed QP (used only when the hard QP is infeasible).
     """
 
     beta_deg: float = 100.0
@@ -51,7 +51,6 @@ class CbfParams:
     max_neighbors: int = 5
     H: tuple[float, float, float] = (1.0, 1.0, 0.05)
     speed_polygon_sides: int = 8
-    slack_weight: float = 100.0
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -61,7 +60,7 @@ class CbfParams:
 
         if not (isinstance(self.beta_deg, int | float) and 0.0 < self.beta_deg < 180.0):
             raise ParameterError(f"beta_deg must be in (0, 180) degrees, got {self.beta_deg!r}")
-        for name in ("safe_distance", "v_max", "omega_max", "gamma_f", "gamma_s", "slack_weight"):
+        for name in ("safe_distance", "v_max", "omega_max", "gamma_f", "gamma_s"):
             positive(name)
         if (
             isinstance(self.max_neighbors, bool)
@@ -191,7 +190,7 @@ class CbfResult:
         The safe body-frame command; always finite.
     status : str
         ``optimal`` (hard QP solved), ``unconstrained`` (no neighbour entered), ``relaxed`` (hard QP
-        infeasible: the slack relaxation was solved), ``hold`` (the solver failed: u = 0).
+        infeasible: the least uniformly loosened QP was solved), ``hold`` (the solver failed: u = 0).
     used : tuple of int
         Ids of the neighbours that entered the QP, lowest margin first.
     h : tuple of (id, h1, h2, h3)
@@ -199,7 +198,7 @@ class CbfResult:
     solve_us : float
         Wall time of the whole call, microseconds.
     max_slack : float
-        Largest slack of the relaxed QP (0 unless ``relaxed``).
+        How much every CBF row was loosened (0 unless ``relaxed``).
     """
 
     u: tuple[float, float, float]
@@ -222,15 +221,20 @@ OSQP_SETTINGS: dict[str, object] = {
     "polishing": False,
     "eps_abs": 1e-6,
     "eps_rel": 1e-6,
-    "eps_prim_inf": 1e-6,
-    "eps_dual_inf": 1e-6,
-    "max_iter": 4000,
+    "eps_prim_inf": 1e-9,
+    "eps_dual_inf": 1e-9,
+    "max_iter": 200,
     "warm_starting": True,
     "check_termination": 5,
 }
 
-#: The relaxed QP is badly scaled (slack weight against H) and rare: let ADMM run longer on it.
-RELAXED_MAX_ITER = 40000
+
+#: ADMM rounds of ``max_iter`` iterations each (see :meth:`_PersistentQp.solve`).
+HARD_ROUNDS = 10
+#: Extra loosening of every CBF row in the relaxed QP, beyond the least feasible amount.
+RELAX_MARGIN = 1e-6
+#: A least relaxation this small means the hard QP is feasible (the LP's own tolerance is 1e-7).
+_FEASIBLE_DELTA = 1e-7
 
 #: Constraint and multiplier tolerances of the exact polish.
 _FEAS_TOL = 1e-9
@@ -249,8 +253,9 @@ def polish_active_set(
     """Exact solution of ``min 1/2 x'Px + q'x, lower <= A x <= upper`` on the active set OSQP found.
 
     The active set is read from the sign of OSQP's multipliers (``y < 0``: lower bound, ``y > 0``: upper
-    bound); the equality-constrained KKT system is solved exactly and the answer is accepted only when it
-    is primal feasible and its multipliers have the right signs, i.e. it is the exact optimum.
+    bound); the equality-constrained KKT system is solved exactly and the answer is accepted only when
+    the KKT conditions hold: primal feasible, the active rows tight (complementary slackness) and the
+    multipliers of the right sign. Then it is the exact optimum (the problem is strictly convex).
 
     Returns
     -------
@@ -264,32 +269,92 @@ def polish_active_set(
     d_inv = 1.0 / P_diag
     if not active.any():
         x_star = -d_inv * q
-        nu = np.zeros(0)
     else:
         Ak = A[active]
         bk = np.where(lower_active, lower, upper)[active]
         M = (Ak * d_inv) @ Ak.T
         rhs = -(bk + Ak @ (d_inv * q))
-        try:
+        # More active rows than variables (or dependent rows) make M singular: a least-squares
+        # multiplier is still a valid candidate, and the checks below decide.
+        if Ak.shape[0] > P_diag.size or np.linalg.cond(M) > 1e12:
+            nu = np.linalg.lstsq(M, rhs, rcond=1e-12)[0]
+        else:
             nu = np.linalg.solve(M, rhs)
-        except np.linalg.LinAlgError:
-            nu = np.linalg.lstsq(M, rhs, rcond=None)[0]
         x_star = -d_inv * (q + Ak.T @ nu)
         signs = np.where(lower_active[active], -nu, nu)
         if np.any(signs < -_DUAL_TOL * scale):
             return None
+        # Complementary slackness: every row taken as active must be tight at the answer.
+        Akx = Ak @ x_star
+        if np.any(np.abs(Akx - bk) > _FEAS_TOL * (1.0 + np.abs(bk)) * 10.0):
+            return None
+    if not np.all(np.isfinite(x_star)):
+        return None
     Ax = A @ x_star
     tol = _FEAS_TOL * (1.0 + np.abs(Ax))
-    if np.any(Ax < lower - tol) or np.any(Ax > upper + tol) or not np.all(np.isfinite(x_star)):
+    if np.any(Ax < lower - tol) or np.any(Ax > upper + tol):
         return None
     return x_star
+
+
+def enumerate_active_sets(
+    H_diag: np.ndarray,
+    u_star: np.ndarray,
+    A: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    tol: float = 1e-9,
+) -> np.ndarray | None:
+    """Exact ``argmin (u - u*)' H (u - u*)`` s.t. ``lower <= A u <= upper`` for 3 variables, by enumeration.
+
+    Every set of at most 3 linearly independent tight rows is a KKT candidate; the one that is feasible
+    with non-negative multipliers is the optimum (strictly convex problem). Vectorised over candidates
+    (a few thousand 3x3 solves, about a millisecond): the fallback for the rare, nearly degenerate
+    problems (a feasible set that is almost a point) on which ADMM crawls.
+
+    Returns
+    -------
+    array or None
+        The optimum, or None if no candidate is feasible (the problem is infeasible).
+    """
+    finite_lo, finite_hi = np.isfinite(lower), np.isfinite(upper)
+    G = np.vstack((A[finite_lo], -A[finite_hi]))  # rows G u >= g
+    g = np.concatenate((lower[finite_lo], -upper[finite_hi]))
+    keep = np.any(G != 0.0, axis=1)
+    G, g = G[keep], g[keep]
+    h_inv = 1.0 / H_diag
+    m = G.shape[0]
+    candidates = [u_star[None, :]]
+    for k in (1, 2, 3):
+        if m < k:
+            break
+        subsets = np.array(list(combinations(range(m), k)))
+        Gs = G[subsets]  # (N, k, 3)
+        M = np.einsum("nkj,j,nlj->nkl", Gs, h_inv, Gs)
+        ok = np.abs(np.linalg.det(M)) > 1e-12
+        if not ok.any():
+            continue
+        Gs, M, sub = Gs[ok], M[ok], subsets[ok]
+        rhs = g[sub] - np.einsum("nkj,j->nk", Gs, u_star)
+        lam = np.linalg.solve(M, rhs[..., None])[..., 0]
+        good = np.all(lam >= -tol, axis=1)
+        if good.any():
+            candidates.append(u_star + np.einsum("j,nkj,nk->nj", h_inv, Gs[good], lam[good]))
+    X = np.vstack(candidates)
+    feasible = np.all(g - tol * (1.0 + np.abs(g)) <= X @ G.T, axis=1)
+    if not feasible.any():
+        return None
+    X = X[feasible]
+    cost = np.einsum("nj,j,nj->n", X - u_star, H_diag, X - u_star)
+    return X[int(np.argmin(cost))]
 
 
 class _PersistentQp:
     """One OSQP instance with a fixed sparsity pattern, updated in place every call (warm start)."""
 
-    def __init__(self, P_diag: np.ndarray, pattern: np.ndarray, **overrides: object) -> None:
+    def __init__(self, P_diag: np.ndarray, pattern: np.ndarray, rounds: int, **overrides: object) -> None:
         self.P_diag = P_diag
+        self.rounds = rounds
         self.n = P_diag.size
         self.m = pattern.shape[0]
         # CSC order of the structural nonzeros: column-major over `pattern`.
@@ -312,34 +377,64 @@ class _PersistentQp:
         if not all(hasattr(self._ext, a) for a in ("update_data_vec", "update_data_mat", "solve", "info")):
             self._ext = None
         self.iterations = 0
+        self._rho0 = float(self.solver.settings.rho)
 
     def solve(self, q: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray | None:
-        """Update and solve; return the exact (polished) or OSQP solution, or None if not solved."""
+        """Update and solve; return the exact (certified) solution, or None if there is none."""
         lower_c = np.maximum(lower, -_OSQP_INF)
         upper_c = np.minimum(upper, _OSQP_INF)
         Ax = A[self.rows, self.cols]
         if self._ext is not None:
             self._ext.update_data_vec(q=q, l=lower_c, u=upper_c)
             self._ext.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
-            self._ext.solve()
-            status = self._ext.info.status_val
-            self.iterations = self._ext.info.iter
-            x, y = self._ext.solution.x, self._ext.solution.y
         else:  # pragma: no cover - public API fallback for other osqp builds
             self.solver.update(q=q, Ax=Ax, l=lower, u=upper)
-            res = self.solver.solve(raise_error=False)
-            status, x, y = res.info.status_val, res.x, res.y
-            self.iterations = res.info.iter
-        if status not in _SOLVED:
-            return None
-        x = np.array(x)
-        polished = polish_active_set(self.P_diag, q, A, lower, upper, x, np.array(y))
-        if polished is not None:
-            return polished
-        # An unpolished answer is trusted only when OSQP itself says it converged to tolerance.
-        if status != _SOLVED[0] or not np.all(np.isfinite(x)):
-            return None
-        return x
+        self.iterations = 0
+        # ADMM in short rounds, each continuing from the last iterate (warm start), each followed by the
+        # exact polish: a certified answer ends it. The warm start from the previous tick is what makes a
+        # tick cheap, but after a very different problem it can also stall ADMM or end it on a wrong
+        # "solved" or "infeasible" verdict; so before giving up, the same rounds run once more from a
+        # cold start (zero iterate, default rho). The caller's relaxation runs only after both failed.
+        for cold in (False, True):
+            if cold:
+                self._cold_start()
+            verdict, x = self._rounds(q, A, lower, upper)
+            if verdict == "certified":
+                return x
+            if verdict == "infeasible":
+                return None
+        return None
+
+    def _rounds(self, q, A, lower, upper) -> tuple[str, np.ndarray | None]:
+        for _ in range(self.rounds):
+            status, x, y = self._solve_once()
+            if status not in _SOLVED and status not in _UNFINISHED:
+                return "infeasible", None  # infeasibility certificate, or a solver error
+            polished = polish_active_set(self.P_diag, q, A, lower, upper, np.array(x), np.array(y))
+            if polished is not None:
+                return "certified", polished
+            if status in _SOLVED:
+                # Converged to OSQP's tolerance (1e-6), yet no active set certifies it: degenerate, or
+                # a bad warm start. Not exact enough to return; the caller falls back.
+                return "uncertified", None
+        return "failed", None
+
+    def _cold_start(self) -> None:
+        if self._ext is not None:
+            self._ext.warm_start(np.zeros(self.n), np.zeros(self.m))
+            self._ext.update_rho(self._rho0)
+        else:  # pragma: no cover
+            self.solver.warm_start(x=np.zeros(self.n), y=np.zeros(self.m))
+
+    def _solve_once(self):
+        if self._ext is not None:
+            self._ext.solve()
+            info = self._ext.info
+            self.iterations += info.iter
+            return info.status_val, self._ext.solution.x, self._ext.solution.y
+        res = self.solver.solve(raise_error=False)  # pragma: no cover
+        self.iterations += res.info.iter
+        return res.info.status_val, res.x, res.y
 
 
 class FovCbf:
@@ -347,8 +442,13 @@ class FovCbf:
 
     OSQP is set up once, for ``max_neighbors`` neighbours, and each :meth:`solve` updates the problem in
     place (warm start). Rows: 3 CBF rows per neighbour slot (unused slots are switched off), the speed
-    polygon and the yaw-rate bound. The relaxation, used only when the hard QP is infeasible, adds one
-    slack per CBF row with cost ``slack_weight * s^2``; the speed limits are never relaxed.
+    polygon and the yaw-rate bound.
+
+    When the hard QP is infeasible (the neighbours' worst case asks more than the own speed limits
+    allow), the relaxation is lexicographic: first the least uniform amount ``delta`` by which every CBF
+    row must be loosened for the speed-limited QP to be feasible (a 4-variable LP, HiGHS), then the
+    same QP with every CBF row loosened by ``delta``. The speed limits are never relaxed; ``delta`` is
+    reported as ``max_slack``.
 
     Parameters
     ----------
@@ -360,63 +460,51 @@ class FovCbf:
         self.params = params if params is not None else CbfParams()
         p = self.params
         self._tan_half = p.half_fov_tan
+        self._side_norm = math.sqrt(self._tan_half**2 + 1.0)
         self._H = np.array(p.H)
         self._normals, self._offset = speed_polygon(p.v_max, p.speed_polygon_sides)
         m_cbf = 3 * p.max_neighbors
         m_speed = p.speed_polygon_sides + 1
         self._m_cbf = m_cbf
-        # Hard QP over u.
-        hard_pattern = np.zeros((m_cbf + m_speed, 3), dtype=bool)
-        hard_pattern[:m_cbf, :] = True
-        hard_pattern[m_cbf : m_cbf + p.speed_polygon_sides, :2] = True
-        hard_pattern[-1, 2] = True
-        self._hard = _PersistentQp(2.0 * self._H, hard_pattern)
-        self._A_hard = np.zeros((m_cbf + m_speed, 3))
-        self._A_hard[m_cbf : m_cbf + p.speed_polygon_sides, :2] = self._normals
-        self._A_hard[-1, 2] = 1.0
-        self._upper_hard = np.full(m_cbf + m_speed, np.inf)
-        self._upper_hard[m_cbf : m_cbf + p.speed_polygon_sides] = self._offset
-        self._upper_hard[-1] = p.omega_max
-        self._lower_hard = np.full(m_cbf + m_speed, -np.inf)
-        self._lower_hard[-1] = -p.omega_max
-        # Relaxed QP over [u, s]: rows CBF (A u + s >= b), s >= 0, speed, yaw rate.
-        self._relaxed: _PersistentQp | None = None
-        if m_cbf:
-            n = 3 + m_cbf
-            relaxed_pattern = np.zeros((2 * m_cbf + m_speed, n), dtype=bool)
-            relaxed_pattern[:m_cbf, :3] = True
-            relaxed_pattern[:m_cbf, 3:] = np.eye(m_cbf, dtype=bool)
-            relaxed_pattern[m_cbf : 2 * m_cbf, 3:] = np.eye(m_cbf, dtype=bool)
-            relaxed_pattern[2 * m_cbf :, :3] = hard_pattern[m_cbf:]
-            P_diag = np.concatenate((2.0 * self._H, np.full(m_cbf, 2.0 * p.slack_weight)))
-            self._relaxed = _PersistentQp(P_diag, relaxed_pattern, max_iter=RELAXED_MAX_ITER)
-            self._A_relaxed = np.zeros((2 * m_cbf + m_speed, n))
-            self._A_relaxed[:m_cbf, 3:] = np.eye(m_cbf)
-            self._A_relaxed[m_cbf : 2 * m_cbf, 3:] = np.eye(m_cbf)
-            self._A_relaxed[2 * m_cbf :, :3] = self._A_hard[m_cbf:]
-            self._lower_relaxed = np.concatenate(
-                (np.full(m_cbf, -np.inf), np.zeros(m_cbf), self._lower_hard[m_cbf:])
-            )
-            self._upper_relaxed = np.concatenate((np.full(2 * m_cbf, np.inf), self._upper_hard[m_cbf:]))
+        pattern = np.zeros((m_cbf + m_speed, 3), dtype=bool)
+        pattern[:m_cbf, :] = True
+        pattern[m_cbf : m_cbf + p.speed_polygon_sides, :2] = True
+        pattern[-1, 2] = True
+        self._qp = _PersistentQp(2.0 * self._H, pattern, HARD_ROUNDS)
+        self._A = np.zeros((m_cbf + m_speed, 3))
+        self._A[m_cbf : m_cbf + p.speed_polygon_sides, :2] = self._normals
+        self._A[-1, 2] = 1.0
+        self._upper = np.full(m_cbf + m_speed, np.inf)
+        self._upper[m_cbf : m_cbf + p.speed_polygon_sides] = self._offset
+        self._upper[-1] = p.omega_max
+        self._lower = np.full(m_cbf + m_speed, -np.inf)
+        self._lower[-1] = -p.omega_max
 
-    def select(
-        self, neighbors: Sequence[tuple[int, float, float]]
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pick the at most ``max_neighbors`` neighbours with the lowest margin.
+    def select(self, neighbors: Sequence[tuple[int, float, float]]) -> list[tuple[float, int, float, float]]:
+        """The at most ``max_neighbors`` neighbours with the lowest margin (:func:`fov_margin`).
 
         Returns
         -------
-        ids, xs, ys : arrays
-            The selected neighbours, lowest margin first (ties broken by id).
+        list of (margin, id, x, y)
+            Lowest margin first, ties broken by id. Scalar Python: for a handful of neighbours it is
+            several times faster than the vectorised functions it mirrors.
+
+        Raises
+        ------
+        ValueError
+            If a neighbour is not ``(id, x, y)`` with finite coordinates.
         """
-        if not neighbors:
-            return np.zeros(0, dtype=int), np.zeros(0), np.zeros(0)
-        arr = np.asarray(neighbors, dtype=float).reshape(-1, 3)
-        ids, xs, ys = arr[:, 0].astype(int), arr[:, 1], arr[:, 2]
-        h = fov_barrier(xs, ys, self._tan_half, self.params.safe_distance)
-        margins = fov_margin(h, barrier_gradient_norms(xs, ys, self._tan_half))
-        order = np.lexsort((ids, margins))[: self.params.max_neighbors]
-        return ids[order], xs[order], ys[order]
+        t, side, D2 = self._tan_half, self._side_norm, self.params.safe_distance**2
+        scored = []
+        for item in neighbors:
+            j, x, y = int(item[0]), float(item[1]), float(item[2])
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ValueError(f"neighbour {j} has a non-finite position")
+            g3 = max(2.0 * math.hypot(x, y), 1e-12)
+            margin = min((t * x + y) / side, (t * x - y) / side, (x * x + y * y - D2) / g3)
+            scored.append((margin, j, x, y))
+        scored.sort(key=lambda s: (s[0], s[1]))
+        return scored[: self.params.max_neighbors]
 
     def solve(self, neighbors: Sequence[tuple[int, float, float]], u_des: Sequence[float]) -> CbfResult:
         """Filter the desired command ``u_des`` through the FOV CBF QP (eq. 11).
@@ -435,47 +523,78 @@ class FovCbf:
         """
         start = time.perf_counter_ns()
         p = self.params
-        u_star = np.asarray(u_des, dtype=float).reshape(3)
         try:
-            ids, xs, ys = self.select(neighbors)
-        except (ValueError, TypeError):
+            u_star = [float(v) for v in u_des]
+            chosen = self.select(neighbors)
+        except (ValueError, TypeError, IndexError):
             return self._hold(start, (), ())
-        if not (np.all(np.isfinite(u_star)) and np.all(np.isfinite(xs)) and np.all(np.isfinite(ys))):
+        if len(u_star) != 3 or not all(math.isfinite(v) for v in u_star):
             return self._hold(start, (), ())
-        n_used = ids.size
-        h = fov_barrier(xs, ys, self._tan_half, p.safe_distance)
-        used = tuple(int(j) for j in ids)
-        h_report = tuple((int(j), float(a), float(b), float(c)) for j, (a, b, c) in zip(ids, h, strict=True))
-        rows = 3 * n_used
-        A = self._A_hard
-        lower = self._lower_hard
-        A[: self._m_cbf] = 0.0
-        lower[: self._m_cbf] = -np.inf
-        if n_used:
-            A[:rows] = constraint_matrix(xs, ys, self._tan_half).reshape(rows, 3)
-            rhs = constraint_rhs(h, barrier_gradient_norms(xs, ys, self._tan_half), p).reshape(rows)
-            lower[:rows] = rhs
+        t, D2, gf, gs, vmax = self._tan_half, p.safe_distance**2, p.gamma_f, p.gamma_s, p.v_max
+        side_term = vmax * self._side_norm
+        rows, rhs, used, h_report = [], [], [], []
+        for _, j, x, y in chosen:
+            # eq. (3) values, eq. (10) rows, eq. (5) alpha and the worst-case neighbour term (eqs. 8-9).
+            h1, h2, h3 = t * x + y, t * x - y, x * x + y * y - D2
+            rows += ((-t, -1.0, t * y - x), (-t, 1.0, t * y + x), (-2.0 * x, -2.0 * y, 0.0))
+            rhs += (
+                -gf * h1**3 + side_term,
+                -gf * h2**3 + side_term,
+                -gs * h3 + vmax * 2.0 * math.hypot(x, y),
+            )
+            used.append(j)
+            h_report.append((j, h1, h2, h3))
+        n_rows = len(rows)
+        A, lower = self._A, self._lower
+        A[n_rows : self._m_cbf] = 0.0
+        lower[n_rows : self._m_cbf] = -np.inf
+        if n_rows:
+            A[:n_rows] = rows
+            lower[:n_rows] = rhs
         q = -2.0 * self._H * u_star
-        x = self._hard.solve(q, A, lower, self._upper_hard)
+        x = self._qp.solve(q, A, lower, self._upper)
         if x is not None:
-            status = "optimal" if n_used else "unconstrained"
-            return self._result(x, status, used, h_report, start)
-        if n_used and self._relaxed is not None:
-            Ar = self._A_relaxed
-            lr = self._lower_relaxed
-            Ar[: self._m_cbf, :3] = A[: self._m_cbf]
-            lr[: self._m_cbf] = lower[: self._m_cbf]
-            qr = np.concatenate((q, np.zeros(self._m_cbf)))
-            x = self._relaxed.solve(qr, Ar, lr, self._upper_relaxed)
+            return self._result(x, "optimal" if n_rows else "unconstrained", used, h_report, start)
+        # OSQP found no certified answer: either the QP is infeasible, or it is nearly degenerate. The
+        # LP below decides which; the exact enumeration solves what ADMM could not.
+        delta = self._least_relaxation(A[:n_rows], lower[:n_rows]) if n_rows else 0.0
+        if delta is None:
+            return self._hold(start, used, h_report)
+        if delta <= _FEASIBLE_DELTA:
+            x = enumerate_active_sets(self._H, np.array(u_star), A, lower - _FEASIBLE_DELTA, self._upper)
             if x is not None:
-                slack = float(np.max(x[3 : 3 + rows])) if rows else 0.0
-                return self._result(x, "relaxed", used, h_report, start, max(slack, 0.0))
+                return self._result(x, "optimal" if n_rows else "unconstrained", used, h_report, start)
+            return self._hold(start, used, h_report)
+        # Loosen by delta plus a margin (1e-6: a micrometre per second, physically nothing), so the
+        # loosened feasible set is not a single point, where ADMM crawls.
+        lower[:n_rows] -= delta + RELAX_MARGIN
+        x = self._qp.solve(q, A, lower, self._upper)
+        if x is None:
+            x = enumerate_active_sets(self._H, np.array(u_star), A, lower, self._upper)
+        if x is not None:
+            return self._result(x, "relaxed", used, h_report, start, delta)
         return self._hold(start, used, h_report)
+
+    def _least_relaxation(self, A_cbf: np.ndarray, b_cbf: np.ndarray) -> float | None:
+        """``min delta >= 0`` such that ``A_cbf u >= b_cbf - delta`` within the speed limits (an LP)."""
+        p = self.params
+        k = A_cbf.shape[0]
+        sides = p.speed_polygon_sides
+        A_ub = np.zeros((k + sides, 4))
+        A_ub[:k, :3] = -A_cbf
+        A_ub[:k, 3] = -1.0
+        A_ub[k:, :2] = self._normals
+        b_ub = np.concatenate((-b_cbf, np.full(sides, self._offset)))
+        bounds = [(None, None), (None, None), (-p.omega_max, p.omega_max), (0.0, None)]
+        res = linprog(np.array([0.0, 0.0, 0.0, 1.0]), A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
+        if res.status != 0 or not np.isfinite(res.fun):
+            return None
+        return max(float(res.x[3]), 0.0)
 
     def _result(self, x, status, used, h_report, start, max_slack: float = 0.0) -> CbfResult:
         u = (float(x[0]), float(x[1]), float(x[2]))
         elapsed = (time.perf_counter_ns() - start) / 1000.0
-        return CbfResult(u, status, used, h_report, elapsed, max_slack)
+        return CbfResult(u, status, tuple(used), tuple(h_report), elapsed, max_slack)
 
     def _hold(self, start, used, h_report) -> CbfResult:
         elapsed = (time.perf_counter_ns() - start) / 1000.0
@@ -483,4 +602,6 @@ class FovCbf:
 
 
 _SOLVED = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
+# Out of iterations is not a verdict: the iterate is kept if the exact polish certifies it optimal.
+_UNFINISHED = (int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED),)
 _OSQP_INF = float(osqp.constant("OSQP_INFTY"))

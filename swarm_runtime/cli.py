@@ -185,8 +185,8 @@ def cmd_credentials(args: argparse.Namespace) -> int:
     creds = transport.RunCredentials.generate(run, scenario.drone_ids)
     creds.to_file(out / "run.json")
     for i in scenario.drone_ids:
-        transport._write_private(out / f"drone-{i}.json", json.dumps(creds.for_drone(i), indent=2) + "\n")
-    transport._write_private(
+        transport.write_private(out / f"drone-{i}.json", json.dumps(creds.for_drone(i), indent=2) + "\n")
+    transport.write_private(
         out / "recorder.json", json.dumps({"run": run, **creds.recorder.to_dict()}, indent=2) + "\n"
     )
     print(f"wrote {out}/run.json (world: --credentials), recorder.json and drone-<id>.json for drones "
@@ -296,13 +296,9 @@ def build_parser() -> argparse.ArgumentParser:
     i.set_defaults(func=cmd_info)
 
     rp = sub.add_parser("replay", help="publish a recording back onto Zenoh, timed as recorded")
-    rp.add_argument("file")
-    rp.add_argument("--rate", type=float, default=1.0, help="speed factor (10 = ten times faster)")
-    rp.add_argument("--connect", help="router endpoint to publish to (default: serve one at --listen)")
-    rp.add_argument("--listen", help="serve as a router at this endpoint instead of connecting")
-    rp.add_argument("--topics", nargs="+", metavar="PATTERN", help="only keys matching these glob patterns")
-    rp.add_argument("--loop", action="store_true", help="start over at the end, until Ctrl-C")
-    rp.add_argument("--credentials", help="credentials file (default: $SWARM_ZENOH_USER/PASSWORD)")
+    from .replay import add_arguments as add_replay_arguments
+
+    add_replay_arguments(rp)
     rp.set_defaults(func=lambda a: _lazy("replay", "cmd_replay", a))
 
     v = sub.add_parser("verify", help="re-run the controllers on the recorded detections, compare")

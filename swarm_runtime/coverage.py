@@ -5,7 +5,8 @@ it detects, intersected with its sensing disc. The cell is convex, so its bounda
 straight pieces (inside the disc) and circular arcs; every integral over the cell is a signed sum over
 a fan from the drone's position: triangles for straight pieces, circular sectors for arcs. For a uniform
 density those sums are closed-form (exact); for a Gaussian density each triangle and sector is
-integrated with a tensor Gauss-Legendre rule.
+integrated with a composite tensor Gauss-Legendre rule
+(panels a few sigmas long; see ``PANEL_SIGMAS``).
 """
 
 from __future__ import annotations
@@ -27,6 +28,22 @@ _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(QUADRATURE_ORDER)
 # Nodes mapped to [0, 1].
 _U = 0.5 * (_GL_NODES + 1.0)
 _W = 0.5 * _GL_WEIGHTS
+#: Composite rule (Gaussian density): each direction of the unit square is split into panels at most this
+#: many sigmas long (radially and along the widest piece's edge or arc) ...
+PANEL_SIGMAS = 3.0
+#: ... and at most this wide in angle. One 10-point rule across a whole sector (up to 2 pi) is not enough
+#: when the cell is large against sigma: masses off by several % and centroids by several cm at sigma = 1.
+PANEL_ANGLE = math.pi / 4.0
+#: Cap on panels per direction (bounds the work for a sigma tiny against the cell).
+MAX_PANELS = 64
+
+
+def _composite_rule(panels: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights on [0, 1] of the Gauss-Legendre rule repeated over ``panels`` equal panels."""
+    k = np.arange(panels, dtype=float)[:, None]
+    nodes = ((k + _U[None]) / panels).ravel()
+    weights = np.broadcast_to(_W / panels, (panels, _W.size)).ravel()
+    return nodes, weights
 
 
 @dataclass(frozen=True)
@@ -126,15 +143,20 @@ class CellPieces:
     sectors: np.ndarray  # (s, 2): start angle, CCW sweep in (0, 2 pi]
 
 
-def _segment_circle_params(ax: float, ay: float, bx: float, by: float, r: float) -> list[float]:
-    """Parameters s in (0, 1) where the segment a + s (b - a) crosses the circle of radius r about 0."""
+def _segment_circle_params(ax: float, ay: float, bx: float, by: float, r: float) -> list[float] | None:
+    """Parameters s in (0, 1) where the segment a + s (b - a) crosses the circle of radius r about 0.
+
+    None when the segment's line misses the open disc or only touches it (the segment lies outside).
+    """
     dx, dy = bx - ax, by - ay
     qa = dx * dx + dy * dy
     qb = 2.0 * (ax * dx + ay * dy)
     qc = ax * ax + ay * ay - r * r
     disc = qb * qb - 4.0 * qa * qc
-    if qa == 0.0 or disc <= 0.0:
+    if qa == 0.0:
         return []
+    if disc <= 0.0:
+        return None
     root = math.sqrt(disc)
     return [s for s in sorted(((-qb - root) / (2 * qa), (-qb + root) / (2 * qa))) if 0.0 < s < 1.0]
 
@@ -149,7 +171,13 @@ def cell_pieces(p: Sequence[float], polygon: Sequence[Point], sensing_radius: fl
     for k in range(len(rel)):
         ax, ay = rel[k]
         bx, by = rel[(k + 1) % len(rel)]
-        cuts = [0.0, *_segment_circle_params(ax, ay, bx, by, r), 1.0]
+        params = _segment_circle_params(ax, ay, bx, by, r)
+        if params is None:
+            # Tangent or missing: outside. (A midpoint test would call an edge inside when its midpoint
+            # is exactly the tangent point, e.g. p = (5, 3), r = 3 in the 10 x 6 rectangle.)
+            any_outside = True
+            continue
+        cuts = [0.0, *params, 1.0]
         for s0, s1 in zip(cuts[:-1], cuts[1:], strict=True):
             sm = 0.5 * (s0 + s1)
             mx, my = ax + sm * (bx - ax), ay + sm * (by - ay)
@@ -233,28 +261,42 @@ def _uniform_moments(pieces: CellPieces) -> tuple[float, float, float, float]:
 def _gaussian_moments(pieces: CellPieces, density: Density) -> tuple[float, float, float, float]:
     ox, oy = pieces.origin
     cx, cy = density.mean[0] - ox, density.mean[1] - oy
-    inv2s2 = 1.0 / (2.0 * density.sigma**2)
+    sigma = density.sigma
+    inv2s2 = 1.0 / (2.0 * sigma**2)
+    r = pieces.radius
+    tri, sec = pieces.triangles, pieces.sectors
+    # Panel counts: radially the farthest point of any piece; across, the widest piece.
+    reach = angle = span = 0.0
+    if tri.size:
+        a, b = tri[:, 0], tri[:, 1]
+        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        reach = float(np.sqrt(max((a * a).sum(1).max(), (b * b).sum(1).max())))
+        angle = float(np.abs(np.arctan2(cross, (a * b).sum(1))).max())
+        span = float(np.hypot(b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]).max())
+    if sec.size:
+        reach = r
+        angle = max(angle, float(sec[:, 1].max()))
+        span = max(span, float(sec[:, 1].max()) * r)
+    n_rad = min(MAX_PANELS, max(1, math.ceil(reach / (PANEL_SIGMAS * sigma))))
+    n_ang = min(MAX_PANELS, max(1, math.ceil(angle / PANEL_ANGLE), math.ceil(span / (PANEL_SIGMAS * sigma))))
+    uq, uw = _composite_rule(n_rad)
+    vq, vw = _composite_rule(n_ang)
     xs_all, ys_all, ws_all = [], [], []
-    tri = pieces.triangles
     if tri.size:
         # Collapsed (Duffy) map of the unit square onto triangle (0, a, b): q = u (a + v (b - a)),
         # Jacobian u * cross(a, b) (signed).
-        a, b = tri[:, 0], tri[:, 1]
-        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-        uu, vv = np.meshgrid(_U, _U, indexing="ij")
-        ww = np.outer(_W, _W) * uu
+        uu, vv = np.meshgrid(uq, vq, indexing="ij")
+        ww = np.outer(uw, vw) * uu
         edge = b - a
         px = uu[None] * (a[:, 0, None, None] + vv[None] * edge[:, 0, None, None])
         py = uu[None] * (a[:, 1, None, None] + vv[None] * edge[:, 1, None, None])
         xs_all.append(px.ravel())
         ys_all.append(py.ravel())
         ws_all.append((ww[None] * cross[:, None, None]).ravel())
-    sec = pieces.sectors
     if sec.size:
-        r = pieces.radius
-        rho, frac = np.meshgrid(_U * r, _U, indexing="ij")
+        rho, frac = np.meshgrid(uq * r, vq, indexing="ij")
         theta = sec[:, 0, None, None] + frac[None] * sec[:, 1, None, None]
-        ww = np.outer(_W, _W)[None] * (rho[None] * r) * sec[:, 1, None, None]
+        ww = np.outer(uw, vw)[None] * (rho[None] * r) * sec[:, 1, None, None]
         xs_all.append((rho[None] * np.cos(theta)).ravel())
         ys_all.append((rho[None] * np.sin(theta)).ravel())
         ws_all.append(ww.ravel())

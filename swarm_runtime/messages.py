@@ -148,9 +148,9 @@ def unpack(kind: str, payload: bytes | bytearray | memoryview) -> dict[str, Any]
     return obj
 
 
-def _get(kind: str, obj: dict[str, Any], name: str) -> Any:
+def _get(kind: str, obj: dict[str, Any], name: str, where: str | None = None) -> Any:
     if name not in obj:
-        raise DecodeError(kind, "missing field", name)
+        raise DecodeError(kind, "missing field", where or name)
     return obj[name]
 
 
@@ -195,6 +195,19 @@ def _stamp(kind: str, obj: dict[str, Any]) -> tuple[int, float]:
     return tick, t
 
 
+def _check_finite(kind: str, extra: dict[Any, Any]) -> None:
+    """Reject a non-finite float anywhere inside the pass-through fields (iteratively: no recursion limit)."""
+    stack: list[tuple[str, Any]] = [(str(k), v) for k, v in extra.items()]
+    while stack:
+        where, value = stack.pop()
+        if isinstance(value, float) and not math.isfinite(value):
+            raise DecodeError(kind, f"non-finite number {value}", where)
+        if isinstance(value, list | tuple):
+            stack.extend((f"{where}[{i}]", v) for i, v in enumerate(value))
+        elif isinstance(value, dict):
+            stack.extend((f"{where}.{k}", v) for k, v in value.items())
+
+
 def detections_from_map(obj: dict[str, Any]) -> Detections:
     """Validate a decoded detections map."""
     kind = "detections"
@@ -222,15 +235,16 @@ def cmd_from_map(obj: dict[str, Any]) -> Command:
     qp = _get(kind, obj, "qp")
     if not isinstance(qp, dict):
         raise DecodeError(kind, f"expected a map, got {type(qp).__name__}", "qp")
-    status = _get(kind, qp, "status")
+    status = _get(kind, qp, "status", "qp.status")
     if status not in QP_STATUSES:
         raise DecodeError(kind, f"unknown status {status!r}", "qp.status")
-    solve_us = _float(kind, _get(kind, qp, "solve_us"), "qp.solve_us")
+    solve_us = _float(kind, _get(kind, qp, "solve_us", "qp.solve_us"), "qp.solve_us")
     used = tuple(
-        _int(kind, j, f"qp.used[{n}]", minimum=0) for n, j in enumerate(_list(kind, qp.get("used", []), "qp.used"))
+        _int(kind, j, f"qp.used[{n}]", minimum=0)
+        for n, j in enumerate(_list(kind, _get(kind, qp, "used", "qp.used"), "qp.used"))
     )
     h = []
-    for n, item in enumerate(_list(kind, qp.get("h", []), "qp.h")):
+    for n, item in enumerate(_list(kind, _get(kind, qp, "h", "qp.h"), "qp.h")):
         row = _list(kind, item, f"qp.h[{n}]", 4)
         h.append(
             (_int(kind, row[0], f"qp.h[{n}][0]", minimum=0),)
@@ -255,6 +269,7 @@ def world_state_from_map(obj: dict[str, Any]) -> WorldState:
         row = _list(kind, item, f"edges[{n}]", 2)
         edges.append((_int(kind, row[0], f"edges[{n}][0]", 0), _int(kind, row[1], f"edges[{n}][1]", 0)))
     extra = {k: v for k, v in obj.items() if k not in ("tick", "t", "poses", "edges")}
+    _check_finite(kind, extra)
     return WorldState(tick, t, tuple(poses), tuple(edges), extra)  # type: ignore[arg-type]
 
 
@@ -298,7 +313,7 @@ def decode(kind: str, payload: bytes | bytearray | memoryview) -> Any:
 # ---------------------------------------------------------------------------------------------- schemas
 
 _NUM = {"type": "number"}
-_INT = {"type": "integer"}
+_ID = {"type": "integer", "minimum": 0}
 _STAMP = {"tick": {"type": "integer", "minimum": 0}, "t": {"type": "number", "minimum": 0}}
 
 
@@ -320,7 +335,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "properties": {
             **_STAMP,
             "pose": _vec_schema(3),
-            "neighbors": {"type": "array", "items": _tuple_schema(_INT, _NUM, _NUM)},
+            "neighbors": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM)},
         },
     },
     "cmd": {
@@ -339,8 +354,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                 "properties": {
                     "status": {"enum": list(QP_STATUSES)},
                     "solve_us": _NUM,
-                    "used": {"type": "array", "items": _INT},
-                    "h": {"type": "array", "items": _tuple_schema(_INT, _NUM, _NUM, _NUM)},
+                    "used": {"type": "array", "items": _ID},
+                    "h": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM, _NUM)},
                 },
             },
         },
@@ -353,8 +368,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "required": ["tick", "t", "poses", "edges"],
         "properties": {
             **_STAMP,
-            "poses": {"type": "array", "items": _tuple_schema(_INT, _NUM, _NUM, _NUM)},
-            "edges": {"type": "array", "items": _tuple_schema(_INT, _INT)},
+            "poses": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM, _NUM)},
+            "edges": {"type": "array", "items": _tuple_schema(_ID, _ID)},
         },
     },
     "config": {

@@ -65,6 +65,7 @@ __all__ = [
     "free_tcp_endpoint",
     "open_session",
     "router_config",
+    "write_private",
 ]
 
 #: Environment variable holding a process's Zenoh user name.
@@ -350,8 +351,32 @@ class RunCredentials:
             raise TransportError(f"credentials file {path}: {exc}") from exc
 
 
+def write_private(path: str | os.PathLike[str], text: str) -> Path:
+    """Write ``text`` to ``path`` readable by the owner only (mode 0600), atomically.
+
+    The text goes to a 0600 temp file in the same directory, is synced, and is renamed into place: a
+    reader never sees half a file and the content is never readable by others, not even briefly.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Destination (its directory must exist).
+    text : str
+        Content, written as UTF-8.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    path = Path(path)
+    _write_private(path, text)
+    return path
+
+
 def _write_private(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` with mode 0600, atomically (temp file in the same directory + rename)."""
+    path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
     try:
         os.fchmod(fd, 0o600)

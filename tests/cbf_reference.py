@@ -96,7 +96,9 @@ def limit_rows(p: RefParams) -> tuple[np.ndarray, np.ndarray]:
     """Speed polygon (``sides`` sides inscribed in the disc ``v_max``, a vertex on +x) and ``|omega|``."""
     rows, rhs = [], []
     n = p.sides
-    verts = [(p.v_max * math.cos(2 * math.pi * k / n), p.v_max * math.sin(2 * math.pi * k / n)) for k in range(n)]
+    verts = [
+        (p.v_max * math.cos(2 * math.pi * k / n), p.v_max * math.sin(2 * math.pi * k / n)) for k in range(n)
+    ]
     for k in range(n):
         (ax, ay), (bx, by) = verts[k], verts[(k + 1) % n]
         # Interior is to the left of the counter-clockwise edge a -> b: cross(b - a, u - a) >= 0.

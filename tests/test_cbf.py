@@ -8,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize
+from scipy.optimize import linprog, minimize, nnls
 
 from swarm_runtime import cbf as cbf_mod
 from swarm_runtime.cbf import (
+    RELAX_MARGIN,
     CbfParams,
     FovCbf,
     barrier_gradient_norms,
@@ -20,6 +21,7 @@ from swarm_runtime.cbf import (
     constraint_rhs,
     fov_barrier,
     fov_margin,
+    polish_active_set,
     speed_polygon,
     worst_case_neighbor_term,
 )
@@ -43,11 +45,12 @@ def _ref_params(p: CbfParams) -> ref.RefParams:
         max_neighbors=p.max_neighbors,
         H=tuple(p.H),
         sides=p.speed_polygon_sides,
-        slack_weight=p.slack_weight,
     )
 
 
-def _random_neighbors(rng, n: int, inside_deg: float = 55.0, first_id: int = 0) -> list[tuple[int, float, float]]:
+def _random_neighbors(
+    rng, n: int, inside_deg: float = 55.0, first_id: int = 0
+) -> list[tuple[int, float, float]]:
     """``n`` neighbours, mostly within +-inside_deg of the body x axis, 0.45-4 m away; a few anywhere."""
     out = []
     ids = rng.permutation(50)[:n] + first_id
@@ -198,22 +201,54 @@ def test_worst_case_neighbor_motion():
 # ------------------------------------------------------------------------------------------ the solver
 
 
-def _relaxed_reference_cost(nb, u_des, rp: ref.RefParams, start) -> float:
-    """Best cost of the slack relaxation a general NLP solver finds (speed limits hard)."""
-    G, b = ref.limit_rows(rp)
-    cons = [{"type": "ineq", "fun": lambda u: G @ u - b, "jac": lambda u: G}]
-    best = math.inf
-    for x0 in (np.asarray(start), np.zeros(3)):
+def _lexicographic_relaxation(nb, u_des, rp: ref.RefParams) -> tuple[float, np.ndarray | None]:
+    """The documented relaxation, independently: the least uniform loosening ``delta`` of every CBF row
+    that makes the speed-limited QP feasible (scipy's LP), then the exact QP with the rows loosened by
+    ``delta + RELAX_MARGIN`` (the reference enumeration)."""
+    sel = ref.select(nb, rp)
+    G, b = ref.all_rows(sel, rp)
+    k = 3 * len(sel)
+    # Variables (vx, vy, omega, delta): minimise delta s.t. G_cbf u + delta >= b_cbf, G_lim u >= b_lim.
+    A_ub = np.zeros((G.shape[0], 4))
+    A_ub[:, :3] = -G
+    A_ub[:k, 3] = -1.0
+    res = linprog([0, 0, 0, 1], A_ub=A_ub, b_ub=-b, bounds=[(None, None)] * 3 + [(0, None)], method="highs")
+    assert res.status == 0
+    delta = float(res.x[3])
+    b_loose = b.copy()
+    b_loose[:k] -= delta + RELAX_MARGIN
+    u, feasible = ref.solve_qp(G, b_loose, rp.H, u_des)
+    return delta, (u if feasible else None)
+
+
+def test_reference_is_itself_exact():
+    """Check the enumeration reference against a general NLP solver (SLSQP) on random CBF problems."""
+    rng = np.random.default_rng(8)
+    checked = 0
+    for k in range(60):
+        p = PARAM_SETS[k % len(PARAM_SETS)]
+        rp = _ref_params(p)
+        nb = _random_neighbors(rng, int(rng.integers(1, 7)))
+        u_des = _random_u_des(rng, p)
+        u_ref, feasible, _ = ref.reference_solve(nb, u_des, rp)
+        if not feasible:
+            continue
+        G, b = ref.all_rows(ref.select(nb, rp), rp)
+        H = np.asarray(p.H)
         res = minimize(
-            lambda u: ref.relaxed_cost(u, u_des, nb, rp),
-            x0,
+            lambda u, u_des=u_des, H=H: float((u - u_des) @ (H * (u - u_des))),
+            np.zeros(3),
+            jac=lambda u, u_des=u_des, H=H: 2 * H * (u - u_des),
             method="SLSQP",
-            constraints=cons,
-            options={"ftol": 1e-14, "maxiter": 500},
+            constraints=[{"type": "ineq", "fun": lambda u, G=G, b=b: G @ u - b, "jac": lambda u, G=G: G}],
+            options={"ftol": 1e-15, "maxiter": 1000},
         )
-        if ref.max_violation(res.x, nb, rp, speed_only=True) < 1e-9:
-            best = min(best, ref.relaxed_cost(res.x, u_des, nb, rp))
-    return best
+        if not res.success or ref.max_violation(res.x, nb, rp) > 1e-8:
+            continue
+        assert np.max(np.abs(res.x - u_ref)) < 1e-5, (nb, u_des.tolist(), res.x, u_ref)
+        assert ref.max_violation(u_ref, nb, rp) < 1e-9
+        checked += 1
+    assert checked >= 20
 
 
 def test_solve_matches_exact_reference():
@@ -262,17 +297,157 @@ def test_solve_matches_exact_reference():
                     continue
                 assert ref.max_violation(u, nb, rp, speed_only=True) <= 1e-7
                 assert abs(u[2]) <= p.omega_max + 1e-7
-                assert res.max_slack > 0.0
-                # It is the optimum of the documented relaxation (slack cost slack_weight * s^2).
-                got = ref.relaxed_cost(u, u_des, nb, rp)
-                best = _relaxed_reference_cost(nb, u_des, rp, u)
-                assert got <= best + 1e-7 * (1.0 + best), (p, nb, u_des.tolist(), got, best)
+                # It is the optimum of the documented relaxation (least uniform loosening, then the QP).
+                delta_ref, u_relaxed = _lexicographic_relaxation(nb, u_des, rp)
+                assert res.max_slack == pytest.approx(delta_ref, abs=1e-6)
+                assert u_relaxed is not None
+                assert np.max(np.abs(u - u_relaxed)) <= 1e-5, (p, nb, u_des.tolist(), res.u, u_relaxed)
     assert n_problems >= 500
     assert n_feasible > 300 and n_infeasible > 50, (n_feasible, n_infeasible)
     # The hard QP reported infeasible although it is not: allowed only rarely (ADMM tolerance).
     assert len(relaxed_but_feasible) <= 0.01 * n_feasible, relaxed_but_feasible
     assert not optimal_but_infeasible, optimal_but_infeasible
     assert worst_err <= 1e-5
+
+
+def _kkt_certified(u, u_des, nb, rp: ref.RefParams, tol: float = 1e-7) -> bool:
+    """True when ``u`` is feasible and carries nonnegative KKT multipliers on its active rows."""
+    G, b = ref.all_rows(ref.select(nb, rp), rp)
+    norms = np.linalg.norm(G, axis=1)
+    G, b = G / norms[:, None], b / norms
+    u = np.asarray(u, dtype=float)
+    slack = G @ u - b
+    if slack.min() < -tol:
+        return False
+    grad = 2.0 * np.asarray(rp.H) * (u - np.asarray(u_des, dtype=float))
+    active = slack <= tol
+    if not active.any():
+        return bool(np.max(np.abs(grad)) <= tol)
+    lam, resid = nnls(G[active].T, grad)
+    return bool(resid <= tol * (1.0 + np.linalg.norm(grad)))
+
+
+def _realistic_problems(rng, n: int, count: int, p: CbfParams):
+    """As on a drone: every neighbour inside the FOV, 0.8-4 m away; u* a saturated heading, no yaw."""
+    half = math.radians(p.beta_deg) / 2.0
+    out = []
+    for _ in range(count):
+        nb = []
+        for j in range(n):
+            bearing, d = rng.uniform(-0.9 * half, 0.9 * half), rng.uniform(0.8, 4.0)
+            nb.append((j + 1, float(d * math.cos(bearing)), float(d * math.sin(bearing))))
+        heading, speed = rng.uniform(-math.pi, math.pi), rng.uniform(0.0, 3.0 * p.v_max)
+        out.append((nb, np.array([speed * math.cos(heading), speed * math.sin(heading), 0.0])))
+    return out
+
+
+def test_solve_long_warm_started_sequences():
+    """Thousands of realistic problems through one persistent instance per size (warm starts from the
+    previous, unrelated problem): every "optimal" answer is the exact optimum; "relaxed" only when the
+    hard QP is infeasible (rare exceptions allowed, as above)."""
+    p = CbfParams()
+    rp = _ref_params(p)
+    wrong, relaxed_but_feasible, n_feasible = [], [], 0
+    for n in (3, 4, 5, 6, 7, 8):
+        rng = np.random.default_rng(7 + n)
+        solver = FovCbf(p)
+        for nb, u_des in _realistic_problems(rng, n, 1000, p):
+            res = solver.solve(nb, u_des)
+            assert res.status in ("optimal", "relaxed"), res
+            if res.status == "optimal":
+                n_feasible += 1
+                if not _kkt_certified(res.u, u_des, nb, rp):
+                    u_ref, feasible, _ = ref.reference_solve(nb, u_des, rp)
+                    err = math.inf if not feasible else float(np.max(np.abs(np.array(res.u) - u_ref)))
+                    if err > 1e-5:
+                        wrong.append(
+                            (n, nb, u_des.tolist(), res.u, None if u_ref is None else u_ref.tolist())
+                        )
+            else:
+                u_ref, feasible, _ = ref.reference_solve(nb, u_des, rp)
+                if feasible:
+                    n_feasible += 1
+                    relaxed_but_feasible.append((n, nb, u_des.tolist()))
+    assert not wrong, wrong
+    assert len(relaxed_but_feasible) <= 0.01 * n_feasible, relaxed_but_feasible
+
+
+def _hard_qp_data(p: CbfParams, nb, u_des):
+    """FovCbf's hard QP ``min 1/2 u'Pu + q'u, l <= A u <= u`` built from the public functions (all
+    selected neighbours' rows, then the speed polygon, then the yaw-rate row)."""
+    chosen = FovCbf(p).select(nb)
+    xs = np.array([c[2] for c in chosen])
+    ys = np.array([c[3] for c in chosen])
+    t = p.half_fov_tan
+    A_c = constraint_matrix(xs, ys, t).reshape(-1, 3)
+    lo_c = constraint_rhs(
+        fov_barrier(xs, ys, t, p.safe_distance), barrier_gradient_norms(xs, ys, t), p
+    ).reshape(-1)
+    normals, offset = speed_polygon(p.v_max, p.speed_polygon_sides)
+    sides = normals.shape[0]
+    A = np.vstack((A_c, np.column_stack((normals, np.zeros(sides))), [[0.0, 0.0, 1.0]]))
+    lower = np.concatenate((lo_c, np.full(sides, -np.inf), [-p.omega_max]))
+    upper = np.concatenate((np.full(lo_c.size, np.inf), np.full(sides, offset), [p.omega_max]))
+    H = np.asarray(p.H)
+    return 2.0 * H, -2.0 * H * np.asarray(u_des, dtype=float), A, lower, upper
+
+
+def test_polish_never_certifies_a_non_optimum_rank_deficient_guess():
+    """polish_active_set must return None or the exact optimum, whatever active set the multipliers suggest.
+
+    Found in a warm-started sequence (benchmarks' problem set, 5 neighbours, problem 301): ADMM's
+    iterate marks 4 rows active (2 CBF rows, 2 speed-polygon sides) in a 3-variable problem. Their KKT
+    matrix is singular (rank 3, cond ~5e16), the solve returns multipliers ~1e12 whose signs happen to be
+    right, and x* is feasible; but the "active" rows are not tight (residual up to 0.06), so x* is not the
+    optimum: it is 0.065 m/s away from it. Complementary slackness (A_k x* = b_k) must be checked.
+    """
+    p = CbfParams()
+    nb = [
+        (1, 1.7651209195038453, -0.29715431900979417),
+        (2, 1.6341613072972043, 1.545659049555767),
+        (3, 2.18349985337672, 0.1976318457883255),
+        (4, 2.4218750358448387, 1.8235876454115154),
+        (5, 1.9624981538300998, -1.897864239710988),
+    ]
+    u_des = np.array([0.18430653367265085, -0.19126536293770757, 0.0])
+    P_diag, q, A, lower, upper = _hard_qp_data(p, nb, u_des)
+    y = np.zeros(A.shape[0])
+    y[[1, 3]] = -1.0  # lower bounds of two CBF rows
+    y[[18, 19]] = 1.0  # upper bounds of two speed-polygon sides
+    u_ref, feasible, _ = ref.reference_solve(nb, u_des, _ref_params(p))
+    assert feasible
+    x = polish_active_set(P_diag, q, A, lower, upper, np.zeros(3), y)
+    assert x is None or np.max(np.abs(x - u_ref)) <= 1e-8, (x, u_ref)
+
+
+def test_polish_is_sound_on_random_active_set_guesses():
+    """Certified => optimal, for many guessed active sets (1-5 rows near the optimum, right signs)."""
+    p = CbfParams()
+    rp = _ref_params(p)
+    rng = np.random.default_rng(9)
+    accepted = 0
+    for _ in range(150):
+        nb, u_des = _realistic_problems(rng, int(rng.integers(1, 6)), 1, p)[0]
+        u_ref, feasible, _ = ref.reference_solve(nb, u_des, rp)
+        if not feasible:
+            continue
+        P_diag, q, A, lower, upper = _hard_qp_data(p, nb, u_des)
+        Ax = A @ u_ref
+        near = np.nonzero((np.abs(Ax - lower) < 0.05) | (np.abs(Ax - upper) < 0.05))[0]
+        if near.size == 0:
+            continue
+        for _ in range(20):
+            rows = rng.choice(near, size=int(rng.integers(1, min(5, near.size) + 1)), replace=False)
+            y = np.zeros(A.shape[0])
+            for r in rows:
+                y[r] = rng.uniform(0.1, 3.0) * (
+                    -1.0 if abs(Ax[r] - lower[r]) < abs(Ax[r] - upper[r]) else 1.0
+                )
+            x = polish_active_set(P_diag, q, A, lower, upper, u_ref, y)
+            if x is not None:
+                accepted += 1
+                assert np.max(np.abs(x - u_ref)) <= 1e-8, (nb, u_des.tolist(), rows, x, u_ref)
+    assert accepted > 100
 
 
 def test_used_are_the_lowest_margin_neighbors():
@@ -383,7 +558,6 @@ def test_no_neighbors_is_the_weighted_projection_onto_the_speed_set():
         {"H": (1.0, -1.0, 1.0)},
         {"H": (1.0, float("nan"), 1.0)},
         {"speed_polygon_sides": 2},
-        {"slack_weight": 0.0},
         {"beta_deg": "100"},
     ],
 )
@@ -416,7 +590,6 @@ def test_instances_share_no_state():
     # A fresh instance with other parameters does not disturb either.
     FovCbf(CbfParams(beta_deg=60.0, max_neighbors=2)).solve(nb, u_des)
     assert b.solve(nb, u_des).u == pytest.approx(first.u, abs=1e-9)
-    assert a.params is not b.params or a.params == b.params
     assert cbf_mod.OSQP_SETTINGS["verbose"] is False
 
 

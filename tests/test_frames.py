@@ -67,7 +67,9 @@ def _random_pose(rng) -> tuple[float, float, float]:
 
 def test_wrap_angle_range_and_equivalence():
     rng = np.random.default_rng(0)
-    values = np.concatenate((rng.uniform(-100, 100, 2000), [0.0, math.pi, -math.pi, 3 * math.pi, -3 * math.pi]))
+    values = np.concatenate(
+        (rng.uniform(-100, 100, 2000), [0.0, math.pi, -math.pi, 3 * math.pi, -3 * math.pi])
+    )
     for a in values:
         w = wrap_angle(float(a))
         assert -math.pi < w <= math.pi
@@ -187,7 +189,11 @@ def test_half_steps_compose():
     rng = np.random.default_rng(4)
     for _ in range(300):
         pose = _random_pose(rng)
-        u = (float(rng.uniform(-2, 2)), float(rng.uniform(-2, 2)), float(rng.choice([0.0, 1e-8, rng.uniform(-30, 30)])))
+        u = (
+            float(rng.uniform(-2, 2)),
+            float(rng.uniform(-2, 2)),
+            float(rng.choice([0.0, 1e-8, rng.uniform(-30, 30)])),
+        )
         dt = float(rng.uniform(0.001, 2.0))
         one = integrate_body_velocity(pose, u, dt)
         two = integrate_body_velocity(integrate_body_velocity(pose, u, dt / 2), u, dt / 2)

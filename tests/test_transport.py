@@ -33,6 +33,7 @@ from swarm_runtime.transport import (
     free_tcp_endpoint,
     open_session,
     router_config,
+    write_private,
 )
 
 RUN = "r1"
@@ -169,6 +170,13 @@ def test_run_credentials_file_round_trip_is_private(tmp_path: Path) -> None:
     (tmp_path / "bad.json").write_text(json.dumps({"run": "x"}))
     with pytest.raises(TransportError, match="lack"):
         RunCredentials.from_file(tmp_path / "bad.json")
+
+
+def test_write_private(tmp_path: Path) -> None:
+    path = write_private(tmp_path / "drone-1.json", "secret\n")
+    assert path.read_text() == "secret\n"
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    assert list(tmp_path.iterdir()) == [path]
 
 
 def test_for_drone_holds_only_that_drone() -> None:
@@ -388,7 +396,12 @@ def test_f_the_recorder_reads_everything_and_writes_nothing(net: Net) -> None:
     c = net.creds
     world_cmds = Inbox(net.router.declare_subscriber(keys.cmd_all(RUN)))
     world_all = Inbox(net.router.declare_subscriber(keys.run_all(RUN)))
-    with net.client(c.recorder, "recorder") as rec, net.client(c.drones[1], "drone 1") as d1:
+    assert c.monitor is not None
+    with (
+        net.client(c.recorder, "recorder") as rec,
+        net.client(c.monitor, "monitor") as mon,
+        net.client(c.drones[1], "drone 1") as d1,
+    ):
         recorded = Inbox(rec.declare_subscriber(keys.run_all(RUN)))
         state_pub = block_publisher(net.router, keys.world_state(RUN))
         wait_matching(state_pub, "world state")
@@ -399,9 +412,24 @@ def test_f_the_recorder_reads_everything_and_writes_nothing(net: Net) -> None:
         cmd_pub.put(b"cmd-1")
         for p in (b"state", b"det-1", b"cmd-1"):
             recorded.wait_payload(p)
-        rec_pub = block_publisher(rec, keys.cmd(RUN, 1))
-        rec_pub.put(b"recorder-forged-cmd")
+
+        # The monitor subscribes only now (so the matching above was the recorder's); repeat until its
+        # subscription has reached the router.
+        monitored = Inbox(mon.declare_subscriber(keys.world_state(RUN)))
+
+        def monitor_sees_state() -> bool:
+            state_pub.put(b"state-again")
+            time.sleep(0.02)
+            return bool(monitored.got())
+
+        wait_for(monitor_sees_state, what="the monitor to receive the world state")
+        # A plain session.put (on a key without a declared publisher) is sent, and the router drops it.
+        rec.put(keys.cmd(RUN, 1), b"recorder-forged-cmd")
         rec.put(keys.world_state(RUN), b"recorder-forged-state")
+        mon.put(keys.cmd(RUN, 1), b"monitor-forged-cmd")
+        # A reader is never told of subscribers, so a declared publisher of its stays silent anyway.
+        rec_pub = block_publisher(rec, keys.cmd(RUN, 1))
+        rec_pub.put(b"recorder-forged-cmd-publisher")
         cmd_pub.put(b"sentinel")
         world_cmds.wait_payload(b"sentinel")
         world_all.settle()
@@ -410,8 +438,8 @@ def test_f_the_recorder_reads_everything_and_writes_nothing(net: Net) -> None:
         keys.detections(RUN, 1),
         keys.cmd(RUN, 1),
     }
-    assert all(b"recorder-forged" not in p for _, p in world_all.got())
-    assert all(b"recorder-forged" not in p for _, p in world_cmds.got())
+    assert all(b"forged" not in p for _, p in world_all.got())
+    assert all(b"forged" not in p for _, p in world_cmds.got())
 
 
 def test_g_the_config_queryable_answers_drones(net: Net) -> None:
@@ -456,17 +484,19 @@ def test_h_liveliness_of_a_drone(net: Net) -> None:
             d2.liveliness().declare_token(keys.drone_alive(RUN, 2))
             wait_for(lambda: (keys.drone_alive(RUN, 2), "PUT") in seen.events(), what="drone 2's token")
             with net.client(c.drones[1], "drone 1") as d1:
-                watch = Inbox(d1.liveliness().declare_subscriber(keys.world_alive(RUN), history=True))
-                d1.liveliness().declare_token(keys.drone_alive(RUN, 1))
-                wait_for(lambda: (keys.drone_alive(RUN, 1), "PUT") in seen.events(), what="drone 1's token")
-                # The drone sees the world's token, by subscription and by query.
-                wait_for(lambda: (keys.world_alive(RUN), "PUT") in watch.events(), what="the world's token")
+                # The drone sees the world's token, by query and by subscription. (The query comes first:
+                # zenoh 1.10 sometimes answers a liveliness get with nothing, ACL or not, when the same
+                # session already holds a history liveliness subscriber on that key.)
                 alive = [
                     str(r.ok.key_expr)
                     for r in d1.liveliness().get(keys.world_alive(RUN), timeout=WAIT)
                     if r.ok
                 ]
                 assert alive == [keys.world_alive(RUN)]
+                watch = Inbox(d1.liveliness().declare_subscriber(keys.world_alive(RUN), history=True))
+                wait_for(lambda: (keys.world_alive(RUN), "PUT") in watch.events(), what="the world's token")
+                d1.liveliness().declare_token(keys.drone_alive(RUN, 1))
+                wait_for(lambda: (keys.drone_alive(RUN, 1), "PUT") in seen.events(), what="drone 1's token")
             # Drone 1's session closed: its token goes, although drone 2 still "declares" it.
             wait_for(lambda: (keys.drone_alive(RUN, 1), "DELETE") in seen.events(), what="drone 1 gone")
             fake.undeclare()

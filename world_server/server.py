@@ -27,6 +27,11 @@ from .model import HOVER, Command3, WorldModel
 
 log = logging.getLogger("world")
 
+#: Pause between the last tick and withdrawing the world's token, s.
+LINGER_S = 0.2
+#: Bound on the wait for agents and recorder to leave after the token is withdrawn, s.
+LEAVE_TIMEOUT_S = 5.0
+
 #: Exit codes.
 EXIT_OK, EXIT_USAGE, EXIT_STARTUP, EXIT_ERROR = 0, 2, 3, 1
 
@@ -180,9 +185,20 @@ class WorldServer:
                 emit_status("done", reason="interrupted", **self._summary())
                 raise
             finally:
+                # Let the last samples reach everyone before announcing the end, then keep routing
+                # until agents and recorder have left (bounded): closing the router at once could
+                # cut data still in flight to the recorder.
+                time.sleep(LINGER_S)
                 token.undeclare()
+                self._wait_for_clients_to_leave(LEAVE_TIMEOUT_S)
                 for pub in (config_pub, state_pub, *det_pubs.values()):
                     pub.undeclare()
+
+    def _wait_for_clients_to_leave(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while (self._alive or self._recorder_alive) and (left := deadline - time.monotonic()) > 0:
+                self._cond.wait(timeout=left)
 
     def _summary(self) -> dict:
         st = self.stats

@@ -1,0 +1,726 @@
+"""The wire format: round trips, one DecodeError per defect naming the field, a decoder fuzz, JSON Schemas.
+
+Raw msgpack is used here only to craft payloads the encoders would never produce.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import fields, is_dataclass
+from typing import Any
+
+import msgpack
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from swarm_runtime import messages
+from swarm_runtime.errors import DecodeError
+from swarm_runtime.messages import (
+    MAX_ITEMS,
+    MAX_PAYLOAD,
+    QP_STATUSES,
+    SCHEMAS,
+    Command,
+    Detections,
+    QpReport,
+    WorldState,
+    decode,
+    decode_cmd,
+    decode_config,
+    decode_detections,
+    decode_world_state,
+    encode_cmd,
+    encode_config,
+    encode_detections,
+    encode_world_state,
+)
+
+KINDS = ("detections", "cmd", "world_state", "config")
+DECODERS = {
+    "detections": decode_detections,
+    "cmd": decode_cmd,
+    "world_state": decode_world_state,
+    "config": decode_config,
+}
+TYPED = {"detections": Detections, "cmd": Command, "world_state": WorldState}
+
+
+def pack(obj: Any) -> bytes:
+    return msgpack.packb(obj, use_bin_type=True)
+
+
+def unpack(data: bytes) -> Any:
+    return msgpack.unpackb(data, raw=False, strict_map_key=False)
+
+
+# ------------------------------------------------------------------------------------------- examples
+
+DET = Detections(12, 0.24, (1.5, -2.0, 0.3), ((3, 1.2, 0.3), (9, 2.0, -0.8)))
+CMD = Command(
+    12,
+    0.24,
+    (0.1, -0.02, 0.3),
+    (0.1, 0.0, 0.0),
+    QpReport("optimal", 35.5, (3, 9), ((3, 0.5, 1.5, 2.2), (9, 0.1, 2.0, 4.0))),
+)
+WS = WorldState(
+    12,
+    0.24,
+    ((0, 1.0, 2.0, 0.1), (3, 4.0, 5.0, -3.1)),
+    ((0, 3), (3, 0)),
+    {"hover": [3], "rejected": 2, "wait_us": 12.5},
+)
+CONFIG = {
+    "name": "unit",
+    "dt": 0.02,
+    "duration": 1.0,
+    "seed": 0,
+    "mode": "lockstep",
+    "world": {"bounds": [[0, 0], [10, 0], [10, 6], [0, 6]], "detection_range": 6.0},
+    "cbf": {"enabled": True, "beta_deg": 100.0},
+    "task": {"kind": "coverage", "density": {"kind": "gaussian", "mean": [7.0, 3.0], "sigma": 1.0}},
+    "drones": [{"id": 0, "pose": [2.0, 3.0, 0.0]}],
+}
+VALID_MAPS = {
+    "detections": lambda: unpack(encode_detections(DET)),
+    "cmd": lambda: unpack(encode_cmd(CMD)),
+    "world_state": lambda: unpack(encode_world_state(WS)),
+    "config": lambda: unpack(encode_config(CONFIG)),
+}
+
+
+# ------------------------------------------------------------------------------------------ validity
+
+
+def floats_in(value: Any, path: str = "") -> list[tuple[str, float]]:
+    """Every float inside a decoded value (dataclasses, tuples, lists, dicts), with its path."""
+    out: list[tuple[str, float]] = []
+    stack = [(path, value)]
+    while stack:
+        where, v = stack.pop()
+        if isinstance(v, bool):
+            continue
+        if isinstance(v, float):
+            out.append((where, v))
+        elif is_dataclass(v):
+            stack.extend((f"{where}.{f.name}", getattr(v, f.name)) for f in fields(v))
+        elif isinstance(v, list | tuple):
+            stack.extend((f"{where}[{i}]", x) for i, x in enumerate(v))
+        elif isinstance(v, dict):
+            stack.extend((f"{where}.{k}", x) for k, x in v.items())
+    return out
+
+
+def is_int(v: Any, minimum: int | None = 0) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and (minimum is None or v >= minimum)
+
+
+def is_float(v: Any) -> bool:
+    return type(v) is float and math.isfinite(v)
+
+
+def check_valid(kind: str, out: Any) -> None:
+    """A decoded value: the right dataclass, well typed, every float finite."""
+    if kind == "config":
+        assert isinstance(out, dict)
+        return
+    assert isinstance(out, TYPED[kind])
+    bad = [(where, v) for where, v in floats_in(out) if not math.isfinite(v)]
+    assert not bad, f"non-finite floats let through: {bad}"
+    assert is_int(out.tick) and is_float(out.t) and out.t >= 0
+    if kind == "detections":
+        assert isinstance(out.pose, tuple) and len(out.pose) == 3 and all(map(is_float, out.pose))
+        assert isinstance(out.neighbors, tuple) and len(out.neighbors) <= MAX_ITEMS
+        for n in out.neighbors:
+            assert len(n) == 3 and is_int(n[0]) and is_float(n[1]) and is_float(n[2])
+    elif kind == "cmd":
+        for vec in (out.u, out.u_des):
+            assert isinstance(vec, tuple) and len(vec) == 3 and all(map(is_float, vec))
+        assert out.qp.status in QP_STATUSES and is_float(out.qp.solve_us)
+        assert all(is_int(j) for j in out.qp.used) and len(out.qp.used) <= MAX_ITEMS
+        for row in out.qp.h:
+            assert len(row) == 4 and is_int(row[0]) and all(map(is_float, row[1:]))
+    else:
+        for row in out.poses:
+            assert len(row) == 4 and is_int(row[0]) and all(map(is_float, row[1:]))
+        for row in out.edges:
+            assert len(row) == 2 and is_int(row[0]) and is_int(row[1])
+        assert isinstance(out.extra, dict)
+        assert not set(out.extra) & {"tick", "t", "poses", "edges"}
+
+
+def decode_checked(kind: str, payload: bytes) -> Any:
+    """Decode; the only exception allowed is DecodeError (of the right kind); a result must be valid."""
+    try:
+        out = DECODERS[kind](payload)
+    except DecodeError as exc:
+        assert exc.kind == kind
+        assert isinstance(exc.reason, str) and exc.reason
+        assert exc.field is None or isinstance(exc.field, str)
+        return exc
+    check_valid(kind, out)
+    return out
+
+
+# --------------------------------------------------------------------------------------------- round trips
+
+
+def test_round_trip_examples():
+    assert decode_detections(encode_detections(DET)) == DET
+    assert decode_cmd(encode_cmd(CMD)) == CMD
+    assert decode_world_state(encode_world_state(WS)) == WS
+    assert decode_config(encode_config(CONFIG)) == CONFIG
+    for kind, msg, enc in (("detections", DET, encode_detections), ("cmd", CMD, encode_cmd), ("world_state", WS, encode_world_state)):
+        payload = enc(msg)
+        assert decode(kind, payload) == msg
+        assert decode(kind, bytearray(payload)) == msg
+        assert decode(kind, memoryview(payload)) == msg
+    assert decode("config", encode_config(CONFIG)) == CONFIG
+
+
+def test_round_trip_edge_values():
+    det = Detections(0, 0.0, (0.0, -0.0, 1e308), ())
+    assert decode_detections(encode_detections(det)) == det
+    det = Detections(2**62, 5e-324, (-1e308, 1e-300, math.pi), tuple((j, float(j), -float(j)) for j in range(MAX_ITEMS)))
+    assert decode_detections(encode_detections(det)) == det
+    for status in QP_STATUSES:
+        cmd = Command(1, 0.5, (0, 0, 0), (1, 2, 3), QpReport(status, 0.0))
+        out = decode_cmd(encode_cmd(cmd))
+        assert out.qp.status == status and out.qp.used == () and out.qp.h == ()
+        assert out.u == (0.0, 0.0, 0.0) and all(type(v) is float for v in out.u + out.u_des)
+    ws = WorldState(3, 0.06, (), ())
+    assert decode_world_state(encode_world_state(ws)) == ws
+
+
+def test_decoded_types_are_canonical():
+    out = decode_detections(encode_detections(Detections(1, 1, (1, 2, 3), ((4, 5, 6),))))  # ints in float slots
+    assert type(out.t) is float and all(type(v) is float for v in out.pose)
+    assert type(out.neighbors[0][0]) is int and all(type(v) is float for v in out.neighbors[0][1:])
+    assert isinstance(out.neighbors, tuple) and isinstance(out.neighbors[0], tuple)
+
+
+def test_world_state_extra_keys_do_not_override_typed_fields():
+    ws = WorldState(5, 0.1, ((0, 1.0, 2.0, 3.0),), (), {"tick": 999, "poses": "x", "rejected": 1})
+    out = decode_world_state(encode_world_state(ws))
+    assert out.tick == 5 and out.poses == ((0, 1.0, 2.0, 3.0),)
+    assert out.extra == {"rejected": 1}
+
+
+def test_decode_unknown_kind():
+    with pytest.raises(DecodeError) as info:
+        decode("telemetry", encode_detections(DET))
+    assert info.value.kind == "telemetry"
+
+
+ids = st.integers(0, 2**62)
+finite = st.floats(allow_nan=False, allow_infinity=False)
+stamp_t = st.floats(min_value=0.0, allow_nan=False, allow_infinity=False)
+detections_st = st.builds(
+    Detections,
+    ids,
+    stamp_t,
+    st.tuples(finite, finite, finite),
+    st.lists(st.tuples(ids, finite, finite), max_size=20).map(tuple),
+)
+qp_st = st.builds(
+    QpReport,
+    st.sampled_from(QP_STATUSES),
+    finite,
+    st.lists(ids, max_size=8).map(tuple),
+    st.lists(st.tuples(ids, finite, finite, finite), max_size=8).map(tuple),
+)
+cmd_st = st.builds(Command, ids, stamp_t, st.tuples(finite, finite, finite), st.tuples(finite, finite, finite), qp_st)
+extra_value = st.one_of(finite, st.integers(-(2**62), 2**62), st.text(max_size=8), st.lists(ids, max_size=5))
+world_state_st = st.builds(
+    WorldState,
+    ids,
+    stamp_t,
+    st.lists(st.tuples(ids, finite, finite, finite), max_size=20).map(tuple),
+    st.lists(st.tuples(ids, ids), max_size=20).map(tuple),
+    st.dictionaries(st.text(max_size=10).filter(lambda k: k not in ("tick", "t", "poses", "edges")), extra_value, max_size=4),
+)
+ENCODERS = {"detections": encode_detections, "cmd": encode_cmd, "world_state": encode_world_state}
+STRATEGIES = {"detections": detections_st, "cmd": cmd_st, "world_state": world_state_st}
+
+
+@pytest.mark.parametrize("kind", ["detections", "cmd", "world_state"])
+def test_round_trip_property(kind):
+    @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(STRATEGIES[kind])
+    def run(msg):
+        payload = ENCODERS[kind](msg)
+        out = DECODERS[kind](payload)
+        assert out == msg
+        check_valid(kind, out)
+        assert satisfies(schema_of(kind), unpack(payload)) == []
+
+    run()
+
+
+# ----------------------------------------------------------------------------------- one defect at a time
+
+
+def mutated(kind: str, path: tuple, value: Any = None, *, delete: bool = False) -> bytes:
+    obj = VALID_MAPS[kind]()
+    target = obj
+    for step in path[:-1]:
+        target = target[step]
+    if delete:
+        del target[path[-1]]
+    else:
+        target[path[-1]] = value
+    return pack(obj)
+
+
+NAN, INF = float("nan"), float("inf")
+HUGE_LIST = [0.0] * (MAX_ITEMS + 1)
+
+# (kind, path, value, field named by the DecodeError)
+DEFECTS = [
+    # detections
+    *[("detections", (k,), None, k) for k in ("tick", "t", "pose", "neighbors")],
+    ("detections", ("tick",), -1, "tick"),
+    ("detections", ("tick",), 1.0, "tick"),
+    ("detections", ("tick",), True, "tick"),
+    ("detections", ("tick",), "12", "tick"),
+    ("detections", ("tick",), 2**64 - 1, "tick"),
+    ("detections", ("t",), NAN, "t"),
+    ("detections", ("t",), INF, "t"),
+    ("detections", ("t",), -INF, "t"),
+    ("detections", ("t",), -0.5, "t"),
+    ("detections", ("t",), False, "t"),
+    ("detections", ("t",), "0.2", "t"),
+    ("detections", ("pose",), "1,2,3", "pose"),
+    ("detections", ("pose",), [1.0, 2.0], "pose"),
+    ("detections", ("pose",), [1.0, 2.0, 3.0, 4.0], "pose"),
+    ("detections", ("pose",), {"x": 1.0}, "pose"),
+    ("detections", ("pose", 0), True, "pose[0]"),
+    ("detections", ("pose", 1), NAN, "pose[1]"),
+    ("detections", ("pose", 2), -INF, "pose[2]"),
+    ("detections", ("pose", 2), "0.3", "pose[2]"),
+    ("detections", ("pose", 2), None, "pose[2]"),
+    ("detections", ("neighbors",), {"3": [1, 2]}, "neighbors"),
+    ("detections", ("neighbors",), [[1, 0.0, 0.0]] * (MAX_ITEMS + 1), "neighbors"),
+    ("detections", ("neighbors", 0), [3, 1.2], "neighbors[0]"),
+    ("detections", ("neighbors", 1), 9, "neighbors[1]"),
+    ("detections", ("neighbors", 0, 0), -1, "neighbors[0][0]"),
+    ("detections", ("neighbors", 0, 0), 3.0, "neighbors[0][0]"),
+    ("detections", ("neighbors", 0, 0), True, "neighbors[0][0]"),
+    ("detections", ("neighbors", 0, 0), 2**63, "neighbors[0][0]"),
+    ("detections", ("neighbors", 0, 1), NAN, "neighbors[0][1]"),
+    ("detections", ("neighbors", 1, 2), INF, "neighbors[1][2]"),
+    ("detections", ("neighbors", 1, 2), True, "neighbors[1][2]"),
+    # cmd
+    *[("cmd", (k,), None, k) for k in ("tick", "t", "u", "u_des", "qp")],
+    ("cmd", ("tick",), -3, "tick"),
+    ("cmd", ("tick",), False, "tick"),
+    ("cmd", ("t",), NAN, "t"),
+    ("cmd", ("u",), [0.1, 0.0], "u"),
+    ("cmd", ("u",), HUGE_LIST, "u"),
+    ("cmd", ("u", 0), NAN, "u[0]"),
+    ("cmd", ("u", 2), True, "u[2]"),
+    ("cmd", ("u_des", 1), INF, "u_des[1]"),
+    ("cmd", ("u_des", 1), "fast", "u_des[1]"),
+    ("cmd", ("qp",), [1, 2], "qp"),
+    ("cmd", ("qp",), "optimal", "qp"),
+    ("cmd", ("qp", "status"), "great", "qp.status"),
+    ("cmd", ("qp", "status"), 1, "qp.status"),
+    ("cmd", ("qp", "status"), ["optimal"], "qp.status"),
+    ("cmd", ("qp", "solve_us"), NAN, "qp.solve_us"),
+    ("cmd", ("qp", "solve_us"), True, "qp.solve_us"),
+    ("cmd", ("qp", "solve_us"), "35", "qp.solve_us"),
+    ("cmd", ("qp", "used"), 3, "qp.used"),
+    ("cmd", ("qp", "used"), list(range(MAX_ITEMS + 1)), "qp.used"),
+    ("cmd", ("qp", "used", 0), -1, "qp.used[0]"),
+    ("cmd", ("qp", "used", 1), 9.0, "qp.used[1]"),
+    ("cmd", ("qp", "used", 1), True, "qp.used[1]"),
+    ("cmd", ("qp", "h"), {"3": 1}, "qp.h"),
+    ("cmd", ("qp", "h"), [[3, 0.0, 0.0, 0.0]] * (MAX_ITEMS + 1), "qp.h"),
+    ("cmd", ("qp", "h", 0), [3, 0.5, 1.5], "qp.h[0]"),
+    ("cmd", ("qp", "h", 0, 0), -3, "qp.h[0][0]"),
+    ("cmd", ("qp", "h", 0, 1), NAN, "qp.h[0][1]"),
+    ("cmd", ("qp", "h", 1, 3), -INF, "qp.h[1][3]"),
+    ("cmd", ("qp", "h", 1, 2), False, "qp.h[1][2]"),
+    # world_state
+    *[("world_state", (k,), None, k) for k in ("tick", "t", "poses", "edges")],
+    ("world_state", ("tick",), -1, "tick"),
+    ("world_state", ("t",), INF, "t"),
+    ("world_state", ("poses",), [[0, 1.0, 2.0, 0.0]] * (MAX_ITEMS + 1), "poses"),
+    ("world_state", ("poses",), "none", "poses"),
+    ("world_state", ("poses", 0), [0, 1.0, 2.0], "poses[0]"),
+    ("world_state", ("poses", 0, 0), -1, "poses[0][0]"),
+    ("world_state", ("poses", 0, 0), True, "poses[0][0]"),
+    ("world_state", ("poses", 1, 1), NAN, "poses[1][1]"),
+    ("world_state", ("poses", 1, 3), "north", "poses[1][3]"),
+    ("world_state", ("edges",), [[0, 1]] * (MAX_ITEMS + 1), "edges"),
+    ("world_state", ("edges", 0), [0, 3, 4], "edges[0]"),
+    ("world_state", ("edges", 0, 1), -1, "edges[0][1]"),
+    ("world_state", ("edges", 1, 0), 0.0, "edges[1][0]"),
+    ("world_state", ("edges", 1, 0), True, "edges[1][0]"),
+]
+
+
+@pytest.mark.parametrize(("kind", "path", "value", "field"), DEFECTS, ids=lambda v: repr(v)[:40])
+def test_each_defect_is_a_decode_error_naming_the_field(kind, path, value, field):
+    payload = mutated(kind, path, value)
+    with pytest.raises(DecodeError) as info:
+        DECODERS[kind](payload)
+    assert info.value.kind == kind
+    assert info.value.field == field, info.value
+    assert field in str(info.value)
+
+
+MISSING = [
+    ("detections", ("tick",), "tick"),
+    ("detections", ("t",), "t"),
+    ("detections", ("pose",), "pose"),
+    ("detections", ("neighbors",), "neighbors"),
+    ("cmd", ("tick",), "tick"),
+    ("cmd", ("t",), "t"),
+    ("cmd", ("u",), "u"),
+    ("cmd", ("u_des",), "u_des"),
+    ("cmd", ("qp",), "qp"),
+    ("cmd", ("qp", "status"), "qp.status"),
+    ("cmd", ("qp", "solve_us"), "qp.solve_us"),
+    ("cmd", ("qp", "used"), "qp.used"),
+    ("cmd", ("qp", "h"), "qp.h"),
+    ("world_state", ("tick",), "tick"),
+    ("world_state", ("t",), "t"),
+    ("world_state", ("poses",), "poses"),
+    ("world_state", ("edges",), "edges"),
+]
+
+
+@pytest.mark.parametrize(("kind", "path", "field"), MISSING, ids=lambda v: repr(v)[:40])
+def test_missing_field_is_a_decode_error_naming_it(kind, path, field):
+    with pytest.raises(DecodeError) as info:
+        DECODERS[kind](mutated(kind, path, delete=True))
+    assert info.value.kind == kind
+    assert info.value.field == field
+    assert "missing" in info.value.reason
+
+
+@pytest.mark.parametrize("key", ["hover", "wait_us"])
+@pytest.mark.parametrize("value", [NAN, INF, -INF, [1.0, NAN], {"x": INF}])
+def test_world_state_extra_rejects_non_finite_numbers(key, value):
+    with pytest.raises(DecodeError) as info:
+        decode_world_state(mutated("world_state", (key,), value))
+    assert info.value.field is not None and info.value.field.startswith(key)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_not_a_map(kind):
+    for payload in (b"", b"\xc1", pack([1, 2, 3]), pack(3), pack("tick"), pack(None), b"\x81", pack(DET.pose)):
+        with pytest.raises(DecodeError) as info:
+            DECODERS[kind](payload)
+        assert info.value.kind == kind
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_oversize_payload(kind):
+    big = VALID_MAPS[kind]()
+    big["padding"] = b"\x00" * (MAX_PAYLOAD + 1)
+    payload = pack(big)
+    assert len(payload) > MAX_PAYLOAD
+    t0 = time.perf_counter()
+    with pytest.raises(DecodeError) as info:
+        DECODERS[kind](payload)
+    assert info.value.kind == kind and "exceeds" in info.value.reason
+    assert time.perf_counter() - t0 < 1.0
+
+
+@pytest.mark.parametrize("kind", ["detections", "cmd", "world_state"])
+def test_arrays_beyond_what_msgpack_may_allocate(kind):
+    """A list longer than the unpacker's own limit is refused before any field is looked at."""
+    obj = VALID_MAPS[kind]()
+    obj["t"] = [0] * (MAX_ITEMS * 4 + 1)
+    with pytest.raises(DecodeError) as info:
+        DECODERS[kind](pack(obj))
+    assert info.value.kind == kind
+
+
+def test_config_is_any_map():
+    assert decode_config(pack({})) == {}
+    assert decode_config(pack({1: "x"})) == {1: "x"}
+    with pytest.raises(DecodeError):
+        decode_config(pack([CONFIG]))
+
+
+def test_decode_error_attributes():
+    with pytest.raises(DecodeError) as info:
+        decode_detections(mutated("detections", ("pose", 1), NAN))
+    err = info.value
+    assert (err.kind, err.field) == ("detections", "pose[1]")
+    assert "nan" in err.reason.lower()
+    assert str(err).startswith("detections.pose[1]: ")
+
+
+# ----------------------------------------------------------------------------------------------- fuzz
+
+FUZZ_COUNTS: dict[str, int] = {}
+FUZZ_SETTINGS = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large]}
+
+
+def fuzz(name: str, max_examples: int, strategy, check) -> None:
+    count = 0
+
+    @settings(max_examples=max_examples, **FUZZ_SETTINGS)
+    @given(strategy)
+    def run(example):
+        nonlocal count
+        count += 1
+        check(example)
+
+    run()
+    FUZZ_COUNTS[name] = count
+    print(f"fuzz {name}: {count} payloads")
+    assert count >= max_examples
+
+
+def all_decoders(payload: bytes) -> None:
+    for kind in KINDS:
+        decode_checked(kind, payload)
+
+
+@pytest.mark.timeout(120)
+def test_fuzz_random_bytes():
+    fuzz("random bytes", 2500, st.binary(max_size=300), all_decoders)
+
+
+MSGPACK_INT = st.integers(-(2**63), 2**64 - 1)
+SCALARS = st.one_of(
+    st.none(),
+    st.booleans(),
+    MSGPACK_INT,
+    st.integers(-3, 3),
+    st.floats(),
+    st.sampled_from([NAN, INF, -INF, -0.0, 5e-324, 1.7976931348623157e308]),
+    st.text(max_size=8),
+    st.binary(max_size=8),
+    st.sampled_from(list(QP_STATUSES)),
+)
+NESTED = st.recursive(
+    SCALARS,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=6),
+        st.dictionaries(st.one_of(st.text(max_size=6), st.integers(-5, 5)), inner, max_size=5),
+    ),
+    max_leaves=30,
+)
+FIELD_NAMES = ["tick", "t", "pose", "neighbors", "u", "u_des", "qp", "poses", "edges", "status", "solve_us", "used", "h"]
+# Maps with the right field names (and random values), so that validation gets past the first field.
+STRUCTURED = st.dictionaries(st.sampled_from(FIELD_NAMES), NESTED, max_size=len(FIELD_NAMES))
+
+
+@pytest.mark.timeout(120)
+def test_fuzz_random_msgpack_structures():
+    def check(obj):
+        all_decoders(pack(obj))
+
+    fuzz("random msgpack structures", 1500, NESTED, check)
+
+
+@pytest.mark.timeout(120)
+def test_fuzz_maps_with_field_names():
+    def check(obj):
+        if "qp" in obj and obj.get("t") is None and isinstance(obj["qp"], dict):
+            obj["t"] = 0.0  # sometimes let cmd get as far as qp
+        all_decoders(pack(obj))
+
+    fuzz("maps with field names", 1500, STRUCTURED, check)
+
+
+NASTY = st.one_of(
+    st.sampled_from([NAN, INF, -INF, -1, -(2**63), 2**63, 2**64 - 1, True, False, None, "", "x", b"\x00", {}, []]),
+    MSGPACK_INT,
+    st.floats(),
+    st.text(max_size=5),
+    st.sampled_from(["huge", "huger"]),  # expanded below (not drawn as literal lists: too slow to shrink)
+    NESTED,
+)
+
+
+def paths_of(obj: Any, prefix: tuple = ()) -> list[tuple]:
+    out = []
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            out.append((*prefix, k))
+            out.extend(paths_of(v, (*prefix, k)))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            out.append((*prefix, i))
+            out.extend(paths_of(v, (*prefix, i)))
+    return out
+
+
+@st.composite
+def mutated_messages(draw):
+    kind = draw(st.sampled_from(["detections", "cmd", "world_state"]))
+    msg = draw(STRATEGIES[kind])
+    obj = unpack(ENCODERS[kind](msg))
+    for _ in range(draw(st.integers(1, 2))):
+        paths = paths_of(obj)
+        path = draw(st.sampled_from(paths))
+        target = obj
+        for step in path[:-1]:
+            target = target[step]
+        action = draw(st.sampled_from(["replace", "replace", "replace", "delete", "add"]))
+        if action == "delete" and isinstance(target, dict):
+            del target[path[-1]]
+        elif action == "add" and isinstance(target, dict):
+            target[draw(st.sampled_from([*FIELD_NAMES, "extra", 7]))] = draw(NASTY)
+        else:
+            value = draw(NASTY)
+            if value == "huge":
+                value = [0.0] * (MAX_ITEMS + 1)
+            elif value == "huger":
+                value = [[1, 0.0, 0.0, 0.0]] * (MAX_ITEMS * 4 + 1)
+            target[path[-1]] = value
+    return kind, obj
+
+
+@pytest.mark.timeout(120)
+def test_fuzz_valid_messages_with_mutations():
+    outcomes = {"decoded": 0, "rejected": 0}
+
+    def check(example):
+        kind, obj = example
+        result = decode_checked(kind, pack(obj))
+        outcomes["rejected" if isinstance(result, DecodeError) else "decoded"] += 1
+        # the same payload through the other decoders
+        for other in KINDS:
+            if other != kind:
+                decode_checked(other, pack(obj))
+
+    fuzz("valid messages, mutated", 4500, mutated_messages(), check)
+    print(f"  mutated outcomes: {outcomes}")
+    assert outcomes["rejected"] > 1000  # most mutations break the message
+
+
+def test_fuzz_total():
+    """The fuzz tests above generate at least 10,000 payloads in all (when they run in this session)."""
+    quotas = {
+        "random bytes": 2500,
+        "random msgpack structures": 1500,
+        "maps with field names": 1500,
+        "valid messages, mutated": 4500,
+    }
+    assert sum(quotas.values()) >= 10_000
+    for name, count in FUZZ_COUNTS.items():
+        assert count >= quotas[name]
+
+
+# --------------------------------------------------------------------------------------------- schemas
+
+
+def schema_of(kind: str) -> dict[str, Any]:
+    return SCHEMAS[kind]
+
+
+_TYPES = {
+    "object": lambda v: isinstance(v, dict),
+    "array": lambda v: isinstance(v, list),
+    "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
+    "number": lambda v: isinstance(v, int | float) and not isinstance(v, bool),
+    "string": lambda v: isinstance(v, str),
+    "boolean": lambda v: isinstance(v, bool),
+    "null": lambda v: v is None,
+}
+_SUPPORTED = {
+    "$schema", "title", "description", "type", "required", "properties", "items", "prefixItems",
+    "minItems", "maxItems", "enum", "minimum", "additionalProperties",
+}  # fmt: skip
+
+
+def satisfies(schema: dict[str, Any], value: Any, where: str = "$") -> list[str]:
+    """A tiny JSON Schema (2020-12 subset) checker: the keywords SCHEMAS uses. Returns the violations."""
+    unknown = set(schema) - _SUPPORTED
+    assert not unknown, f"checker does not know {unknown}"
+    errors: list[str] = []
+    if "type" in schema and not _TYPES[schema["type"]](value):
+        return [f"{where}: not {schema['type']}"]
+    if "enum" in schema and value not in schema["enum"]:
+        errors.append(f"{where}: not in enum")
+    if "minimum" in schema and _TYPES["number"](value) and value < schema["minimum"]:
+        errors.append(f"{where}: below minimum")
+    if isinstance(value, dict):
+        errors += [f"{where}.{k}: required" for k in schema.get("required", []) if k not in value]
+        for k, sub in schema.get("properties", {}).items():
+            if k in value:
+                errors += satisfies(sub, value[k], f"{where}.{k}")
+    if isinstance(value, list):
+        if len(value) < schema.get("minItems", 0) or len(value) > schema.get("maxItems", math.inf):
+            errors.append(f"{where}: length {len(value)}")
+        prefix = schema.get("prefixItems", [])
+        for i, item in enumerate(value):
+            sub = prefix[i] if i < len(prefix) else schema.get("items")
+            if sub is not None:
+                errors += satisfies(sub, item, f"{where}[{i}]")
+    return errors
+
+
+def walk_schemas(schema: Any):
+    yield schema
+    if isinstance(schema, dict):
+        for v in schema.values():
+            yield from walk_schemas(v)
+    elif isinstance(schema, list):
+        for v in schema:
+            yield from walk_schemas(v)
+
+
+def test_schemas_are_json_serialisable_dicts():
+    assert set(SCHEMAS) == set(KINDS) == set(messages.DECODERS)
+    for kind, schema in SCHEMAS.items():
+        assert isinstance(schema, dict)
+        text = json.dumps(schema, allow_nan=False)
+        assert json.loads(text) == schema
+        assert schema["$schema"] == "https://json-schema.org/draft/2020-12/schema"
+        assert schema["type"] == "object" and schema["title"] and schema["description"]
+        for sub in walk_schemas(schema):
+            if isinstance(sub, dict) and "type" in sub and isinstance(sub["type"], str):
+                assert sub["type"] in _TYPES
+            if isinstance(sub, dict):
+                assert set(sub) <= _SUPPORTED or "properties" in walk_parent_keys(schema, sub)
+
+
+def walk_parent_keys(schema, target) -> set:
+    """Keys of the dict that holds ``target`` as a value (``properties`` maps hold field names)."""
+    for sub in walk_schemas(schema):
+        if isinstance(sub, dict):
+            for k, v in sub.items():
+                if v is target:
+                    return {k}
+    return set()
+
+
+def test_valid_messages_satisfy_their_schema():
+    for kind in KINDS:
+        assert satisfies(SCHEMAS[kind], VALID_MAPS[kind]()) == [], kind
+
+
+def test_schema_required_fields_are_required_by_the_decoder():
+    for kind in ("detections", "cmd", "world_state"):
+        schema = SCHEMAS[kind]
+        for name in schema["required"]:
+            with pytest.raises(DecodeError):
+                DECODERS[kind](mutated(kind, (name,), delete=True))
+    for name in SCHEMAS["cmd"]["properties"]["qp"]["required"]:
+        with pytest.raises(DecodeError):
+            decode_cmd(mutated("cmd", ("qp", name), delete=True))
+
+
+@pytest.mark.parametrize(("kind", "path", "value", "field"), DEFECTS[::3], ids=lambda v: repr(v)[:40])
+def test_schema_rejects_what_the_decoder_rejects(kind, path, value, field):
+    """Where JSON can express the defect (not NaN/inf, not the item cap), the schema rejects it too."""
+    if value is not None and (isinstance(value, float) and not math.isfinite(value)):
+        pytest.skip("JSON has no NaN/inf")
+    if isinstance(value, list) and len(value) > MAX_ITEMS:
+        pytest.skip("the item cap is a wire limit, not in the schema")
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 2**62:
+        pytest.skip("the integer range is a wire limit, not in the schema")
+    obj = unpack(mutated(kind, path, value))
+    assert satisfies(SCHEMAS[kind], obj) != []

@@ -1,7 +1,7 @@
 """The drone agent process: its own detections in, its own command out; nothing else crosses its wire.
 
 It subscribes only to ``swarm/<run>/drone/<id>/detections`` (and asks the world for the config once),
-runs :class:`~swarm_runtime.controller.DroneController` on each message, and publishes only
+runs :class:`~swarm_runtime.controller.DroneController` on the newest message, and publishes only
 ``swarm/<run>/drone/<id>/cmd``. It exits when the world's liveliness token goes away.
 """
 
@@ -18,6 +18,7 @@ import zenoh
 from swarm_runtime import discovery, keys, messages, transport
 from swarm_runtime.controller import DroneController
 from swarm_runtime.errors import DecodeError, ScenarioError, SwarmError
+from swarm_runtime.messages import Detections
 from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
 from swarm_runtime.scenario import scenario_from_map
 
@@ -28,7 +29,15 @@ DELAY_ENV = "SWARM_TEST_AGENT_DELAY"
 
 
 class Agent:
-    """Glue between the controller and Zenoh for one drone."""
+    """Glue between the controller and Zenoh for one drone.
+
+    Zenoh's callback only decodes the detections and parks the newest one (it returns at once, so the
+    session's receive thread is never held up); :meth:`serve`, on the main thread, answers them one at a
+    time. An agent slower than the world (overloaded, or stopped and resumed) therefore answers the newest
+    detections it has, never a backlog of old ones: every command it sends is computed from the freshest
+    information it could have. Detections replaced before they were answered are counted in
+    ``superseded``. In lockstep at most one is ever outstanding, so nothing changes there.
+    """
 
     def __init__(self, controller: DroneController, publisher: zenoh.Publisher, key: str, delay: float = 0.0) -> None:
         self.controller = controller
@@ -37,18 +46,37 @@ class Agent:
         self.delay = delay
         self.rejects = RejectLog(log)
         self.answered = 0
-        self._lock = threading.Lock()
+        self.superseded = 0
+        self._cond = threading.Condition()
+        self._newest: Detections | None = None
 
     def on_detections(self, sample: zenoh.Sample) -> None:
-        """Decode, control, publish; a bad payload is logged once per key and dropped."""
+        """Decode and park as the newest detections; a bad payload is logged once per key and dropped."""
         try:
             det = messages.decode_detections(sample.payload.to_bytes())
         except DecodeError as exc:
             self.rejects.reject(self.key, exc)
             return
+        with self._cond:
+            if self._newest is not None:
+                self.superseded += 1
+                if det.tick < self._newest.tick:
+                    return  # never trade newer detections for older ones
+            self._newest = det
+            self._cond.notify()
+
+    def take(self, timeout: float) -> Detections | None:
+        """The newest unanswered detections, waiting at most ``timeout`` s for some (None if none came)."""
+        with self._cond:
+            if self._newest is None:
+                self._cond.wait(timeout)
+            det, self._newest = self._newest, None
+            return det
+
+    def answer(self, det: Detections) -> None:
+        """Control and publish the command for ``det``."""
         try:
-            with self._lock:  # the controller's warm start is sequential state
-                cmd = self.controller.step(det)
+            cmd = self.controller.step(det)  # the warm start is sequential state: one thread only
         except Exception as exc:  # never let one bad tick kill the drone's software
             self.rejects.reject(self.key, f"controller failed: {exc!r}")
             return
@@ -56,6 +84,13 @@ class Agent:
             time.sleep(self.delay)
         self.publisher.put(messages.encode_cmd(cmd))
         self.answered += 1
+
+    def serve(self, world: discovery.WorldWatch, stop: threading.Event, poll: float = 0.2) -> None:
+        """Answer detections until the world is gone or ``stop`` is set (checked every ``poll`` s)."""
+        while not world.gone.is_set() and not stop.is_set():
+            det = self.take(poll)
+            if det is not None:
+                self.answer(det)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -99,11 +134,16 @@ def main(argv: list[str] | None = None) -> int:
             emit_status("ready", run=run, drone=args.id)
             log_.info("drone %d ready in run %s (%s, cbf %s)", args.id, run, scenario.task.kind, scenario.cbf_enabled)
             try:
-                world.wait_gone(stop)
+                agent.serve(world, stop)
             finally:
                 token.undeclare()
                 publisher.undeclare()
-        log_.info("world gone: answered %d ticks, rejected %d samples", agent.answered, agent.rejects.total)
+        log_.info(
+            "world gone: answered %d ticks, rejected %d samples (%d detections superseded before an answer)",
+            agent.answered,
+            agent.rejects.total,
+            agent.superseded,
+        )
         return 0
     except ScenarioError as exc:
         log_.error("the run's config is not a valid scenario: %s", exc)

@@ -9,9 +9,6 @@ from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
-from scipy.optimize import linprog
 
 from .errors import ParameterError
 
@@ -263,9 +260,18 @@ def polish_active_set(
         The polished solution, or None when the guessed active set does not certify optimality.
     """
     scale = max(1.0, float(np.max(np.abs(y)))) if y.size else 1.0
-    lower_active = y < -1e-7 * scale
-    upper_active = y > 1e-7 * scale
+    # A row is taken as active when its multiplier has clearly left zero and the row is (nearly) tight:
+    # OSQP's iterates carry multiplier noise of about its tolerance on inactive rows.
+    Ax0 = A @ x
+    lower_active = (y < -1e-6 * scale) & (Ax0 - lower < 1e-4 * (1.0 + np.abs(lower)))
+    upper_active = (y > 1e-6 * scale) & (upper - Ax0 < 1e-4 * (1.0 + np.abs(upper)))
     active = lower_active | upper_active
+    if active.sum() > P_diag.size:
+        # More candidate rows than variables: keep those with the largest multipliers (a vertex of the
+        # feasible set is fixed by as many rows as there are variables; the rest is multiplier noise).
+        weakest = np.argsort(np.where(active, np.abs(y), np.inf))[: active.sum() - P_diag.size]
+        lower_active[weakest] = upper_active[weakest] = False
+        active = lower_active | upper_active
     d_inv = 1.0 / P_diag
     if not active.any():
         x_star = -d_inv * q
@@ -274,12 +280,15 @@ def polish_active_set(
         bk = np.where(lower_active, lower, upper)[active]
         M = (Ak * d_inv) @ Ak.T
         rhs = -(bk + Ak @ (d_inv * q))
-        # More active rows than variables (or dependent rows) make M singular: a least-squares
-        # multiplier is still a valid candidate, and the checks below decide.
-        if Ak.shape[0] > P_diag.size or np.linalg.cond(M) > 1e12:
-            nu = np.linalg.lstsq(M, rhs, rcond=1e-12)[0]
-        else:
+        # More active rows than variables make M singular: a least-squares multiplier is still a valid
+        # candidate, and the checks below decide. (An ill-conditioned M gives a candidate the checks
+        # reject too.)
+        try:
+            if Ak.shape[0] > P_diag.size:
+                raise np.linalg.LinAlgError
             nu = np.linalg.solve(M, rhs)
+        except np.linalg.LinAlgError:
+            nu = np.linalg.lstsq(M, rhs, rcond=1e-12)[0]
         x_star = -d_inv * (q + Ak.T @ nu)
         signs = np.where(lower_active[active], -nu, nu)
         if np.any(signs < -_DUAL_TOL * scale):
@@ -353,6 +362,7 @@ class _PersistentQp:
     """One OSQP instance with a fixed sparsity pattern, updated in place every call (warm start)."""
 
     def __init__(self, P_diag: np.ndarray, pattern: np.ndarray, rounds: int, **overrides: object) -> None:
+        osqp, sp = _import_osqp()
         self.P_diag = P_diag
         self.rounds = rounds
         self.n = P_diag.size
@@ -577,6 +587,8 @@ class FovCbf:
 
     def _least_relaxation(self, A_cbf: np.ndarray, b_cbf: np.ndarray) -> float | None:
         """``min delta >= 0`` such that ``A_cbf u >= b_cbf - delta`` within the speed limits (an LP)."""
+        from scipy.optimize import linprog  # rare path; scipy.optimize costs ~0.3 s to import
+
         p = self.params
         k = A_cbf.shape[0]
         sides = p.speed_polygon_sides
@@ -601,7 +613,21 @@ class FovCbf:
         return CbfResult((0.0, 0.0, 0.0), "hold", tuple(used), tuple(h_report), elapsed)
 
 
-_SOLVED = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
-# Out of iterations is not a verdict: the iterate is kept if the exact polish certifies it optimal.
-_UNFINISHED = (int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED),)
-_OSQP_INF = float(osqp.constant("OSQP_INFTY"))
+_SOLVED: tuple[int, ...] = ()
+_UNFINISHED: tuple[int, ...] = ()
+_OSQP_INF = 1e30
+
+
+def _import_osqp():
+    """Import OSQP (and scipy.sparse, which it pulls in) on first use: a process that only reads
+    scenarios, such as the recorder or ``swarm info``, starts half a second faster."""
+    global _SOLVED, _UNFINISHED, _OSQP_INF
+    import osqp
+    import scipy.sparse
+
+    if not _SOLVED:
+        _SOLVED = (int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
+        # Out of iterations is not a verdict: the iterate is kept if the exact polish certifies it.
+        _UNFINISHED = (int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED),)
+        _OSQP_INF = float(osqp.constant("OSQP_INFTY"))
+    return osqp, scipy.sparse

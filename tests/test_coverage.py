@@ -12,7 +12,6 @@ import shapely
 from scipy.special import erf
 from shapely.geometry import MultiPoint, Point, Polygon
 
-from swarm_runtime import coverage as cv
 from swarm_runtime.coverage import (
     Density,
     ccw,
@@ -92,7 +91,11 @@ def gaussian_box_mass(x0, x1, y0, y1, mean, sigma) -> float:
     """Closed form of the unnormalised Gaussian over an axis-aligned box."""
 
     def one(a, b, m):
-        return sigma * math.sqrt(math.pi / 2.0) * (erf((b - m) / (sigma * math.sqrt(2))) - erf((a - m) / (sigma * math.sqrt(2))))
+        return (
+            sigma
+            * math.sqrt(math.pi / 2.0)
+            * (erf((b - m) / (sigma * math.sqrt(2))) - erf((a - m) / (sigma * math.sqrt(2))))
+        )
 
     return one(x0, x1, mean[0]) * one(y0, y1, mean[1])
 
@@ -128,7 +131,9 @@ def polar_moment(poly: Polygon, about) -> float:
 
 def random_convex_polygon(rng: np.random.Generator) -> list[tuple[float, float]]:
     while True:
-        hull = MultiPoint(rng.uniform((0.0, 0.0), (10.0, 6.0), size=(int(rng.integers(3, 12)), 2))).convex_hull
+        hull = MultiPoint(
+            rng.uniform((0.0, 0.0), (10.0, 6.0), size=(int(rng.integers(3, 12)), 2))
+        ).convex_hull
         if hull.geom_type == "Polygon" and hull.area > 4.0:
             return [tuple(c) for c in np.asarray(hull.exterior.coords)[:-1]]
 
@@ -203,7 +208,9 @@ def test_uniform_cell_matches_shapely(bounds_kind, seed):
 
 @pytest.mark.parametrize("bounds_kind", ["rect", "polygon"])
 @pytest.mark.parametrize(
-    ("mean", "sigma"), [((7.0, 3.0), 1.0), ((7.0, 3.0), 2.5), ((3.0, 2.0), 0.5)], ids=["paper", "wide", "narrow"]
+    ("mean", "sigma"),
+    [((7.0, 3.0), 1.0), ((7.0, 3.0), 2.5), ((3.0, 2.0), 0.5)],
+    ids=["paper", "wide", "narrow"],
 )
 def test_gaussian_centroid_matches_boundary_quadrature(bounds_kind, mean, sigma):
     rng = np.random.default_rng(int(sigma * 100) + (bounds_kind == "polygon"))
@@ -303,10 +310,13 @@ def test_disc_through_vertices():
 
 
 @pytest.mark.parametrize(
-    "density", [{"kind": "uniform"}, {"kind": "gaussian", "mean": [7.0, 3.0], "sigma": 1.0}], ids=["uniform", "gauss"]
+    "density",
+    [{"kind": "uniform"}, {"kind": "gaussian", "mean": [7.0, 3.0], "sigma": 1.0}],
+    ids=["uniform", "gauss"],
 )
 @pytest.mark.parametrize(
-    "p", [(-1.0, 3.0), (-5.0, 3.0), (12.0, 7.0), (5.0, -3.0), (5.0, -0.5), (1e6, -1e6), (0.0, 0.0), (10.0, 3.0)]
+    "p",
+    [(-1.0, 3.0), (-5.0, 3.0), (12.0, 7.0), (5.0, -3.0), (5.0, -0.5), (1e6, -1e6), (0.0, 0.0), (10.0, 3.0)],
 )
 def test_drone_outside_or_on_the_border_of_q(p, density):
     neighbors_sets = ([], [(4.0, 3.0)], [(p[0] + 0.3, p[1]), (2.0, 2.0)])
@@ -315,7 +325,9 @@ def test_drone_outside_or_on_the_border_of_q(p, density):
         assert all(math.isfinite(v) for v in c)
         ref = shapely_cell(p, neighbors, RECT, 3.0, 4096)  # thin caps: a finer disc
         if density["kind"] == "uniform":
-            assert cell_moments(p, neighbors, RECT, 3.0, density).mass == pytest.approx(ref.area, rel=1e-6, abs=1e-9)
+            assert cell_moments(p, neighbors, RECT, 3.0, density).mass == pytest.approx(
+                ref.area, rel=1e-6, abs=1e-9
+            )
             if ref.area > 1e-6:
                 assert math.dist(c, ref.centroid.coords[0]) < CENTROID_TOL
             else:
@@ -388,7 +400,9 @@ def test_density_mass():
     tri = [(0, 0), (8, 1), (3, 5)]
     assert density_mass(tri) == pytest.approx(Polygon(tri).area, rel=1e-12)
     mass, _, _ = green_gaussian_moments(Polygon(tri), (4, 2), 0.7)
-    assert density_mass(tri, {"kind": "gaussian", "mean": [4, 2], "sigma": 0.7}) == pytest.approx(mass, rel=1e-8)
+    assert density_mass(tri, {"kind": "gaussian", "mean": [4, 2], "sigma": 0.7}) == pytest.approx(
+        mass, rel=1e-8
+    )
 
 
 SPREAD = [(2.5, 1.5), (7.5, 1.5), (2.5, 4.5), (7.5, 4.5)]
@@ -402,7 +416,9 @@ def test_cost_lower_when_spread_than_clumped(density, radius):
     assert coverage_cost(SPREAD, RECT, radius, density) < coverage_cost(CLUMPED, RECT, radius, density)
     around_mean = [(6.5, 3.0), (7.5, 3.0), (7.0, 2.5), (7.0, 3.5)]
     if density["kind"] == "gaussian":
-        assert coverage_cost(around_mean, RECT, radius, density) < coverage_cost(CLUMPED, RECT, radius, density)
+        assert coverage_cost(around_mean, RECT, radius, density) < coverage_cost(
+            CLUMPED, RECT, radius, density
+        )
 
 
 COST_CONFIGS = [
@@ -440,14 +456,17 @@ def test_uniform_cost_matches_exact_polygons(bounds, positions, radius):
 
 
 @pytest.mark.parametrize("density", [{"kind": "uniform"}, GAUSS], ids=["uniform", "gauss"])
-@pytest.mark.parametrize("start", [[(1.0, 1.0), (1.5, 1.2), (2.0, 0.8)], [(9.0, 5.0), (8.0, 1.0), (1.0, 5.5)]])
+@pytest.mark.parametrize(
+    "start", [[(1.0, 1.0), (1.5, 1.2), (2.0, 0.8)], [(9.0, 5.0), (8.0, 1.0), (1.0, 5.5)]]
+)
 def test_lloyd_iteration_decreases_cost_monotonically(start, density):
     radius = 50.0  # larger than Q: the classic Lloyd algorithm
     positions = [tuple(p) for p in start]
     costs = [coverage_cost(positions, RECT, radius, density)]
     for _ in range(40):
         positions = [
-            voronoi_centroid(p, positions[:i] + positions[i + 1 :], RECT, radius, density) for i, p in enumerate(positions)
+            voronoi_centroid(p, positions[:i] + positions[i + 1 :], RECT, radius, density)
+            for i, p in enumerate(positions)
         ]
         costs.append(coverage_cost(positions, RECT, radius, density))
     diffs = np.diff(costs)

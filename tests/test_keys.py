@@ -105,7 +105,9 @@ def test_bad_keys_raise_value_error(key):
     reason="BUG keys.parse: the run segment is [^/]+, not a run id, so wildcard key expressions and invalid run "
     "ids parse as concrete keys (parse('swarm/*/config') == ('*', 'config', None))",
 )
-@pytest.mark.parametrize("key", ["swarm/*/config", "swarm/**/world/state", "swarm/a b/config", "swarm/r$/drone/1/cmd"])
+@pytest.mark.parametrize(
+    "key", ["swarm/*/config", "swarm/**/world/state", "swarm/a b/config", "swarm/r$/drone/1/cmd"]
+)
 def test_parse_rejects_run_segments_that_are_not_run_ids(key):
     with pytest.raises(ValueError):
         keys.parse(key)
@@ -140,7 +142,10 @@ def test_message_kind(run):
 def test_message_kinds_are_the_schema_kinds():
     from swarm_runtime import messages
 
-    kinds = {keys.message_kind(k) for k in (keys.config("r"), keys.world_state("r"), keys.detections("r", 0), keys.cmd("r", 0))}
+    kinds = {
+        keys.message_kind(k)
+        for k in (keys.config("r"), keys.world_state("r"), keys.detections("r", 0), keys.cmd("r", 0))
+    }
     assert kinds == set(messages.SCHEMAS) == set(messages.DECODERS)
 
 

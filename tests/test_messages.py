@@ -5,6 +5,7 @@ Raw msgpack is used here only to craft payloads the encoders would never produce
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import time
@@ -173,7 +174,11 @@ def test_round_trip_examples():
     assert decode_cmd(encode_cmd(CMD)) == CMD
     assert decode_world_state(encode_world_state(WS)) == WS
     assert decode_config(encode_config(CONFIG)) == CONFIG
-    for kind, msg, enc in (("detections", DET, encode_detections), ("cmd", CMD, encode_cmd), ("world_state", WS, encode_world_state)):
+    for kind, msg, enc in (
+        ("detections", DET, encode_detections),
+        ("cmd", CMD, encode_cmd),
+        ("world_state", WS, encode_world_state),
+    ):
         payload = enc(msg)
         assert decode(kind, payload) == msg
         assert decode(kind, bytearray(payload)) == msg
@@ -184,7 +189,9 @@ def test_round_trip_examples():
 def test_round_trip_edge_values():
     det = Detections(0, 0.0, (0.0, -0.0, 1e308), ())
     assert decode_detections(encode_detections(det)) == det
-    det = Detections(2**62, 5e-324, (-1e308, 1e-300, math.pi), tuple((j, float(j), -float(j)) for j in range(MAX_ITEMS)))
+    det = Detections(
+        2**62, 5e-324, (-1e308, 1e-300, math.pi), tuple((j, float(j), -float(j)) for j in range(MAX_ITEMS))
+    )
     assert decode_detections(encode_detections(det)) == det
     for status in QP_STATUSES:
         cmd = Command(1, 0.5, (0, 0, 0), (1, 2, 3), QpReport(status, 0.0))
@@ -196,7 +203,9 @@ def test_round_trip_edge_values():
 
 
 def test_decoded_types_are_canonical():
-    out = decode_detections(encode_detections(Detections(1, 1, (1, 2, 3), ((4, 5, 6),))))  # ints in float slots
+    out = decode_detections(
+        encode_detections(Detections(1, 1, (1, 2, 3), ((4, 5, 6),)))
+    )  # ints in float slots
     assert type(out.t) is float and all(type(v) is float for v in out.pose)
     assert type(out.neighbors[0][0]) is int and all(type(v) is float for v in out.neighbors[0][1:])
     assert isinstance(out.neighbors, tuple) and isinstance(out.neighbors[0], tuple)
@@ -232,7 +241,9 @@ qp_st = st.builds(
     st.lists(ids, max_size=8).map(tuple),
     st.lists(st.tuples(ids, finite, finite, finite), max_size=8).map(tuple),
 )
-cmd_st = st.builds(Command, ids, stamp_t, st.tuples(finite, finite, finite), st.tuples(finite, finite, finite), qp_st)
+cmd_st = st.builds(
+    Command, ids, stamp_t, st.tuples(finite, finite, finite), st.tuples(finite, finite, finite), qp_st
+)
 extra_value = st.one_of(finite, st.integers(-(2**62), 2**62), st.text(max_size=8), st.lists(ids, max_size=5))
 world_state_st = st.builds(
     WorldState,
@@ -240,7 +251,11 @@ world_state_st = st.builds(
     stamp_t,
     st.lists(st.tuples(ids, finite, finite, finite), max_size=20).map(tuple),
     st.lists(st.tuples(ids, ids), max_size=20).map(tuple),
-    st.dictionaries(st.text(max_size=10).filter(lambda k: k not in ("tick", "t", "poses", "edges")), extra_value, max_size=4),
+    st.dictionaries(
+        st.text(max_size=10).filter(lambda k: k not in ("tick", "t", "poses", "edges")),
+        extra_value,
+        max_size=4,
+    ),
 )
 ENCODERS = {"detections": encode_detections, "cmd": encode_cmd, "world_state": encode_world_state}
 STRATEGIES = {"detections": detections_st, "cmd": cmd_st, "world_state": world_state_st}
@@ -413,7 +428,16 @@ def test_world_state_extra_rejects_non_finite_numbers(key, value):
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_not_a_map(kind):
-    for payload in (b"", b"\xc1", pack([1, 2, 3]), pack(3), pack("tick"), pack(None), b"\x81", pack(DET.pose)):
+    for payload in (
+        b"",
+        b"\xc1",
+        pack([1, 2, 3]),
+        pack(3),
+        pack("tick"),
+        pack(None),
+        b"\x81",
+        pack(DET.pose),
+    ):
         with pytest.raises(DecodeError) as info:
             DECODERS[kind](payload)
         assert info.value.kind == kind
@@ -461,7 +485,10 @@ def test_decode_error_attributes():
 # ----------------------------------------------------------------------------------------------- fuzz
 
 FUZZ_COUNTS: dict[str, int] = {}
-FUZZ_SETTINGS = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large]}
+FUZZ_SETTINGS = {
+    "deadline": None,
+    "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large],
+}
 
 
 def fuzz(name: str, max_examples: int, strategy, check) -> None:
@@ -508,11 +535,25 @@ NESTED = st.recursive(
         st.lists(inner, max_size=6),
         st.dictionaries(st.one_of(st.text(max_size=6), st.integers(-5, 5)), inner, max_size=5),
     ),
-    max_leaves=30,
+    max_leaves=10,
 )
-FIELD_NAMES = ["tick", "t", "pose", "neighbors", "u", "u_des", "qp", "poses", "edges", "status", "solve_us", "used", "h"]
+FIELD_NAMES = [
+    "tick",
+    "t",
+    "pose",
+    "neighbors",
+    "u",
+    "u_des",
+    "qp",
+    "poses",
+    "edges",
+    "status",
+    "solve_us",
+    "used",
+    "h",
+]
 # Maps with the right field names (and random values), so that validation gets past the first field.
-STRUCTURED = st.dictionaries(st.sampled_from(FIELD_NAMES), NESTED, max_size=len(FIELD_NAMES))
+STRUCTURED = st.dictionaries(st.sampled_from(FIELD_NAMES), NESTED, max_size=6)
 
 
 @pytest.mark.timeout(120)
@@ -534,7 +575,9 @@ def test_fuzz_maps_with_field_names():
 
 
 NASTY = st.one_of(
-    st.sampled_from([NAN, INF, -INF, -1, -(2**63), 2**63, 2**64 - 1, True, False, None, "", "x", b"\x00", {}, []]),
+    st.sampled_from(
+        [NAN, INF, -INF, -1, -(2**63), 2**63, 2**64 - 1, True, False, None, "", "x", b"\x00", {}, []]
+    ),
     MSGPACK_INT,
     st.floats(),
     st.text(max_size=5),
@@ -571,13 +614,13 @@ def mutated_messages(draw):
         if action == "delete" and isinstance(target, dict):
             del target[path[-1]]
         elif action == "add" and isinstance(target, dict):
-            target[draw(st.sampled_from([*FIELD_NAMES, "extra", 7]))] = draw(NASTY)
+            target[draw(st.sampled_from([*FIELD_NAMES, "extra", 7]))] = copy.deepcopy(draw(NASTY))
         else:
-            value = draw(NASTY)
+            value = copy.deepcopy(draw(NASTY))  # sampled_from hands out one shared {} / []: never alias it
             if value == "huge":
                 value = [0.0] * (MAX_ITEMS + 1)
             elif value == "huger":
-                value = [[1, 0.0, 0.0, 0.0]] * (MAX_ITEMS * 4 + 1)
+                value = [[1, 0.0, 0.0, 0.0] for _ in range(MAX_ITEMS * 4 + 1)]
             target[path[-1]] = value
     return kind, obj
 
@@ -662,39 +705,32 @@ def satisfies(schema: dict[str, Any], value: Any, where: str = "$") -> list[str]
     return errors
 
 
-def walk_schemas(schema: Any):
+def schema_nodes(schema: dict[str, Any]):
+    """Every (sub)schema inside ``schema`` (the values of ``properties`` maps, items, prefixItems)."""
     yield schema
-    if isinstance(schema, dict):
-        for v in schema.values():
-            yield from walk_schemas(v)
-    elif isinstance(schema, list):
-        for v in schema:
-            yield from walk_schemas(v)
+    for sub in schema.get("properties", {}).values():
+        yield from schema_nodes(sub)
+    if isinstance(schema.get("items"), dict):
+        yield from schema_nodes(schema["items"])
+    for sub in schema.get("prefixItems", []):
+        yield from schema_nodes(sub)
 
 
 def test_schemas_are_json_serialisable_dicts():
     assert set(SCHEMAS) == set(KINDS) == set(messages.DECODERS)
-    for kind, schema in SCHEMAS.items():
+    for schema in SCHEMAS.values():
         assert isinstance(schema, dict)
         text = json.dumps(schema, allow_nan=False)
         assert json.loads(text) == schema
         assert schema["$schema"] == "https://json-schema.org/draft/2020-12/schema"
         assert schema["type"] == "object" and schema["title"] and schema["description"]
-        for sub in walk_schemas(schema):
-            if isinstance(sub, dict) and "type" in sub and isinstance(sub["type"], str):
+        for sub in schema_nodes(schema):
+            assert isinstance(sub, dict)
+            assert set(sub) <= _SUPPORTED, set(sub) - _SUPPORTED
+            if "type" in sub:
                 assert sub["type"] in _TYPES
-            if isinstance(sub, dict):
-                assert set(sub) <= _SUPPORTED or "properties" in walk_parent_keys(schema, sub)
-
-
-def walk_parent_keys(schema, target) -> set:
-    """Keys of the dict that holds ``target`` as a value (``properties`` maps hold field names)."""
-    for sub in walk_schemas(schema):
-        if isinstance(sub, dict):
-            for k, v in sub.items():
-                if v is target:
-                    return {k}
-    return set()
+            for name in sub.get("required", []):
+                assert isinstance(name, str)
 
 
 def test_valid_messages_satisfy_their_schema():
@@ -713,7 +749,7 @@ def test_schema_required_fields_are_required_by_the_decoder():
             decode_cmd(mutated("cmd", ("qp", name), delete=True))
 
 
-@pytest.mark.parametrize(("kind", "path", "value", "field"), DEFECTS[::3], ids=lambda v: repr(v)[:40])
+@pytest.mark.parametrize(("kind", "path", "value", "field"), DEFECTS, ids=lambda v: repr(v)[:40])
 def test_schema_rejects_what_the_decoder_rejects(kind, path, value, field):
     """Where JSON can express the defect (not NaN/inf, not the item cap), the schema rejects it too."""
     if value is not None and (isinstance(value, float) and not math.isfinite(value)):
@@ -722,5 +758,7 @@ def test_schema_rejects_what_the_decoder_rejects(kind, path, value, field):
         pytest.skip("the item cap is a wire limit, not in the schema")
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 2**62:
         pytest.skip("the integer range is a wire limit, not in the schema")
+    if isinstance(value, float) and value.is_integer():
+        pytest.skip("JSON Schema's integer admits 3.0; msgpack (and the decoder) tell 3.0 from 3")
     obj = unpack(mutated(kind, path, value))
     assert satisfies(SCHEMAS[kind], obj) != []

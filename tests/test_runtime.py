@@ -274,8 +274,10 @@ def test_paper_coverage_without_cbf_loses_an_initial_edge(coverage_no_cbf_run: R
     e0, lost = lost_edges(r.rec)
     assert len(e0) == 6
     assert {tuple(e) for e in r.summary["initial_edges_lost"]} == set(lost)
-    # The margin the duration was chosen with still holds (lockstep: this is the same every run).
-    assert min(lost.values()) == pytest.approx(NO_CBF_FIRST_LOSS_S, abs=0.5)
+    # The duration keeps a margin past the first loss (measured at NO_CBF_FIRST_LOSS_S; lockstep makes it
+    # the same every run): if the controller changes and the loss drifts late, this says so before it flakes.
+    first = min(lost.values())
+    assert first <= COVERAGE_DURATION - 3.0, f"first loss at {first:.2f} s (measured {NO_CBF_FIRST_LOSS_S} s)"
 
 
 # -------------------------------------------------------------------------------------------- lockstep

@@ -71,7 +71,9 @@ def test_waypoint_without_goal_is_a_parameter_error():
         desired_input(TaskConfig(kind="waypoint"), (1.0, 1.0, 0.0), [], RECT)
 
 
-@pytest.mark.parametrize("density", [DensityConfig(), GAUSS, {"kind": "gaussian", "mean": [3.0, 4.0], "sigma": 2.0}])
+@pytest.mark.parametrize(
+    "density", [DensityConfig(), GAUSS, {"kind": "gaussian", "mean": [3.0, 4.0], "sigma": 2.0}]
+)
 def test_coverage_uses_world_neighbours_reconstructed_from_detections(density):
     rng = np.random.default_rng(1)
     for _ in range(60):

@@ -4,7 +4,8 @@ Each tick k it publishes every drone's detections (from the true poses), collect
 ``world/state`` for tick k (poses, edges and how each drone's command was applied), then integrates one
 ``dt`` (eq. 2, exact). ``lockstep`` waits for tick k's command of every live agent; ``realtime`` ticks on
 the wall clock and holds the latest command (zero-order hold), replaced by hover once older than
-``stale_after``.
+``stale_after``. A command's age is counted from the moment the world published the detections it
+answers, not from its arrival: a late answer to old detections is as stale as those detections.
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ class _Latest:
     tick: int = -1
     u: Command3 = HOVER
     received: float = -1.0  # time.monotonic() at receipt
+    # time.monotonic() when the world published the detections this command answers: the command is
+    # as old as the information it was computed from (realtime staleness is measured from here).
+    issued: float = -1.0
 
 
 @dataclass
@@ -106,6 +110,8 @@ class WorldServer:
         self._unresponsive: set[int] = set()
         self._config_payload = messages.encode_config(scenario.to_map())
         self._current_tick = 0
+        # time.monotonic() at which each tick's detections went out (index = tick).
+        self._tick_sent: list[float] = []
 
     # ------------------------------------------------------------------------------------ callbacks
 
@@ -126,7 +132,9 @@ class WorldServer:
             latest = self._latest[drone_id]
             if cmd.tick < latest.tick:
                 return  # an old answer overtaken by a newer one
-            latest.tick, latest.u, latest.received = cmd.tick, cmd.u, time.monotonic()
+            now = time.monotonic()
+            issued = self._tick_sent[cmd.tick] if cmd.tick < len(self._tick_sent) else now
+            latest.tick, latest.u, latest.received, latest.issued = cmd.tick, cmd.u, now, issued
             self._unresponsive.discard(drone_id)
             self._cond.notify_all()
 
@@ -274,6 +282,7 @@ class WorldServer:
             t = tick * dt
             with self._cond:
                 self._current_tick = tick
+                self._tick_sent.append(time.monotonic())
             sent = time.perf_counter()
             seen = self._publish_detections(tick, t, det_pubs)
             deadline = time.monotonic() + timeout
@@ -303,6 +312,7 @@ class WorldServer:
             t = tick * dt
             with self._cond:
                 self._current_tick = tick
+                self._tick_sent.append(time.monotonic())
             seen = self._publish_detections(tick, t, det_pubs)
             # Sleep to the end of this tick's period (no busy wait), then apply what has arrived.
             wake = wall0 + (tick + 1) * dt
@@ -315,7 +325,7 @@ class WorldServer:
                     latest = self._latest[i]
                     if latest.tick < tick:
                         self.stats.late_ticks[i] += 1
-                    if latest.received >= 0 and now - latest.received <= stale_after:
+                    if latest.issued >= 0 and now - latest.issued <= stale_after:
                         commands[i] = latest.u
                     else:
                         hover.append(i)

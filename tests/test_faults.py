@@ -92,15 +92,18 @@ def _print_figures(request: pytest.FixtureRequest):
     if not FIGURES:
         return
     reporter = request.config.pluginmanager.getplugin("terminalreporter")
+    capture = request.config.pluginmanager.getplugin("capturemanager")
     width = max(len(f) for f, _, _ in FIGURES)
     nwidth = max(len(n) for _, n, _ in FIGURES)
     lines = ["", "fault-injection figures", f"{'fault':<{width}}  {'figure':<{nwidth}}  value"]
     lines += [f"{f:<{width}}  {n:<{nwidth}}  {v}" for f, n, v in FIGURES]
-    for line in lines:
-        if reporter is not None:
-            reporter.write_line(line)
-        else:  # pragma: no cover - pytest without its terminal (xdist workers...)
-            print(line)
+    # Printed past pytest's output capture, so it shows without -s.
+    with capture.global_and_fixture_disabled() if capture is not None else contextlib.nullcontext():
+        for line in lines:
+            if reporter is not None:
+                reporter.write_line(line)
+            else:  # pragma: no cover - pytest without its terminal plugin
+                print(line)
 
 
 # ------------------------------------------------------------------------------------------ the monitor

@@ -338,6 +338,7 @@ def system_busy(samples: list[tuple[float, int, int]], t0: float, t1: float) -> 
 class RunResult:
     n: int
     ticks_asked: int
+    rep: int = 0
     ok: bool = False
     error: str = ""
     load_before: str = ""
@@ -361,6 +362,7 @@ class RunResult:
     machine_busy: float | None = None
     ours_busy: float | None = None  # of the machine's capacity, our children's share
     pingpong: dict = field(default_factory=dict)
+    phases: dict = field(default_factory=dict)
 
 
 def run_one(n: int, ticks: int, workdir: Path, keep: bool = False) -> RunResult:
@@ -447,6 +449,10 @@ def run_one(n: int, ticks: int, workdir: Path, keep: bool = False) -> RunResult:
             res.world_hwm_mib = mib
         elif tr.role == "recorder":
             res.recorder_hwm_mib = mib
+    try:
+        res.phases = phase_costs(mcap)
+    except Exception as exc:  # noqa: BLE001 - a diagnostic; the run's figures stand without it
+        log(f"[N={n}] phase costs failed: {exc!r}")
     res.ok = proc.returncode == 0 and res.ticks == ticks and not res.error
     if res.ticks != ticks and not res.error:
         res.error = f"recorded {res.ticks} world states, expected {ticks}"
@@ -487,25 +493,28 @@ def print_report(info: dict[str, str], results: list[RunResult], args) -> None:
     print("\n".join(["Machine:"] + ["  " + s for s in lines]))
     print(f"Runs: lockstep, dt = {DT}, {args.ticks} ticks per N; the machine may be loaded by other work "
           "(load average before each run, machine busy % during it).")
-    headers = ["N", "ticks", "ticks/s", "target", "RTF", "tick p50/p99 us", "ping RTT p50/p99 us", "p50/RTT",
-               "met"]
+    def label(r: RunResult) -> str:
+        return f"{r.n} #{r.rep + 1}" if args.repeat > 1 else str(r.n)
+
+    headers = ["N", "load before", "ticks", "ticks/s", "target", "RTF", "tick p50/p99 us", "ping RTT p50/p99 us",
+               "p50/RTT", "met"]
     rows = []
     for r in results:
         rtt = r.pingpong.get("callback", {})
         ratio = r.wait_p50_us / rtt["p50_us"] if rtt.get("p50_us") and r.wait_p50_us else None
         rows.append([
-            str(r.n), str(r.ticks), _f(r.ticks_per_s), _f(TARGETS.get(r.n)), _f(r.rtf, "{:.1f}x"),
+            label(r), r.load_before, str(r.ticks), _f(r.ticks_per_s), _f(TARGETS.get(r.n)), _f(r.rtf, "{:.1f}x"),
             f"{_f(r.wait_p50_us)} / {_f(r.wait_p99_us)}", f"{_f(rtt.get('p50_us'))} / {_f(rtt.get('p99_us'))}",
             _f(ratio, "{:.1f}x"), "; ".join(verdicts(r)) + (f"  [error: {r.error[:200]}]" if r.error else ""),
         ])
-    headers2 = ["N", "load before", "machine busy", "ours", "agent RSS MiB mean/max", "world RSS", "recorder RSS",
+    headers2 = ["N", "machine busy", "ours", "agent RSS MiB mean/max", "world RSS", "recorder RSS",
                 "CPU us/tick world", "recorder", "per agent", "all agents", "run+startup s", "QP p50 us", "hover"]
     rows2 = []
     for r in results:
         c = r.cpu_us_per_tick
         a = r.agent_hwm_mib
         rows2.append([
-            str(r.n), r.load_before, _f(r.machine_busy and 100 * r.machine_busy, "{:.0f}%"),
+            label(r), _f(r.machine_busy and 100 * r.machine_busy, "{:.0f}%"),
             _f(r.ours_busy and 100 * r.ours_busy, "{:.0f}%"),
             f"{_f(sum(a) / len(a), '{:.1f}')} / {_f(max(a), '{:.1f}')}" if a else "-",
             _f(r.world_hwm_mib, "{:.1f}"), _f(r.recorder_hwm_mib, "{:.1f}"),
@@ -513,7 +522,7 @@ def print_report(info: dict[str, str], results: list[RunResult], args) -> None:
             f"{_f(r.wall_time, '{:.1f}')} / {r.elapsed_s:.1f}", _f(r.qp_solve_p50_us), str(r.hover_ticks),
         ])
     if Console is not None:
-        con = Console(highlight=False, width=max(160, shutil.get_terminal_size((160, 40)).columns))
+        con = Console(highlight=False, width=max(190, shutil.get_terminal_size((190, 40)).columns))
         for title, h, rr in (("Lockstep throughput and latency", headers, rows),
                              ("Resources (peak RSS = VmHWM; CPU over the ticking window)", headers2, rows2)):
             t = Table(*h, title=title, title_justify="left")
@@ -526,11 +535,135 @@ def print_report(info: dict[str, str], results: list[RunResult], args) -> None:
             for row in rr:
                 print(" | ".join(row))
     for r in results:
+        if r.phases and r.rep == 0:
+            print_phase_costs(r.phases)
+    if args.repeat > 1:
+        for n in dict.fromkeys(r.n for r in results):
+            best = max((r for r in results if r.n == n), key=lambda r: r.ticks_per_s or 0.0)
+            print(f"  best of {args.repeat} at N={n}: {_f(best.ticks_per_s)} ticks/s, tick p50 {_f(best.wait_p50_us)} us"
+                  f" ({'; '.join(verdicts(best))})")
+    for r in results:
         pp = r.pingpong
         if pp.get("recv"):
-            print(f"  N={r.n}: ping-pong before it: callback+Event p50 {pp['callback']['p50_us']:.0f} / p99 "
+            print(f"  N={label(r)}: ping-pong before it: callback+Event p50 {pp['callback']['p50_us']:.0f} / p99 "
                   f"{pp['callback']['p99_us']:.0f} us; recv() p50 {pp['recv']['p50_us']:.0f} / p99 "
                   f"{pp['recv']['p99_us']:.0f} us; tick wait p90 {_f(r.wait_p90_us)} max {_f(r.wait_max_us)} us")
+
+
+# ------------------------------------------------------------------------------------------ phase costs
+
+
+def _cpu_ns() -> int:
+    return time.thread_time_ns()
+
+
+def phase_costs(mcap: Path, max_agents: int = 3, max_ticks: int = 1000) -> dict[str, Any]:
+    """CPU time of each phase of a tick, re-run in this process on a recording's own messages.
+
+    Agent (for up to ``max_agents`` drones, their recorded detections in tick order, a fresh controller
+    each, so the warm starts follow the run's): decode, task (coverage), CBF QP, encode. World (every
+    recorded tick): detections geometry from the recorded poses, encode N detections, decode N cmds,
+    encode world/state, integrate. ``thread_time_ns`` is this thread's CPU clock, so the figures do not
+    count time the machine gave to other processes (cache and frequency effects of a loaded machine do
+    remain). Zenoh's share (put, routing, receive threads) is not here: see the /proc thread CPU of
+    ``--profile``. Returns ``{"agent": {phase: (p50_us, mean_us)}, "world": {...}, "n": N, "ticks": k}``.
+    """
+    from swarm_runtime import keys, messages
+    from swarm_runtime.controller import DroneController
+    from swarm_runtime.messages import Command, QpReport, WorldState
+    from swarm_runtime.recording import Recording
+    from swarm_runtime.scenario import scenario_from_toml
+    from swarm_runtime.tasks import desired_input
+
+    rec = Recording.open(mcap)
+    scenario = scenario_from_toml(rec.scenario_toml or "", "<recording>")
+    det_payloads: dict[int, list[bytes]] = defaultdict(list)
+    cmd_payloads: dict[int, list[bytes]] = defaultdict(list)
+    for m in rec.messages(kinds=["detections", "cmd"]):
+        _, kind, i = keys.parse(m.topic)
+        (det_payloads if kind == "detections" else cmd_payloads)[i].append(m.payload)
+
+    def stats(xs: list[int]) -> tuple[float, float]:
+        us = [x / 1000.0 for x in xs]
+        return (percentile(us, 50), sum(us) / len(us)) if us else (float("nan"), float("nan"))
+
+    agent: dict[str, list[int]] = defaultdict(list)
+    for i in list(det_payloads)[:max_agents]:
+        ctl = DroneController(scenario, i)
+        dets = sorted(((messages.decode_detections(b).tick, b) for b in det_payloads[i]), key=lambda x: x[0])[:max_ticks]
+        for _, payload in dets:
+            t0 = _cpu_ns()
+            det = messages.decode_detections(payload)
+            t1 = _cpu_ns()
+            u_des = desired_input(ctl.task, det.pose, det.neighbors, ctl.bounds)
+            t2 = _cpu_ns()
+            res = ctl.cbf.solve(det.neighbors if ctl.cbf_enabled else (), u_des)
+            t3 = _cpu_ns()
+            out = messages.encode_cmd(Command(det.tick, det.t, res.u, u_des,
+                                              QpReport(res.status, res.solve_us, res.used, res.h)))
+            t4 = _cpu_ns()
+            assert out
+            agent["decode detections"].append(t1 - t0)
+            agent["task: coverage"].append(t2 - t1)
+            agent["CBF QP (FovCbf.solve)"].append(t3 - t2)
+            agent["encode cmd"].append(t4 - t3)
+            agent["total (Python, no Zenoh)"].append(t4 - t0)
+
+    world: dict[str, list[int]] = defaultdict(list)
+    try:
+        from world_server.model import WorldModel
+    except ImportError:  # pragma: no cover
+        WorldModel = None  # noqa: N806
+    states = rec.world_states()[:max_ticks]
+    cmds_by_tick: dict[int, dict[int, tuple[float, float, float]]] = defaultdict(dict)
+    cmd_bytes_by_tick: dict[int, list[bytes]] = defaultdict(list)
+    for i, payloads in cmd_payloads.items():
+        for b in payloads[:max_ticks]:
+            c = messages.decode_cmd(b)
+            cmds_by_tick[c.tick][i] = c.u
+            cmd_bytes_by_tick[c.tick].append(b)
+    if WorldModel is not None:
+        model = WorldModel(scenario)
+        for ws in states:
+            for row in ws.poses:
+                model.poses[int(row[0])] = (float(row[1]), float(row[2]), float(row[3]))
+            t0 = _cpu_ns()
+            seen = model.all_detections()
+            t1 = _cpu_ns()
+            for i in model.ids:
+                messages.encode_detections(messages.Detections(ws.tick, ws.t, model.poses[i], tuple(seen[i])))
+            t2 = _cpu_ns()
+            for b in cmd_bytes_by_tick.get(ws.tick, ()):
+                messages.decode_cmd(b)
+            t3 = _cpu_ns()
+            messages.encode_world_state(WorldState(ws.tick, ws.t, tuple(model.pose_rows()),
+                                                   tuple(WorldModel.edges(seen)), dict(ws.extra)))
+            t4 = _cpu_ns()
+            model.step(cmds_by_tick.get(ws.tick, {}))
+            t5 = _cpu_ns()
+            world["detections geometry"].append(t1 - t0)
+            world["encode N detections"].append(t2 - t1)
+            world["decode N cmds"].append(t3 - t2)
+            world["build + encode world/state"].append(t4 - t3)
+            world["integrate"].append(t5 - t4)
+            world["total (Python, no Zenoh)"].append(t5 - t0)
+    neigh = [len(messages.decode_detections(b).neighbors) for i in list(det_payloads)[:max_agents]
+             for b in det_payloads[i][:max_ticks]]
+    return {
+        "n": len(scenario.drones), "ticks": len(states),
+        "mean_neighbors": sum(neigh) / len(neigh) if neigh else 0.0,
+        "agent": {k: stats(v) for k, v in agent.items()},
+        "world": {k: stats(v) for k, v in world.items()},
+    }
+
+
+def print_phase_costs(pc: dict[str, Any]) -> None:
+    print(f"\nPhase CPU per tick, N={pc['n']} (re-run in-process on the recording, {pc['ticks']} ticks, "
+          f"{pc['mean_neighbors']:.1f} detected neighbours per drone on average): p50 / mean us")
+    for who in ("agent", "world"):
+        items = pc[who]
+        if items:
+            print(f"  {who:6s} " + "; ".join(f"{k} {a:.0f} / {b:.0f}" for k, (a, b) in items.items()))
 
 
 # ------------------------------------------------------------------------------------------ profiling
@@ -841,6 +974,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help=f"{QUICK_TICKS} ticks, N = 3, 12 only")
     p.add_argument("--ns", help="comma-separated drone counts (default 3,12,30)")
     p.add_argument("--ticks", type=int, help=f"ticks per run (default {DEFAULT_TICKS})")
+    p.add_argument("--repeat", type=int, default=1, help="runs per N (the machine may be shared: compare the best)")
     p.add_argument("--pingpong-count", type=int, default=2000, help="timed round trips of the ping-pong")
     p.add_argument("--profile", action="store_true", help="also profile the world and one agent with py-spy")
     p.add_argument("--profile-only", action="store_true", help="skip the benchmark, only profile")
@@ -860,19 +994,21 @@ def main(argv: list[str] | None = None) -> int:
     workdir.mkdir(parents=True, exist_ok=True)
     results: list[RunResult] = []
     if not args.profile_only:
-        for n in ns:
-            log(f"[N={n}] ping-pong first (load {loadavg()})")
-            try:
-                pp = pingpong_measure(count=args.pingpong_count)
-            except Exception as exc:  # noqa: BLE001 - report and go on
-                log(f"[N={n}] ping-pong failed: {exc}")
-                pp = {}
-            log(f"[N={n}] {n} drones, {args.ticks} ticks")
-            r = run_one(n, args.ticks, workdir, keep=bool(args.keep))
-            r.pingpong = pp
-            results.append(r)
-            log(f"[N={n}] {_f(r.ticks_per_s)} ticks/s, tick p50 {_f(r.wait_p50_us)} us, "
-                f"p99 {_f(r.wait_p99_us)} us{'  ERROR: ' + r.error[:300] if r.error else ''}")
+        for rep in range(args.repeat):
+            for n in ns:
+                log(f"[N={n}] ping-pong first (load {loadavg()})")
+                try:
+                    pp = pingpong_measure(count=args.pingpong_count)
+                except Exception as exc:  # noqa: BLE001 - report and go on
+                    log(f"[N={n}] ping-pong failed: {exc}")
+                    pp = {}
+                log(f"[N={n}] {n} drones, {args.ticks} ticks" + (f" (run {rep + 1}/{args.repeat})" if args.repeat > 1 else ""))
+                r = run_one(n, args.ticks, workdir, keep=bool(args.keep))
+                r.pingpong = pp
+                r.rep = rep
+                results.append(r)
+                log(f"[N={n}] {_f(r.ticks_per_s)} ticks/s, tick p50 {_f(r.wait_p50_us)} us, "
+                    f"p99 {_f(r.wait_p99_us)} us{'  ERROR: ' + r.error[:300] if r.error else ''}")
         print_report(info, results, args)
     profiles = []
     if args.profile or args.profile_only:

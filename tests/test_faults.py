@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgpack
 import pytest
 import zenoh
 from helpers import (
@@ -388,14 +389,7 @@ def assert_latest_applied(rec: Recording, applied: dict[int, Applied], drones: I
 
 def liveliness(rec: Recording, key: str) -> list[tuple[int, bool]]:
     """(log time, alive) of every recorded liveliness change of ``key``."""
-    return [(m.log_time_ns, bool(m.decode()["alive"])) for m in rec.messages(topics=[key])]
-
-
-def first_log(rec: Recording, key: str, pred=lambda msg: True) -> int | None:
-    for m in rec.messages(topics=[key]):
-        if pred(m):
-            return m.log_time_ns
-    return None
+    return [(m.log_time_ns, bool(msgpack.unpackb(m.payload)["alive"])) for m in rec.messages(topics=[key])]
 
 
 def world_done(world: Proc) -> dict[str, Any]:
@@ -592,7 +586,7 @@ def test_lockstep_dead_and_hung_agents_do_not_deadlock_the_world(tmp_path: Path)
     assert len(applied[fine].hover) <= 0.05 * ticks
     assert moved(poses(states[k_kill])[fine], poses(states[h1])[fine]) > 1e-3
     # The hung agent's token never went: no liveliness change of drone 1 before the world's end.
-    world_end = first_log(rec, keys.world_alive(p.run), lambda msg: not msg.decode()["alive"])
+    world_end = next((lt for lt, up in liveliness(rec, keys.world_alive(p.run)) if not up), None)
     hung_changes = [(lt, up) for lt, up in liveliness(rec, keys.drone_alive(p.run, hung)) if lt < (world_end or 0)]
     assert [up for _, up in hung_changes] == [True], hung_changes
     assert superseded(p.agents[hung]) > 0, "the resumed agent answered stale detections one by one"

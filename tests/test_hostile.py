@@ -545,11 +545,6 @@ def test_a_flood_of_garbage_on_live_keys_changes_nothing(tmp_path: Path) -> None
 ABSURD_U = (1.7e308, -1.7e308, 50.0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEFECT: the world integrates any finite command: no check against v_max/omega_max, "
-    "and a finite but huge u overflows the pose to inf",
-)
 @pytest.mark.timeout(150)
 def test_a_finite_but_absurd_command_never_reaches_the_integrator(tmp_path: Path) -> None:
     """Drone 1's credentials (a compromised drone, or a buggy agent) send, for the tick being played, a

@@ -514,7 +514,7 @@ def all_decoders(payload: bytes) -> None:
 
 @pytest.mark.timeout(120)
 def test_fuzz_random_bytes():
-    fuzz("random bytes", 2500, st.binary(max_size=300), all_decoders)
+    fuzz("random bytes", 4000, st.binary(max_size=300), all_decoders)
 
 
 MSGPACK_INT = st.integers(-(2**63), 2**64 - 1)
@@ -638,7 +638,7 @@ def test_fuzz_valid_messages_with_mutations():
             if other != kind:
                 decode_checked(other, pack(obj))
 
-    fuzz("valid messages, mutated", 4500, mutated_messages(), check)
+    fuzz("valid messages, mutated", 3000, mutated_messages(), check)
     print(f"  mutated outcomes: {outcomes}")
     assert outcomes["rejected"] > 1000  # most mutations break the message
 
@@ -646,10 +646,10 @@ def test_fuzz_valid_messages_with_mutations():
 def test_fuzz_total():
     """The fuzz tests above generate at least 10,000 payloads in all (when they run in this session)."""
     quotas = {
-        "random bytes": 2500,
+        "random bytes": 4000,
         "random msgpack structures": 1500,
         "maps with field names": 1500,
-        "valid messages, mutated": 4500,
+        "valid messages, mutated": 3000,
     }
     assert sum(quotas.values()) >= 10_000
     for name, count in FUZZ_COUNTS.items():

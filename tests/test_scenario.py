@@ -351,7 +351,7 @@ def test_unknown_field_lists_allowed() -> None:
     data["cbf"]["beta"] = 90.0
     with pytest.raises(ScenarioError) as err:
         scenario_from_map(data)
-    assert "beta_deg" in err.value.reason and "slack_weight" in err.value.reason
+    assert "beta_deg" in err.value.reason and "speed_polygon_sides" in err.value.reason
 
 
 def test_too_close_names_both_ids() -> None:

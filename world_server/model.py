@@ -57,7 +57,9 @@ class WorldModel:
         """Advance every drone by dt with its body command held constant (eq. 2, exact); missing -> hover."""
         for i in self.ids:
             u = commands.get(i, HOVER)
-            self.poses[i] = frames.integrate_body_velocity(self.poses[i], u, self.dt)
+            pose = frames.integrate_body_velocity(self.poses[i], u, self.dt)
+            if all(math.isfinite(v) for v in pose):  # ground truth never becomes NaN/inf
+                self.poses[i] = pose
 
     def pose_rows(self) -> list[tuple[int, float, float, float]]:
         """``[id, x, y, theta]`` rows for world/state."""

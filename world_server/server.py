@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -109,6 +110,9 @@ class WorldServer:
         # Drones whose agent missed a lockstep deadline: not waited for until they answer again.
         self._unresponsive: set[int] = set()
         self._config_payload = messages.encode_config(scenario.to_map())
+        # The agents' QP keeps |v| <= v_max up to its tolerance; allow that, nothing more.
+        self._speed_limit = scenario.cbf.v_max * (1.0 + 1e-6) + 1e-9
+        self._omega_limit = scenario.cbf.omega_max * (1.0 + 1e-6) + 1e-9
         self._current_tick = 0
         # time.monotonic() at which each tick's detections went out (index = tick).
         self._tick_sent: list[float] = []
@@ -124,6 +128,12 @@ class WorldServer:
             cmd = messages.decode_cmd(sample.payload.to_bytes())
         except (DecodeError, ValueError) as exc:
             self.rejects.reject(key, exc)
+            return
+        vx, vy, omega = cmd.u
+        if math.hypot(vx, vy) > self._speed_limit or abs(omega) > self._omega_limit:
+            # A drone cannot fly faster than its limits, and the CBF's worst case assumes none does:
+            # a command beyond them (a compromised or broken agent) is not applied.
+            self.rejects.reject(key, f"u = {cmd.u} exceeds the speed limits v_max / omega_max")
             return
         with self._cond:
             if cmd.tick > self._current_tick:

@@ -33,6 +33,8 @@ import time
 PING_KEY = "bench/ping"
 PONG_KEY = "bench/pong"
 READY = "@pingpong ready"
+#: A ping with this payload is answered with the router process's CPU time (s, all threads) as text.
+CPU_QUERY = b"?cpu"
 
 
 # ------------------------------------------------------------------------------------------ helpers
@@ -113,7 +115,8 @@ def run_router(listen: str, express: bool = True) -> int:
         pong = _publisher(session, PONG_KEY, express)
 
         def echo(sample) -> None:
-            pong.put(sample.payload.to_bytes())
+            data = sample.payload.to_bytes()
+            pong.put(repr(time.process_time()).encode() if data == CPU_QUERY else data)
 
         with session.declare_subscriber(PING_KEY, echo):
             print(READY, flush=True)
@@ -157,10 +160,12 @@ def run_client(connect: str, count: int, warmup: int, size: int, modes: list[str
     with zenoh.open(_config("client", connect)) as session:
         ping = _publisher(session, PING_KEY, express)
         for mode in modes:
+            last: list[bytes] = [b""]
             if mode == "callback":
                 got = threading.Event()
 
-                def on_pong(_sample, got=got) -> None:
+                def on_pong(sample, got=got, last=last) -> None:
+                    last[0] = sample.payload.to_bytes()
                     got.set()
 
                 sub = session.declare_subscriber(PONG_KEY, on_pong)
@@ -172,15 +177,17 @@ def run_client(connect: str, count: int, warmup: int, size: int, modes: list[str
             elif mode == "recv":
                 sub = session.declare_subscriber(PONG_KEY)  # default FIFO channel
 
-                def wait(timeout: float, sub=sub) -> bool:
+                def wait(timeout: float, sub=sub, last=last) -> bool:
                     # recv() has no timeout: poll try_recv for the (rare) first samples of the route
                     # setup, then block in recv() once the echo is known to flow.
                     if wait.primed:
-                        sub.recv()
+                        last[0] = sub.recv().payload.to_bytes()
                         return True
                     deadline = time.monotonic() + timeout
                     while time.monotonic() < deadline:
-                        if sub.try_recv() is not None:
+                        sample = sub.try_recv()
+                        if sample is not None:
+                            last[0] = sample.payload.to_bytes()
                             return True
                         time.sleep(0.0005)
                     return False
@@ -205,9 +212,25 @@ def run_client(connect: str, count: int, warmup: int, size: int, modes: list[str
                     pass
                 wait.primed = True
             _ping_loop(ping.put, wait, payload, warmup, 2.0)
+
+            def router_cpu(wait=wait, last=last) -> float | None:
+                ping.put(CPU_QUERY)
+                if not wait(2.0):
+                    return None
+                try:
+                    return float(last[0].decode())
+                except ValueError:
+                    return None
+
+            r0, c0, w0 = router_cpu(), time.process_time(), time.perf_counter()
             rtts, lost = _ping_loop(ping.put, wait, payload, count, 2.0)
+            c1, w1, r1 = time.process_time(), time.perf_counter(), router_cpu()
             sub.undeclare()
             out[mode] = _stats(rtts, lost)
+            # CPU of each whole process (every thread, Zenoh's included) per round trip.
+            out[mode]["client_cpu_us"] = (c1 - c0) / count * 1e6
+            out[mode]["router_cpu_us"] = (r1 - r0) / count * 1e6 if r0 is not None and r1 is not None else None
+            out[mode]["wall_s"] = w1 - w0
         ping.undeclare()
     return out
 

@@ -467,6 +467,10 @@ class FovCbf:
     """
 
     def __init__(self, params: CbfParams | None = None) -> None:
+        global linprog
+        # Imported here, not on first use: the rare relaxed path must not stall a live drone ~0.3 s.
+        from scipy.optimize import linprog
+
         self.params = params if params is not None else CbfParams()
         p = self.params
         self._tan_half = p.half_fov_tan
@@ -587,8 +591,6 @@ class FovCbf:
 
     def _least_relaxation(self, A_cbf: np.ndarray, b_cbf: np.ndarray) -> float | None:
         """``min delta >= 0`` such that ``A_cbf u >= b_cbf - delta`` within the speed limits (an LP)."""
-        from scipy.optimize import linprog  # rare path; scipy.optimize costs ~0.3 s to import
-
         p = self.params
         k = A_cbf.shape[0]
         sides = p.speed_polygon_sides
@@ -613,6 +615,7 @@ class FovCbf:
         return CbfResult((0.0, 0.0, 0.0), "hold", tuple(used), tuple(h_report), elapsed)
 
 
+linprog = None  # scipy.optimize.linprog, imported by the first FovCbf
 _SOLVED: tuple[int, ...] = ()
 _UNFINISHED: tuple[int, ...] = ()
 _OSQP_INF = 1e30

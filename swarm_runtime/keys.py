@@ -6,12 +6,12 @@ import re
 
 PREFIX = "swarm"
 
-_RUN_ID = re.compile(r"^[A-Za-z0-9_\-]+$")
+_RUN_ID = re.compile(r"[A-Za-z0-9_\-]+", re.ASCII)
 
 
 def check_run_id(run: str) -> str:
     """Return ``run`` if it is a valid run id (letters, digits, ``_`` and ``-``), else raise ValueError."""
-    if not _RUN_ID.match(run):
+    if not isinstance(run, str) or not _RUN_ID.fullmatch(run):
         raise ValueError(f"invalid run id {run!r}: use letters, digits, '_' and '-'")
     return run
 
@@ -86,9 +86,12 @@ def drone_alive_all(run: str) -> str:
     return f"{PREFIX}/{run}/drone/*/alive"
 
 
+# fullmatch, ASCII: no trailing newline, no wildcard or blank run segment, drone ids canonical (0, 1, 17;
+# not -1, 007 or non-ASCII digits).
 _KEY = re.compile(
-    r"^swarm/(?P<run>[^/]+)/(?:(?P<config>config)|world/(?P<world>state|alive)|recorder/(?P<rec>alive)"
-    r"|drone/(?P<id>-?\d+)/(?P<leaf>detections|cmd|alive))$"
+    r"swarm/(?P<run>[A-Za-z0-9_\-]+)/(?:(?P<config>config)|world/(?P<world>state|alive)|recorder/(?P<rec>alive)"
+    r"|drone/(?P<id>0|[1-9][0-9]*)/(?P<leaf>detections|cmd|alive))",
+    re.ASCII,
 )
 
 
@@ -103,7 +106,7 @@ def parse(key: str) -> tuple[str, str, int | None]:
     ValueError
         If ``key`` is not a key of the layout.
     """
-    m = _KEY.match(str(key))
+    m = _KEY.fullmatch(str(key))
     if m is None:
         raise ValueError(f"not a swarm key: {key!r}")
     run = m.group("run")

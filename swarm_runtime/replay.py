@@ -311,6 +311,40 @@ class _Quiet:
         self.last = time.monotonic()
 
 
+class _Answers:
+    """Lockstep re-driving: the newest tick each drone has answered (from its cmd messages)."""
+
+    def __init__(self) -> None:
+        self.answered: dict[int, int] = {}
+        self.sent: dict[int, int] = {}
+        self.cond = threading.Condition()
+
+    def on_cmd(self, sample: Any) -> None:
+        try:
+            _, kind, drone = keys.parse(str(sample.key_expr))
+            tick = messages.decode_cmd(sample.payload.to_bytes()).tick
+        except (ValueError, DecodeError):
+            return
+        if kind != "cmd" or drone is None:
+            return
+        with self.cond:
+            self.answered[drone] = max(tick, self.answered.get(drone, -1))
+            self.cond.notify_all()
+
+    def before_detections(self, drone: int, tick: int, timeout: float, stop: threading.Event) -> bool:
+        """Wait (bounded) until ``drone`` answered the last detections sent to it; False on time-out."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            last = self.sent.get(drone)
+            while last is not None and self.answered.get(drone, -1) < last and not stop.is_set():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self.cond.wait(min(left, 0.1))
+            self.sent[drone] = tick
+        return True
+
+
 class _Tokens:
     """Liveliness tokens present under a key expression (followed with history)."""
 
@@ -532,7 +566,22 @@ def _replay(args: argparse.Namespace, plan: ReplayPlan, rec: Recording, stop: th
             emit_status("started", run=run)
             bar = _Bar(plan.count, f"replay x{rate:g}")
 
+            answers = _Answers() if getattr(args, "lockstep", False) else None
+            if answers is not None:
+                undeclare.append(session.declare_subscriber(keys.cmd_all(run), answers.on_cmd))
+            late_answers = [0]
+
             def put(msg: RecordedMessage) -> None:
+                if answers is not None and msg.kind == "detections":
+                    # Lockstep: a drone gets tick k's detections once it has answered tick k-1's, as
+                    # under a lockstep world (agents answer the newest detections they hold).
+                    try:
+                        drone = keys.parse(msg.topic)[2]
+                        tick = messages.decode_detections(msg.payload).tick
+                    except (ValueError, DecodeError):
+                        drone = None  # a recorded payload that never decoded: replayed as it was
+                    if drone is not None and not answers.before_detections(drone, tick, args.answer_timeout, stop):
+                        late_answers[0] += 1
                 pubs[msg.topic].put(msg.payload)
 
             def on_put(n: int) -> None:
@@ -548,6 +597,8 @@ def _replay(args: argparse.Namespace, plan: ReplayPlan, rec: Recording, stop: th
                     break
             bar.update(plan.count, force=True)
             bar.close()
+            if late_answers[0]:
+                _say(f"warning: {late_answers[0]} detections went out before their drone answered the previous ones")
 
             # Let answers and data in flight land: wait until the run has been quiet for `settle` s.
             if not stop.is_set() and settle > 0:
@@ -659,6 +710,17 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         help="first wait for the agents (liveliness) of every drone whose detections are replayed",
     )
     p.add_argument("--wait-recorder", action="store_true", help="first wait for a recorder (liveliness)")
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="re-driving agents: send a drone its next detections only once it answered the last ones",
+    )
+    p.add_argument(
+        "--answer-timeout",
+        type=float,
+        default=2.0,
+        help="with --lockstep: how long to wait for a drone's answer before going on, s (default 2)",
+    )
     p.add_argument(
         "--settle",
         type=float,

@@ -100,11 +100,6 @@ def test_bad_keys_raise_value_error(key):
     assert keys.message_kind(key) is None
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG keys.parse: the run segment is [^/]+, not a run id, so wildcard key expressions and invalid run "
-    "ids parse as concrete keys (parse('swarm/*/config') == ('*', 'config', None))",
-)
 @pytest.mark.parametrize(
     "key", ["swarm/*/config", "swarm/**/world/state", "swarm/a b/config", "swarm/r$/drone/1/cmd"]
 )
@@ -113,11 +108,6 @@ def test_parse_rejects_run_segments_that_are_not_run_ids(key):
         keys.parse(key)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG keys.parse: drone ids are -?\\d+ (Unicode digits, signs, leading zeros), while scenarios and "
-    "messages require canonical ids >= 0 (parse('swarm/r/drone/-1/cmd') == ('r', 'cmd', -1))",
-)
 @pytest.mark.parametrize("key", ["swarm/r/drone/-1/cmd", "swarm/r/drone/\u0661/cmd", "swarm/r/drone/007/cmd"])
 def test_parse_rejects_non_canonical_drone_ids(key):
     with pytest.raises(ValueError):
@@ -160,12 +150,6 @@ def test_check_run_id_rejects_invalid(run):
         keys.check_run_id(run)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG keys: the patterns end in '$', which also matches before a trailing newline "
-    "(check_run_id('r\\n') returns 'r\\n'; parse('swarm/r/config\\n') == ('r', 'config', None)); "
-    "use re.fullmatch or \\Z",
-)
 @pytest.mark.parametrize("which", ["check_run_id", "parse", "message_kind"])
 def test_trailing_newline_is_rejected(which):
     if which == "check_run_id":

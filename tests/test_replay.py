@@ -343,8 +343,11 @@ def _redrive(procs: Procs, recording: Path, drones: tuple[int, ...], creds: Path
         str(recording),
         "--listen",
         ep,
+        # Agents answer the newest detections they hold (a slow agent never works through a backlog),
+        # so re-driving goes in lockstep: each drone's next detections once it answered the last.
         "--rate",
         "1000",
+        "--lockstep",
         "--topics",
         *topics,
     ]

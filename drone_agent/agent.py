@@ -39,7 +39,9 @@ class Agent:
     ``superseded``. In lockstep at most one is ever outstanding, so nothing changes there.
     """
 
-    def __init__(self, controller: DroneController, publisher: zenoh.Publisher, key: str, delay: float = 0.0) -> None:
+    def __init__(
+        self, controller: DroneController, publisher: zenoh.Publisher, key: str, delay: float = 0.0
+    ) -> None:
         self.controller = controller
         self.publisher = publisher
         self.key = key
@@ -98,7 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--id", type=int, required=True, help="drone id")
     p.add_argument("--connect", required=True, help="the world's Zenoh endpoint, e.g. tcp/10.0.0.1:7447")
     p.add_argument("--run", help="run id (default: the one run served at the endpoint)")
-    p.add_argument("--credentials", help="this drone's credentials file (default: $SWARM_ZENOH_USER/PASSWORD)")
+    p.add_argument(
+        "--credentials", help="this drone's credentials file (default: $SWARM_ZENOH_USER/PASSWORD)"
+    )
     p.add_argument("--start-timeout", type=float, default=60.0, help="bound on finding the world, s")
     return p
 
@@ -116,8 +120,14 @@ def main(argv: list[str] | None = None) -> int:
         log_.error("%s", exc)
         return 1
     try:
-        run = keys.check_run_id(args.run) if args.run else discovery.discover_run(session, timeout=args.start_timeout)
-        scenario = scenario_from_map(discovery.fetch_config(session, run, timeout=args.start_timeout), source="config")
+        run = (
+            keys.check_run_id(args.run)
+            if args.run
+            else discovery.discover_run(session, timeout=args.start_timeout)
+        )
+        scenario = scenario_from_map(
+            discovery.fetch_config(session, run, timeout=args.start_timeout), source="config"
+        )
         if args.id not in scenario.drone_ids:
             log_.error("run %s has no drone %d (drones: %s)", run, args.id, list(scenario.drone_ids))
             return 2
@@ -132,7 +142,13 @@ def main(argv: list[str] | None = None) -> int:
             # The token goes up last: once the world sees it, this agent is ready to answer.
             token = session.liveliness().declare_token(keys.drone_alive(run, args.id))
             emit_status("ready", run=run, drone=args.id)
-            log_.info("drone %d ready in run %s (%s, cbf %s)", args.id, run, scenario.task.kind, scenario.cbf_enabled)
+            log_.info(
+                "drone %d ready in run %s (%s, cbf %s)",
+                args.id,
+                run,
+                scenario.task.kind,
+                scenario.cbf_enabled,
+            )
             try:
                 agent.serve(world, stop)
             finally:

@@ -245,13 +245,20 @@ class WorldServer:
                     if need_recorder:
                         who.append("the recorder")
                     log.error(
-                        "gave up after %.0f s waiting for %s (run %s)", self.start_timeout, " and ".join(who), self.run
+                        "gave up after %.0f s waiting for %s (run %s)",
+                        self.start_timeout,
+                        " and ".join(who),
+                        self.run,
                     )
                     emit_status("failed", reason="start timeout", missing=missing, recorder=not need_recorder)
                     return False
                 if now - last_report > 5.0:
                     last_report = now
-                    log.info("waiting for %d agent(s)%s", len(missing), " and the recorder" if need_recorder else "")
+                    log.info(
+                        "waiting for %d agent(s)%s",
+                        len(missing),
+                        " and the recorder" if need_recorder else "",
+                    )
                 self._cond.wait(timeout=min(0.5, deadline - now))
 
     def _publish_detections(self, tick: int, t: float, det_pubs: dict) -> dict[int, list]:
@@ -261,7 +268,9 @@ class WorldServer:
             det_pubs[i].put(messages.encode_detections(msg))
         return seen
 
-    def _publish_state(self, tick: int, t: float, seen: dict, state_pub, hover: list[int], wait_us: float) -> None:
+    def _publish_state(
+        self, tick: int, t: float, seen: dict, state_pub, hover: list[int], wait_us: float
+    ) -> None:
         state = WorldState(
             tick,
             t,
@@ -280,7 +289,9 @@ class WorldServer:
     def _pending(self, tick: int) -> list[int]:
         """Live, responsive agents whose command for ``tick`` has not arrived (call with the lock held)."""
         return [
-            i for i in self.ids if i in self._alive and i not in self._unresponsive and self._latest[i].tick < tick
+            i
+            for i in self.ids
+            if i in self._alive and i not in self._unresponsive and self._latest[i].tick < tick
         ]
 
     def _run_lockstep(self, state_pub, det_pubs) -> None:
@@ -389,15 +400,26 @@ def main(argv: list[str] | None = None) -> int:
                 return EXIT_USAGE
         else:
             run = keys.check_run_id(args.run) if args.run else default_run_id(scenario.name)
-            log.warning("no --credentials: the router is OPEN, anyone who reaches %s can steer any drone", args.listen)
+            log.warning(
+                "no --credentials: the router is OPEN, anyone who reaches %s can steer any drone", args.listen
+            )
         config = transport.router_config(args.listen, creds)
         session = transport.open_session(config, what="world")
     except (SwarmError, ValueError, OSError) as exc:
         log.error("%s", exc)
         return EXIT_USAGE if isinstance(exc, ValueError) else EXIT_ERROR
     try:
-        log.info("run %s: %s, %d drones, %s, %d ticks", run, scenario.name, len(scenario.drones), scenario.mode, scenario.ticks)
-        server = WorldServer(scenario, run, session, wait_recorder=args.wait_recorder, start_timeout=args.start_timeout)
+        log.info(
+            "run %s: %s, %d drones, %s, %d ticks",
+            run,
+            scenario.name,
+            len(scenario.drones),
+            scenario.mode,
+            scenario.ticks,
+        )
+        server = WorldServer(
+            scenario, run, session, wait_recorder=args.wait_recorder, start_timeout=args.start_timeout
+        )
         return server.serve()
     except TransportError as exc:
         log.error("%s", exc)

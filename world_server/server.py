@@ -193,10 +193,7 @@ class WorldServer:
                     return EXIT_STARTUP
                 config_pub.put(self._config_payload)
                 emit_status("started", run=run)
-                if self.scenario.mode == "lockstep":
-                    self._run_lockstep(state_pub, det_pubs)
-                else:
-                    self._run_realtime(state_pub, det_pubs)
+                self._run_ticks(state_pub, det_pubs)
                 emit_status("done", reason="duration", **self._summary())
                 return EXIT_OK
             except SystemExit:
@@ -294,9 +291,10 @@ class WorldServer:
             if i in self._alive and i not in self._unresponsive and self._latest[i].tick < tick
         ]
 
-    def _run_lockstep(self, state_pub, det_pubs) -> None:
+    def _run_ticks(self, state_pub, det_pubs) -> None:
+        """Every tick: detections out, commands in (as the clock mode says), state out, integrate."""
+        collect = self._collect_lockstep if self.scenario.mode == "lockstep" else self._collect_realtime
         dt = self.scenario.dt
-        timeout = self.scenario.world.agent_timeout
         wall0 = time.monotonic()
         last = [0.0]
         for tick in range(self.scenario.ticks):
@@ -306,16 +304,8 @@ class WorldServer:
                 self._tick_sent.append(time.monotonic())
             sent = time.perf_counter()
             seen = self._publish_detections(tick, t, det_pubs)
-            deadline = time.monotonic() + timeout
-            with self._cond:
-                while self._pending(tick) and (left := deadline - time.monotonic()) > 0:
-                    self._cond.wait(timeout=left)
-                for i in self._pending(tick):
-                    log.warning("agent %d silent for %.1f s at tick %d: its drone hovers", i, timeout, tick)
-                    self._unresponsive.add(i)
-                    self.stats.agent_timeouts[i] += 1
-                commands = {i: self._latest[i].u for i in self.ids if self._latest[i].tick == tick}
-            wait_us = (time.perf_counter() - sent) * 1e6
+            commands = collect(tick, wall0)
+            wait_us = (time.perf_counter() - sent) * 1e6 if self.scenario.mode == "lockstep" else 0.0
             hover = [i for i in self.ids if i not in commands]
             for i in hover:
                 self.stats.hover_ticks[i] += 1
@@ -324,37 +314,34 @@ class WorldServer:
             self.stats.ticks = tick + 1
             self._progress(tick, t, wall0, last)
 
-    def _run_realtime(self, state_pub, det_pubs) -> None:
-        dt = self.scenario.dt
+    def _collect_lockstep(self, tick: int, _wall0: float) -> dict[int, Command3]:
+        """Wait for tick ``tick``'s command of every live, responsive agent (bounded by agent_timeout)."""
+        timeout = self.scenario.world.agent_timeout
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while self._pending(tick) and (left := deadline - time.monotonic()) > 0:
+                self._cond.wait(timeout=left)
+            for i in self._pending(tick):
+                log.warning("agent %d silent for %.1f s at tick %d: its drone hovers", i, timeout, tick)
+                self._unresponsive.add(i)
+                self.stats.agent_timeouts[i] += 1
+            return {i: self._latest[i].u for i in self.ids if self._latest[i].tick == tick}
+
+    def _collect_realtime(self, tick: int, wall0: float) -> dict[int, Command3]:
+        """Sleep to the end of the tick's period (no busy wait), then take each drone's latest command
+        unless the detections it answers are older than stale_after (then it hovers)."""
         stale_after = self.scenario.world.stale_after
-        wall0 = time.monotonic()
-        last = [0.0]
-        for tick in range(self.scenario.ticks):
-            t = tick * dt
-            with self._cond:
-                self._current_tick = tick
-                self._tick_sent.append(time.monotonic())
-            seen = self._publish_detections(tick, t, det_pubs)
-            # Sleep to the end of this tick's period (no busy wait), then apply what has arrived.
-            wake = wall0 + (tick + 1) * dt
-            time.sleep(max(0.0, wake - time.monotonic()))
-            now = time.monotonic()
-            commands: dict[int, Command3] = {}
-            hover = []
-            with self._cond:
-                for i in self.ids:
-                    latest = self._latest[i]
-                    if latest.tick < tick:
-                        self.stats.late_ticks[i] += 1
-                    if latest.issued >= 0 and now - latest.issued <= stale_after:
-                        commands[i] = latest.u
-                    else:
-                        hover.append(i)
-                        self.stats.hover_ticks[i] += 1
-            self._publish_state(tick, t, seen, state_pub, hover, 0.0)
-            self.model.step(commands)
-            self.stats.ticks = tick + 1
-            self._progress(tick, t, wall0, last)
+        time.sleep(max(0.0, wall0 + (tick + 1) * self.scenario.dt - time.monotonic()))
+        now = time.monotonic()
+        commands: dict[int, Command3] = {}
+        with self._cond:
+            for i in self.ids:
+                latest = self._latest[i]
+                if latest.tick < tick:
+                    self.stats.late_ticks[i] += 1
+                if latest.issued >= 0 and now - latest.issued <= stale_after:
+                    commands[i] = latest.u
+        return commands
 
 
 def build_parser() -> argparse.ArgumentParser:

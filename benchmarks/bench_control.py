@@ -105,7 +105,10 @@ def _pattern(params: CbfParams) -> np.ndarray:
 
 def qp_data(params: CbfParams, selector: FovCbf, nb: list, u_des: tuple) -> dict[str, np.ndarray]:
     """The hard QP of one problem as FovCbf states it (same selection, rows, bounds, cost)."""
-    ids, xs, ys = selector.select(nb)
+    chosen = selector.select(nb)  # (margin, id, x, y), lowest margin first
+    ids = np.array([c[1] for c in chosen], dtype=int)
+    xs = np.array([c[2] for c in chosen])
+    ys = np.array([c[3] for c in chosen])
     t = params.half_fov_tan
     normals, offset = speed_polygon(params.v_max, params.speed_polygon_sides)
     n_used = ids.size

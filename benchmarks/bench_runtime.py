@@ -140,7 +140,9 @@ def make_scenario(n: int, ticks: int, dt: float = DT, seed: int = 0, spacing: fl
     for k in range(n):
         r, c = divmod(k, cols)
         theta = rng.uniform(-math.pi, math.pi)
-        drones.append({"id": k, "pose": [round(x0 + c * spacing, 6), round(y0 + r * spacing, 6), round(theta, 6)]})
+        drones.append(
+            {"id": k, "pose": [round(x0 + c * spacing, 6), round(y0 + r * spacing, 6), round(theta, 6)]}
+        )
     data = {
         "name": f"bench-n{n}",
         "description": f"benchmark: {n} drones on a {cols}x{rows} grid ({spacing} m), random headings, coverage",
@@ -228,6 +230,9 @@ def _role(pid: int) -> str:
     return argv[0] if argv else "?"
 
 
+KNOWN_ROLES = ("agent", "world", "recorder")
+
+
 @dataclass
 class ProcTrack:
     role: str
@@ -262,8 +267,14 @@ def _thread_cpu(pid: int) -> dict[str, int]:
 class ProcSampler(threading.Thread):
     """Samples CPU (every ``interval`` s) and memory (every ``mem_every`` samples) of a process's children."""
 
-    def __init__(self, root_pid: int | None = None, pids: dict[int, str] | None = None, interval: float = 0.1,
-                 mem_every: int = 5, per_thread: bool = False) -> None:
+    def __init__(
+        self,
+        root_pid: int | None = None,
+        pids: dict[int, str] | None = None,
+        interval: float = 0.1,
+        mem_every: int = 5,
+        per_thread: bool = False,
+    ) -> None:
         super().__init__(daemon=True)
         self.per_thread = per_thread
         self.root_pid = root_pid
@@ -288,7 +299,7 @@ class ProcSampler(threading.Thread):
             with contextlib.suppress(OSError, ValueError, IndexError):
                 self.system.append((now, *_system_cpu()))
             for pid, tr in self.tracks.items():
-                if tr.role == "?" or tr.role.startswith("/"):
+                if not tr.role.startswith(KNOWN_ROLES):  # read before its exec, or not ours
                     tr.role = _role(pid)
                 c = _cpu_ticks(pid)
                 if c is None:
@@ -305,9 +316,15 @@ class ProcSampler(threading.Thread):
             self._halt.wait(self.interval)
 
 
-def _interp(series: list[tuple[float, int]], t: float) -> float | None:
-    if not series or t < series[0][0] or t > series[-1][0]:
+def _interp(series: list[tuple[float, int]], t: float, slack: float = 0.5) -> float | None:
+    """The series at time ``t``, linear between samples; held at its ends for up to ``slack`` s (a process
+    that exits right after the last tick is sampled a little before it), else None."""
+    if not series or t < series[0][0] - slack or t > series[-1][0] + slack:
         return None
+    if t <= series[0][0]:
+        return float(series[0][1])
+    if t >= series[-1][0]:
+        return float(series[-1][1])
     for (t0, v0), (t1, v1) in zip(series, series[1:], strict=False):
         if t0 <= t <= t1:
             return v0 + (v1 - v0) * ((t - t0) / (t1 - t0) if t1 > t0 else 0.0)
@@ -358,30 +375,47 @@ class RunResult:
     agent_hwm_mib: list[float] = field(default_factory=list)
     world_hwm_mib: float | None = None
     recorder_hwm_mib: float | None = None
-    cpu_us_per_tick: dict[str, float] = field(default_factory=dict)  # world, recorder, agent (mean), agents (sum)
+    cpu_us_per_tick: dict[str, float] = field(
+        default_factory=dict
+    )  # world, recorder, agent (mean), agents (sum)
     machine_busy: float | None = None
     ours_busy: float | None = None  # of the machine's capacity, our children's share
     pingpong: dict = field(default_factory=dict)
     phases: dict = field(default_factory=dict)
 
 
-def run_one(n: int, ticks: int, workdir: Path, keep: bool = False) -> RunResult:
+def run_one(n: int, ticks: int, workdir: Path, keep: bool = False, rep: int = 0) -> RunResult:
     """One `swarm run` of an N-drone scenario, sampled from /proc, read back from its recording."""
     from swarm_runtime.recording import Recording
 
-    res = RunResult(n, ticks)
+    res = RunResult(n, ticks, rep)
     sc = make_scenario(n, ticks)
-    toml = workdir / f"bench-n{n}.toml"
+    stem = f"bench-n{n}" + (f"-{rep + 1}" if rep else "")
+    toml = workdir / f"{stem}.toml"
     toml.write_text(sc.to_toml(), encoding="utf-8")
-    mcap = workdir / f"bench-n{n}.mcap"
-    err_path = workdir / f"bench-n{n}.stderr"
+    mcap = workdir / f"{stem}.mcap"
+    err_path = workdir / f"{stem}.stderr"
     res.load_before = loadavg()
-    log(f"[N={n}] load average before the run: {res.load_before}  (1/5/15 min; the machine may be busy with other work)")
-    argv = [sys.executable, "-m", "swarm_runtime.cli", "run", str(toml), "--duration", repr(ticks * DT), "--json",
-            "--out", str(mcap)]
+    log(
+        f"[N={n}] load average before the run: {res.load_before}  (1/5/15 min; the machine may be busy with other work)"
+    )
+    argv = [
+        sys.executable,
+        "-m",
+        "swarm_runtime.cli",
+        "run",
+        str(toml),
+        "--duration",
+        repr(ticks * DT),
+        "--json",
+        "--out",
+        str(mcap),
+    ]
     t_start = time.monotonic()
     with open(err_path, "wb") as err:
-        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL, cwd=workdir)
+        proc = subprocess.Popen(
+            argv, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL, cwd=workdir
+        )
         sampler = ProcSampler(proc.pid)
         sampler.start()
         try:
@@ -432,8 +466,10 @@ def run_one(n: int, ticks: int, workdir: Path, keep: bool = False) -> RunResult:
             per_tick = cs / max(res.ticks - 1, 1) * 1e6
             if tr.role.startswith("agent"):
                 agents_cpu.append(per_tick)
-            else:
+            elif tr.role in KNOWN_ROLES:
                 res.cpu_us_per_tick[tr.role] = per_tick
+            else:
+                res.cpu_us_per_tick[f"other child ({tr.role or '?'})"] = per_tick
         if agents_cpu:
             res.cpu_us_per_tick["agent (mean)"] = sum(agents_cpu) / len(agents_cpu)
             res.cpu_us_per_tick["agents (sum)"] = sum(agents_cpu)
@@ -479,7 +515,9 @@ def verdicts(r: RunResult) -> list[str]:
         rtt = r.pingpong.get("callback", {}).get("p50_us")
         if rtt and r.wait_p50_us is not None:
             ok = r.wait_p50_us <= RTT_FACTOR * rtt
-            out.append(f"p50 <= {RTT_FACTOR:.0f}x RTT ({RTT_FACTOR * rtt:.0f} us): {'MET' if ok else 'NOT MET'}")
+            out.append(
+                f"p50 <= {RTT_FACTOR:.0f}x RTT ({RTT_FACTOR * rtt:.0f} us): {'MET' if ok else 'NOT MET'}"
+            )
     return out
 
 
@@ -491,40 +529,88 @@ def print_report(info: dict[str, str], results: list[RunResult], args) -> None:
         Console = None  # noqa: N806
     lines = [f"{k:32s} {v}" for k, v in info.items()]
     print("\n".join(["Machine:"] + ["  " + s for s in lines]))
-    print(f"Runs: lockstep, dt = {DT}, {args.ticks} ticks per N; the machine may be loaded by other work "
-          "(load average before each run, machine busy % during it).")
+    print(
+        f"Runs: lockstep, dt = {DT}, {args.ticks} ticks per N; the machine may be loaded by other work "
+        "(load average before each run, machine busy % during it)."
+    )
+
     def label(r: RunResult) -> str:
         return f"{r.n} #{r.rep + 1}" if args.repeat > 1 else str(r.n)
 
-    headers = ["N", "load before", "ticks", "ticks/s", "target", "RTF", "tick p50/p99 us", "ping RTT p50/p99 us",
-               "p50/RTT", "met"]
+    headers = [
+        "N",
+        "load before",
+        "ticks",
+        "ticks/s",
+        "target",
+        "RTF",
+        "tick p50/p99 us",
+        "ping RTT p50/p99 us",
+        "p50/RTT",
+        "met",
+    ]
     rows = []
     for r in results:
         rtt = r.pingpong.get("callback", {})
         ratio = r.wait_p50_us / rtt["p50_us"] if rtt.get("p50_us") and r.wait_p50_us else None
-        rows.append([
-            label(r), r.load_before, str(r.ticks), _f(r.ticks_per_s), _f(TARGETS.get(r.n)), _f(r.rtf, "{:.1f}x"),
-            f"{_f(r.wait_p50_us)} / {_f(r.wait_p99_us)}", f"{_f(rtt.get('p50_us'))} / {_f(rtt.get('p99_us'))}",
-            _f(ratio, "{:.1f}x"), "; ".join(verdicts(r)) + (f"  [error: {r.error[:200]}]" if r.error else ""),
-        ])
-    headers2 = ["N", "machine busy", "ours", "agent RSS MiB mean/max", "world RSS", "recorder RSS",
-                "CPU us/tick world", "recorder", "per agent", "all agents", "run+startup s", "QP p50 us", "hover"]
+        rows.append(
+            [
+                label(r),
+                r.load_before,
+                str(r.ticks),
+                _f(r.ticks_per_s),
+                _f(TARGETS.get(r.n)),
+                _f(r.rtf, "{:.1f}x"),
+                f"{_f(r.wait_p50_us)} / {_f(r.wait_p99_us)}",
+                f"{_f(rtt.get('p50_us'))} / {_f(rtt.get('p99_us'))}",
+                _f(ratio, "{:.1f}x"),
+                "; ".join(verdicts(r)) + (f"  [error: {r.error[:200]}]" if r.error else ""),
+            ]
+        )
+    headers2 = [
+        "N",
+        "machine busy",
+        "ours",
+        "agent RSS MiB mean/max",
+        "world RSS",
+        "recorder RSS",
+        "CPU us/tick world",
+        "recorder",
+        "per agent",
+        "all agents",
+        "run+startup s",
+        "QP p50 us",
+        "QP relaxed",
+        "hover",
+    ]
     rows2 = []
     for r in results:
         c = r.cpu_us_per_tick
         a = r.agent_hwm_mib
-        rows2.append([
-            label(r), _f(r.machine_busy and 100 * r.machine_busy, "{:.0f}%"),
-            _f(r.ours_busy and 100 * r.ours_busy, "{:.0f}%"),
-            f"{_f(sum(a) / len(a), '{:.1f}')} / {_f(max(a), '{:.1f}')}" if a else "-",
-            _f(r.world_hwm_mib, "{:.1f}"), _f(r.recorder_hwm_mib, "{:.1f}"),
-            _f(c.get("world")), _f(c.get("recorder")), _f(c.get("agent (mean)")), _f(c.get("agents (sum)")),
-            f"{_f(r.wall_time, '{:.1f}')} / {r.elapsed_s:.1f}", _f(r.qp_solve_p50_us), str(r.hover_ticks),
-        ])
+        rows2.append(
+            [
+                label(r),
+                _f(r.machine_busy and 100 * r.machine_busy, "{:.0f}%"),
+                _f(r.ours_busy and 100 * r.ours_busy, "{:.0f}%"),
+                f"{_f(sum(a) / len(a), '{:.1f}')} / {_f(max(a), '{:.1f}')}" if a else "-",
+                _f(r.world_hwm_mib, "{:.1f}"),
+                _f(r.recorder_hwm_mib, "{:.1f}"),
+                _f(c.get("world")),
+                _f(c.get("recorder")),
+                _f(c.get("agent (mean)")),
+                _f(c.get("agents (sum)")),
+                f"{_f(r.wall_time, '{:.1f}')} / {r.elapsed_s:.1f}",
+                _f(r.qp_solve_p50_us),
+                _f(100 * r.qp_status.get("relaxed", 0) / max(1, sum(r.qp_status.values())), "{:.1f}%"),
+                str(r.hover_ticks),
+            ]
+        )
     if Console is not None:
         con = Console(highlight=False, width=max(190, shutil.get_terminal_size((190, 40)).columns))
-        for title, h, rr in (("Lockstep throughput and latency", headers, rows),
-                             ("Resources (peak RSS = VmHWM; CPU over the ticking window)", headers2, rows2)):
+        for title, h, rr in (
+            ("Lockstep throughput and latency", headers, rows),
+            ("Resources (peak RSS = VmHWM; CPU over the ticking window)", headers2, rows2),
+        ):
             t = Table(*h, title=title, title_justify="left")
             for row in rr:
                 t.add_row(*row)
@@ -540,14 +626,18 @@ def print_report(info: dict[str, str], results: list[RunResult], args) -> None:
     if args.repeat > 1:
         for n in dict.fromkeys(r.n for r in results):
             best = max((r for r in results if r.n == n), key=lambda r: r.ticks_per_s or 0.0)
-            print(f"  best of {args.repeat} at N={n}: {_f(best.ticks_per_s)} ticks/s, tick p50 {_f(best.wait_p50_us)} us"
-                  f" ({'; '.join(verdicts(best))})")
+            print(
+                f"  best of {args.repeat} at N={n}: {_f(best.ticks_per_s)} ticks/s, tick p50 {_f(best.wait_p50_us)} us"
+                f" ({'; '.join(verdicts(best))})"
+            )
     for r in results:
         pp = r.pingpong
         if pp.get("recv"):
-            print(f"  N={label(r)}: ping-pong before it: callback+Event p50 {pp['callback']['p50_us']:.0f} / p99 "
-                  f"{pp['callback']['p99_us']:.0f} us; recv() p50 {pp['recv']['p50_us']:.0f} / p99 "
-                  f"{pp['recv']['p99_us']:.0f} us; tick wait p90 {_f(r.wait_p90_us)} max {_f(r.wait_max_us)} us")
+            print(
+                f"  N={label(r)}: ping-pong before it: callback+Event p50 {pp['callback']['p50_us']:.0f} / p99 "
+                f"{pp['callback']['p99_us']:.0f} us; recv() p50 {pp['recv']['p50_us']:.0f} / p99 "
+                f"{pp['recv']['p99_us']:.0f} us; tick wait p90 {_f(r.wait_p90_us)} max {_f(r.wait_max_us)} us"
+            )
 
 
 # ------------------------------------------------------------------------------------------ phase costs
@@ -590,7 +680,9 @@ def phase_costs(mcap: Path, max_agents: int = 3, max_ticks: int = 1000) -> dict[
     agent: dict[str, list[int]] = defaultdict(list)
     for i in list(det_payloads)[:max_agents]:
         ctl = DroneController(scenario, i)
-        dets = sorted(((messages.decode_detections(b).tick, b) for b in det_payloads[i]), key=lambda x: x[0])[:max_ticks]
+        dets = sorted(((messages.decode_detections(b).tick, b) for b in det_payloads[i]), key=lambda x: x[0])[
+            :max_ticks
+        ]
         for _, payload in dets:
             t0 = _cpu_ns()
             det = messages.decode_detections(payload)
@@ -599,8 +691,9 @@ def phase_costs(mcap: Path, max_agents: int = 3, max_ticks: int = 1000) -> dict[
             t2 = _cpu_ns()
             res = ctl.cbf.solve(det.neighbors if ctl.cbf_enabled else (), u_des)
             t3 = _cpu_ns()
-            out = messages.encode_cmd(Command(det.tick, det.t, res.u, u_des,
-                                              QpReport(res.status, res.solve_us, res.used, res.h)))
+            out = messages.encode_cmd(
+                Command(det.tick, det.t, res.u, u_des, QpReport(res.status, res.solve_us, res.used, res.h))
+            )
             t4 = _cpu_ns()
             assert out
             agent["decode detections"].append(t1 - t0)
@@ -636,8 +729,11 @@ def phase_costs(mcap: Path, max_agents: int = 3, max_ticks: int = 1000) -> dict[
             for b in cmd_bytes_by_tick.get(ws.tick, ()):
                 messages.decode_cmd(b)
             t3 = _cpu_ns()
-            messages.encode_world_state(WorldState(ws.tick, ws.t, tuple(model.pose_rows()),
-                                                   tuple(WorldModel.edges(seen)), dict(ws.extra)))
+            messages.encode_world_state(
+                WorldState(
+                    ws.tick, ws.t, tuple(model.pose_rows()), tuple(WorldModel.edges(seen)), dict(ws.extra)
+                )
+            )
             t4 = _cpu_ns()
             model.step(cmds_by_tick.get(ws.tick, {}))
             t5 = _cpu_ns()
@@ -647,10 +743,14 @@ def phase_costs(mcap: Path, max_agents: int = 3, max_ticks: int = 1000) -> dict[
             world["build + encode world/state"].append(t4 - t3)
             world["integrate"].append(t5 - t4)
             world["total (Python, no Zenoh)"].append(t5 - t0)
-    neigh = [len(messages.decode_detections(b).neighbors) for i in list(det_payloads)[:max_agents]
-             for b in det_payloads[i][:max_ticks]]
+    neigh = [
+        len(messages.decode_detections(b).neighbors)
+        for i in list(det_payloads)[:max_agents]
+        for b in det_payloads[i][:max_ticks]
+    ]
     return {
-        "n": len(scenario.drones), "ticks": len(states),
+        "n": len(scenario.drones),
+        "ticks": len(states),
         "mean_neighbors": sum(neigh) / len(neigh) if neigh else 0.0,
         "agent": {k: stats(v) for k, v in agent.items()},
         "world": {k: stats(v) for k, v in world.items()},
@@ -658,8 +758,10 @@ def phase_costs(mcap: Path, max_agents: int = 3, max_ticks: int = 1000) -> dict[
 
 
 def print_phase_costs(pc: dict[str, Any]) -> None:
-    print(f"\nPhase CPU per tick, N={pc['n']} (re-run in-process on the recording, {pc['ticks']} ticks, "
-          f"{pc['mean_neighbors']:.1f} detected neighbours per drone on average): p50 / mean us")
+    print(
+        f"\nPhase CPU per tick, N={pc['n']} (re-run in-process on the recording, {pc['ticks']} ticks, "
+        f"{pc['mean_neighbors']:.1f} detected neighbours per drone on average): p50 / mean us"
+    )
     for who in ("agent", "world"):
         items = pc[who]
         if items:
@@ -708,8 +810,11 @@ def load_raw(path: Path) -> dict[str, Counter]:
     return threads
 
 
-def _classify(frames: tuple[str, ...], anchors: list[tuple[str, str, list[tuple[str, str]]]],
-              put_label: str = "put (Zenoh call, GIL re-acquire included)") -> str | None:
+def _classify(
+    frames: tuple[str, ...],
+    anchors: list[tuple[str, str, list[tuple[str, str]]]],
+    put_label: str = "put (Zenoh call, GIL re-acquire included)",
+) -> str | None:
     """Category of one stack, or None if none of the ``anchors`` is on it.
 
     ``anchors`` are ``(function suffix, category prefix, rules)``; the first of them (in list order) on the
@@ -726,7 +831,7 @@ def _classify(frames: tuple[str, ...], anchors: list[tuple[str, str, list[tuple[
     if found is None:
         return None
     idx, (_, prefix, rules) = found
-    below = names[idx + 1:]
+    below = names[idx + 1 :]
     for needle, cat in rules:  # in the order given: the most specific first
         if not needle or any(needle in fn for fn in below):
             return cat if cat.startswith(("idle", "wait")) else prefix + cat
@@ -826,8 +931,14 @@ def summarise_profile(raw: Path, role: str) -> list[ThreadProfile]:
 def _spawn(argv: list[str], log_path: Path, env_extra: dict[str, str] | None = None, stdout=None):
     env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env_extra or {})}
     err = open(log_path, "wb")  # noqa: SIM115 - closed by the caller through proc.stderr_file
-    proc = subprocess.Popen(argv, stdout=stdout if stdout is not None else subprocess.DEVNULL, stderr=err,
-                            stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+    proc = subprocess.Popen(
+        argv,
+        stdout=stdout if stdout is not None else subprocess.DEVNULL,
+        stderr=err,
+        stdin=subprocess.DEVNULL,
+        env=env,
+        start_new_session=True,
+    )
     proc.stderr_file = err  # type: ignore[attr-defined]
     return proc
 
@@ -845,8 +956,22 @@ def profile_run(n: int, seconds: float, rate: int, outdir: Path, pyspy: str, nat
     log(f"[profile N={n}] load average: {loadavg()}; world {endpoint} run {run}")
     events: list[tuple[float, dict]] = []
     started = threading.Event()
-    world = _spawn([py, "-m", "swarm_runtime.cli", "world", str(toml), "--listen", endpoint, "--run", run,
-                    "--wait-recorder"], outdir / f"prof-n{n}-world.log", stdout=subprocess.PIPE)
+    world = _spawn(
+        [
+            py,
+            "-m",
+            "swarm_runtime.cli",
+            "world",
+            str(toml),
+            "--listen",
+            endpoint,
+            "--run",
+            run,
+            "--wait-recorder",
+        ],
+        outdir / f"prof-n{n}-world.log",
+        stdout=subprocess.PIPE,
+    )
 
     def read_world() -> None:
         assert world.stdout is not None
@@ -868,11 +993,30 @@ def profile_run(n: int, seconds: float, rate: int, outdir: Path, pyspy: str, nat
             if time.monotonic() > deadline or world.poll() is not None:
                 raise RuntimeError("the world did not start listening")
             time.sleep(0.05)
-        recorder = _spawn([py, "-m", "swarm_runtime.cli", "record", "--connect", endpoint, "--run", run, "--out",
-                           str(outdir / f"prof-n{n}.mcap")], outdir / f"prof-n{n}-recorder.log")
+        recorder = _spawn(
+            [
+                py,
+                "-m",
+                "swarm_runtime.cli",
+                "record",
+                "--connect",
+                endpoint,
+                "--run",
+                run,
+                "--out",
+                str(outdir / f"prof-n{n}.mcap"),
+            ],
+            outdir / f"prof-n{n}-recorder.log",
+        )
         procs.append(recorder)
-        agents = [_spawn([py, "-m", "swarm_runtime.cli", "agent", "--id", str(i), "--connect", endpoint, "--run",
-                          run], outdir / f"prof-n{n}-agent-{i}.log", _agent_env()) for i in sc.drone_ids]
+        agents = [
+            _spawn(
+                [py, "-m", "swarm_runtime.cli", "agent", "--id", str(i), "--connect", endpoint, "--run", run],
+                outdir / f"prof-n{n}-agent-{i}.log",
+                _agent_env(),
+            )
+            for i in sc.drone_ids
+        ]
         procs += agents
         if not started.wait(90):
             raise RuntimeError("the world did not start ticking within 90 s")
@@ -881,20 +1025,42 @@ def profile_run(n: int, seconds: float, rate: int, outdir: Path, pyspy: str, nat
         sampler = ProcSampler(pids={p: r for r, p in targets.items()}, interval=0.1, per_thread=True)
         sampler.start()
         spies = {}
+        spy_logs = {}
         for role, pid in targets.items():
+            spy_logs[role] = open(outdir / f"prof-n{n}-pyspy-{role}.log", "wb")  # noqa: SIM115
             spies[role] = subprocess.Popen(
-                [pyspy, "record", "--format", "raw", "--idle", "--threads", "--rate", str(rate), "--duration",
-                 str(int(seconds)), "-o", str(outdir / f"prof-n{n}-{role}.txt"), "--pid", str(pid),
-                 *(["--native"] if native else [])],
-                stdout=subprocess.DEVNULL, stderr=open(outdir / f"prof-n{n}-pyspy-{role}.log", "wb"))  # noqa: SIM115
+                [
+                    pyspy,
+                    "record",
+                    "--format",
+                    "raw",
+                    "--idle",
+                    "--threads",
+                    "--rate",
+                    str(rate),
+                    "--duration",
+                    str(int(seconds)),
+                    "-o",
+                    str(outdir / f"prof-n{n}-{role}.txt"),
+                    "--pid",
+                    str(pid),
+                    *(["--native"] if native else []),
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=spy_logs[role],
+            )
         t_w0, m0 = time.time(), time.monotonic()
         for sp in spies.values():
             sp.wait(timeout=seconds + 60)
+        for fh in spy_logs.values():
+            fh.close()
         t_w1, m1 = time.time(), time.monotonic()
         sampler.stop()
         ticks = [(t, e["tick"]) for t, e in events if e.get("event") == "tick"]
         inside = [(t, k) for t, k in ticks if m0 <= t <= m1]
-        tick_rate = (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0]) if len(inside) >= 2 else None
+        tick_rate = (
+            (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0]) if len(inside) >= 2 else None
+        )
         result.update(tick_rate=tick_rate, seconds=seconds, rate=rate, load=loadavg())
         cpu = {}
         for tr in sampler.tracks.values():
@@ -914,8 +1080,10 @@ def profile_run(n: int, seconds: float, rate: int, outdir: Path, pyspy: str, nat
                 result["profiles"][role] = summarise_profile(raw, role.split("-")[0])
             else:
                 result["profiles"][role] = []
-                log(f"[profile N={n}] py-spy wrote nothing for {role}: "
-                    f"{(outdir / f'prof-n{n}-pyspy-{role}.log').read_text(errors='replace')[-500:]}")
+                log(
+                    f"[profile N={n}] py-spy wrote nothing for {role}: "
+                    f"{(outdir / f'prof-n{n}-pyspy-{role}.log').read_text(errors='replace')[-500:]}"
+                )
     finally:
         with contextlib.suppress(ProcessLookupError):
             world.send_signal(signal.SIGTERM)
@@ -939,21 +1107,28 @@ def profile_run(n: int, seconds: float, rate: int, outdir: Path, pyspy: str, nat
 def print_profile(res: dict) -> None:
     rate, tick_rate = res["rate"], res.get("tick_rate")
     period = 1e6 / tick_rate if tick_rate else None
-    print(f"\nProfile N={res['n']}: by-hand run (open router, recorder, {res['n']} agents), py-spy {rate} Hz wall "
-          f"clock for {res['seconds']:.0f} s, {_f(tick_rate)} ticks/s under the profiler "
-          f"(tick period {_f(period)} us); load after {res['load']}")
+    print(
+        f"\nProfile N={res['n']}: by-hand run (open router, recorder, {res['n']} agents), py-spy {rate} Hz wall "
+        f"clock for {res['seconds']:.0f} s, {_f(tick_rate)} ticks/s under the profiler "
+        f"(tick period {_f(period)} us); load after {res['load']}"
+    )
     cpu = res.get("cpu_us_per_tick", {})
     print("  CPU per tick from /proc (every thread, Zenoh's Rust threads included):")
     for role, groups in cpu.items():
         parts = sorted(((v, k) for k, v in groups.items() if k != "all"), reverse=True)
-        print(f"    {role:9s} {groups['all']:6.0f} us = " + ", ".join(f"{k} {v:.0f}" for v, k in parts if v >= 1))
+        print(
+            f"    {role:9s} {groups['all']:6.0f} us = "
+            + ", ".join(f"{k} {v:.0f}" for v, k in parts if v >= 1)
+        )
     for role, threads in res["profiles"].items():
         for tp in sorted(threads, key=lambda t: -sum(c for k, c in t.cats.items() if _busy(k))):
             active = sum(c for k, c in tp.cats.items() if _busy(k))
             if all(k.startswith("idle") for k in tp.cats):
                 continue
-            print(f"  {role} / {tp.label}: busy {100 * active / tp.total:.0f}% of wall"
-                  + (f" = {active / tp.total * period:.0f} us per tick" if period else ""))
+            print(
+                f"  {role} / {tp.label}: busy {100 * active / tp.total:.0f}% of wall"
+                + (f" = {active / tp.total * period:.0f} us per tick" if period else "")
+            )
             small = 0
             for cat, cnt in tp.cats.most_common():
                 if cnt / tp.total < 0.005:
@@ -970,11 +1145,15 @@ def print_profile(res: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.bench_runtime", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(
+        prog="python -m benchmarks.bench_runtime", description=__doc__.split("\n\n")[0]
+    )
     p.add_argument("--quick", action="store_true", help=f"{QUICK_TICKS} ticks, N = 3, 12 only")
     p.add_argument("--ns", help="comma-separated drone counts (default 3,12,30)")
     p.add_argument("--ticks", type=int, help=f"ticks per run (default {DEFAULT_TICKS})")
-    p.add_argument("--repeat", type=int, default=1, help="runs per N (the machine may be shared: compare the best)")
+    p.add_argument(
+        "--repeat", type=int, default=1, help="runs per N (the machine may be shared: compare the best)"
+    )
     p.add_argument("--pingpong-count", type=int, default=2000, help="timed round trips of the ping-pong")
     p.add_argument("--profile", action="store_true", help="also profile the world and one agent with py-spy")
     p.add_argument("--profile-only", action="store_true", help="skip the benchmark, only profile")
@@ -1002,13 +1181,17 @@ def main(argv: list[str] | None = None) -> int:
                 except Exception as exc:  # noqa: BLE001 - report and go on
                     log(f"[N={n}] ping-pong failed: {exc}")
                     pp = {}
-                log(f"[N={n}] {n} drones, {args.ticks} ticks" + (f" (run {rep + 1}/{args.repeat})" if args.repeat > 1 else ""))
-                r = run_one(n, args.ticks, workdir, keep=bool(args.keep))
+                log(
+                    f"[N={n}] {n} drones, {args.ticks} ticks"
+                    + (f" (run {rep + 1}/{args.repeat})" if args.repeat > 1 else "")
+                )
+                r = run_one(n, args.ticks, workdir, keep=bool(args.keep), rep=rep)
                 r.pingpong = pp
-                r.rep = rep
                 results.append(r)
-                log(f"[N={n}] {_f(r.ticks_per_s)} ticks/s, tick p50 {_f(r.wait_p50_us)} us, "
-                    f"p99 {_f(r.wait_p99_us)} us{'  ERROR: ' + r.error[:300] if r.error else ''}")
+                log(
+                    f"[N={n}] {_f(r.ticks_per_s)} ticks/s, tick p50 {_f(r.wait_p50_us)} us, "
+                    f"p99 {_f(r.wait_p99_us)} us{'  ERROR: ' + r.error[:300] if r.error else ''}"
+                )
         print_report(info, results, args)
     profiles = []
     if args.profile or args.profile_only:
@@ -1020,7 +1203,9 @@ def main(argv: list[str] | None = None) -> int:
             pdir.mkdir(exist_ok=True)
             for n in (int(x) for x in args.profile_ns.split(",")):
                 try:
-                    res = profile_run(n, args.profile_seconds, args.profile_rate, pdir, pyspy, args.profile_native)
+                    res = profile_run(
+                        n, args.profile_seconds, args.profile_rate, pdir, pyspy, args.profile_native
+                    )
                 except Exception as exc:  # noqa: BLE001
                     print(f"\nProfile N={n} failed: {exc}")
                     continue
@@ -1029,6 +1214,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.keep:
                 print(f"\npy-spy raw stacks (collapsed; speedscope or flamegraph.pl read them): {pdir}")
     if args.json:
+
         def plain(o):
             if isinstance(o, ThreadProfile):
                 return {"thread": o.label, "total": o.total, "categories": dict(o.cats)}
@@ -1036,8 +1222,9 @@ def main(argv: list[str] | None = None) -> int:
                 return {k: getattr(o, k) for k in o.__dataclass_fields__}
             return str(o)
 
-        Path(args.json).write_text(json.dumps({"machine": info, "runs": results, "profiles": profiles},
-                                              default=plain, indent=2))
+        Path(args.json).write_text(
+            json.dumps({"machine": info, "runs": results, "profiles": profiles}, default=plain, indent=2)
+        )
     tmp.cleanup()
     return 0 if all(r.ok for r in results) else 1
 

@@ -150,13 +150,20 @@ def _ping_loop(put, wait, payload: bytes, count: int, timeout: float) -> tuple[l
     return rtts, lost
 
 
-def run_client(connect: str, count: int, warmup: int, size: int, modes: list[str], express: bool = True) -> dict:
+def run_client(
+    connect: str, count: int, warmup: int, size: int, modes: list[str], express: bool = True
+) -> dict:
     """Time ``count`` round trips per wait mode after ``warmup`` untimed ones; return the stats."""
     import zenoh
 
     payload = os.urandom(size)
-    out: dict = {"payload_bytes": size, "round_trips": count, "warmup": warmup, "congestion_control": "BLOCK",
-                 "express": express}
+    out: dict = {
+        "payload_bytes": size,
+        "round_trips": count,
+        "warmup": warmup,
+        "congestion_control": "BLOCK",
+        "express": express,
+    }
     with zenoh.open(_config("client", connect)) as session:
         ping = _publisher(session, PING_KEY, express)
         for mode in modes:
@@ -229,7 +236,9 @@ def run_client(connect: str, count: int, warmup: int, size: int, modes: list[str
             out[mode] = _stats(rtts, lost)
             # CPU of each whole process (every thread, Zenoh's included) per round trip.
             out[mode]["client_cpu_us"] = (c1 - c0) / count * 1e6
-            out[mode]["router_cpu_us"] = (r1 - r0) / count * 1e6 if r0 is not None and r1 is not None else None
+            out[mode]["router_cpu_us"] = (
+                (r1 - r0) / count * 1e6 if r0 is not None and r1 is not None else None
+            )
             out[mode]["wall_s"] = w1 - w0
         ping.undeclare()
     return out
@@ -239,16 +248,30 @@ def run_client(connect: str, count: int, warmup: int, size: int, modes: list[str
 
 
 def measure(
-    count: int = 2000, warmup: int = 200, size: int = 200, modes: tuple[str, ...] = ("callback", "recv"),
-    timeout: float = 120.0, express: bool = True,
+    count: int = 2000,
+    warmup: int = 200,
+    size: int = 200,
+    modes: tuple[str, ...] = ("callback", "recv"),
+    timeout: float = 120.0,
+    express: bool = True,
 ) -> dict:
     """Spawn a router and a client as fresh interpreters on a free 127.0.0.1 port; return the client's stats."""
     endpoint = free_endpoint()
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     router = subprocess.Popen(
-        [sys.executable, "-m", "benchmarks.pingpong", "router", "--listen", endpoint,
-         *([] if express else ["--no-express"])],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+        [
+            sys.executable,
+            "-m",
+            "benchmarks.pingpong",
+            "router",
+            "--listen",
+            endpoint,
+            *([] if express else ["--no-express"]),
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
     )
     try:
         assert router.stdout is not None
@@ -257,13 +280,31 @@ def measure(
             err = router.stderr.read().decode(errors="replace") if router.stderr else ""
             raise RuntimeError(f"ping-pong router did not start: {line!r} {err[-2000:]}")
         client = subprocess.run(
-            [sys.executable, "-m", "benchmarks.pingpong", "client", "--connect", endpoint, "--count", str(count),
-             "--warmup", str(warmup), "--size", str(size), "--modes", ",".join(modes),
-             *([] if express else ["--no-express"])],
-            capture_output=True, env=env, timeout=timeout,
+            [
+                sys.executable,
+                "-m",
+                "benchmarks.pingpong",
+                "client",
+                "--connect",
+                endpoint,
+                "--count",
+                str(count),
+                "--warmup",
+                str(warmup),
+                "--size",
+                str(size),
+                "--modes",
+                ",".join(modes),
+                *([] if express else ["--no-express"]),
+            ],
+            capture_output=True,
+            env=env,
+            timeout=timeout,
         )
         if client.returncode != 0:
-            raise RuntimeError(f"ping-pong client failed ({client.returncode}): {client.stderr.decode()[-2000:]}")
+            raise RuntimeError(
+                f"ping-pong client failed ({client.returncode}): {client.stderr.decode()[-2000:]}"
+            )
         result = json.loads(client.stdout.decode().strip().splitlines()[-1])
         result["endpoint"] = endpoint
         return result
@@ -295,15 +336,22 @@ def main(argv: list[str] | None = None) -> int:
         q.add_argument("--warmup", type=int, default=200, help="untimed round trips first")
         q.add_argument("--size", type=int, default=200, help="payload bytes")
         q.add_argument("--modes", default="callback,recv", help="client wait modes: callback, recv")
-        q.add_argument("--no-express", dest="express", action="store_false", help="publish with express=False")
+        q.add_argument(
+            "--no-express", dest="express", action="store_false", help="publish with express=False"
+        )
     args = p.parse_args(argv)
     if args.role == "router":
         return run_router(args.listen, args.express)
     modes = [m for m in args.modes.split(",") if m]
     if args.role == "client":
-        print(json.dumps(run_client(args.connect, args.count, args.warmup, args.size, modes, args.express)), flush=True)
+        print(
+            json.dumps(run_client(args.connect, args.count, args.warmup, args.size, modes, args.express)),
+            flush=True,
+        )
         return 0
-    print(json.dumps(measure(args.count, args.warmup, args.size, tuple(modes), express=args.express), indent=2))
+    print(
+        json.dumps(measure(args.count, args.warmup, args.size, tuple(modes), express=args.express), indent=2)
+    )
     return 0
 
 

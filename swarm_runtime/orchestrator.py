@@ -148,7 +148,8 @@ class Orchestrator:
         self._spawn(
             "recorder",
             ["-m", "swarm_runtime.recorder", "--connect", endpoint, "--run", self.run, "--out", str(self.out)],
-            creds.recorder.to_env(),
+            # One Zenoh worker thread, as for agents (10-30 % less recorder CPU measured); never for the world.
+            {**creds.recorder.to_env(), **transport.AGENT_RUNTIME_ENV},
         )
         for i in sc.drone_ids:
             self._spawn(

@@ -583,6 +583,9 @@ def router_config(
     _insert(config, "scouting/multicast/enabled", False)
     _insert(config, "scouting/gossip/enabled", False)
     _insert(config, "timestamping/enabled", bool(timestamping))
+    # Each tick the router sends a burst of 2N+1 express samples to the recorder; the default queue (2
+    # batches) makes the world's puts wait on it (13 puts: 1139 -> 67 us measured). 32 breaks clients.
+    _insert(config, "transport/link/tx/queue/size/data", 16)
     if creds is not None:
         _insert(config, "transport/auth/usrpwd/dictionary_file", str(_dictionary_file(creds)))
         _insert(config, "access_control", acl_config(creds))

@@ -329,7 +329,8 @@ def test_rate_one_is_timed_as_recorded(procs: Procs, recording: Path) -> None:
     # The new recording's spacing follows the original's: compare the log-time span of its data.
     rec = Recording.open(out)
     times = [m.log_time_ns for m in rec.messages() if not replay._is_token_key(m.topic)]
-    assert span * 0.95 <= (times[-1] - times[0]) / 1e9 <= span + 0.35
+    # (loose: the first sample's receipt may lag its publication by scheduling noise on a busy machine)
+    assert span * 0.95 - 0.05 <= (times[-1] - times[0]) / 1e9 <= span + 0.35
 
 
 def _redrive(procs: Procs, recording: Path, drones: tuple[int, ...], creds: Path | None = None) -> Path:

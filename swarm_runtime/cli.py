@@ -75,7 +75,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         _err(f"bad scenario: {exc}")
         return EXIT_USAGE
-    out = Path(args.out) if args.out else Path("recordings") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("recordings") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    )
     # SIGTERM behaves as Ctrl-C: stop the children in order and keep the recording.
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
 
@@ -106,8 +110,11 @@ def cmd_run(args: argparse.Namespace) -> int:
                     rate=f"{tick / wall:7.0f} ticks/s  {t / wall:5.1f}x real time",
                 )
     else:
-        print(f"swarm run: {scenario.name}, {len(scenario.drones)} drones, {scenario.mode}, "
-              f"{scenario.ticks} ticks -> {out}", file=sys.stderr)
+        print(
+            f"swarm run: {scenario.name}, {len(scenario.drones)} drones, {scenario.mode}, "
+            f"{scenario.ticks} ticks -> {out}",
+            file=sys.stderr,
+        )
     try:
         outcome = run_scenario(scenario, out, progress)
     finally:
@@ -117,7 +124,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         what = f"{outcome.failed_child} failed: " if outcome.failed_child else ""
         _err(f"run stopped: {what}{outcome.reason}")
         if outcome.failed_tail:
-            print(f"--- last lines of {outcome.failed_child}'s stderr ---\n{outcome.failed_tail}", file=sys.stderr)
+            print(
+                f"--- last lines of {outcome.failed_child}'s stderr ---\n{outcome.failed_tail}",
+                file=sys.stderr,
+            )
     if not out.exists():
         _err(f"no recording was written at {out}")
         return EXIT_FAIL
@@ -189,8 +199,10 @@ def cmd_credentials(args: argparse.Namespace) -> int:
     transport.write_private(
         out / "recorder.json", json.dumps({"run": run, **creds.recorder.to_dict()}, indent=2) + "\n"
     )
-    print(f"wrote {out}/run.json (world: --credentials), recorder.json and drone-<id>.json for drones "
-          f"{list(scenario.drone_ids)} (each host gets only its own file; all mode 0600)")
+    print(
+        f"wrote {out}/run.json (world: --credentials), recorder.json and drone-<id>.json for drones "
+        f"{list(scenario.drone_ids)} (each host gets only its own file; all mode 0600)"
+    )
     return EXIT_OK
 
 
@@ -214,15 +226,26 @@ def cmd_info(args: argparse.Namespace) -> int:
     start, end = rec.start_ns, rec.end_ns
     duration = (end - start) / 1e9 if start is not None and end is not None else None
     if args.json:
-        out = {"file": str(args.file), "duration": duration, "channels": channels, "metrics": metrics.to_dict(),
-               "scenario": rec.scenario_toml, "truncated": rec.truncated}
+        out = {
+            "file": str(args.file),
+            "duration": duration,
+            "channels": channels,
+            "metrics": metrics.to_dict(),
+            "scenario": rec.scenario_toml,
+            "truncated": rec.truncated,
+        }
         print(json.dumps(out, sort_keys=True))
         return EXIT_OK
     from rich.table import Table
 
     con = _console(stderr=False)
-    con.print(f"[bold]file[/bold]      {args.file}" + ("  [red](truncated: run `swarm recover`)[/red]" if rec.truncated else ""))
-    con.print(f"[bold]duration[/bold]  {duration:.3f} s" if duration is not None else "[bold]duration[/bold]  -")
+    con.print(
+        f"[bold]file[/bold]      {args.file}"
+        + ("  [red](truncated: run `swarm recover`)[/red]" if rec.truncated else "")
+    )
+    con.print(
+        f"[bold]duration[/bold]  {duration:.3f} s" if duration is not None else "[bold]duration[/bold]  -"
+    )
     table = Table("topic", "encoding", "schema", "messages", box=None)
     for c in channels:
         table.add_row(c["topic"], c["encoding"], c["schema"] or "-", str(c["messages"]))
@@ -258,7 +281,9 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="swarm", description="FOV-CBF drone swarm runtime over Zenoh, recorded to MCAP.")
+    p = argparse.ArgumentParser(
+        prog="swarm", description="FOV-CBF drone swarm runtime over Zenoh, recorded to MCAP."
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = p.add_subparsers(dest="verb", required=True, metavar="VERB")
 
@@ -309,7 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     pl = sub.add_parser("plot", help="trajectories, h over time, distances, coverage cost, QP (PNG)")
     pl.add_argument("files", nargs="+", metavar="FILE", help="one recording, or two to compare side by side")
-    pl.add_argument("-o", "--out-dir", default=None, help="output directory (default: next to the first file)")
+    pl.add_argument(
+        "-o", "--out-dir", default=None, help="output directory (default: next to the first file)"
+    )
     pl.set_defaults(func=lambda a: _lazy("plots", "cmd_plot", a))
 
     ex = sub.add_parser("export", help="export a recording for Foxglove")

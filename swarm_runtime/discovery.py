@@ -29,7 +29,9 @@ def load_credentials(path: str | None) -> transport.Credentials | None:
     return transport.Credentials.from_env()
 
 
-def connect(endpoint: str, creds: transport.Credentials | None, *, what: str, timeout: float) -> zenoh.Session:
+def connect(
+    endpoint: str, creds: transport.Credentials | None, *, what: str, timeout: float
+) -> zenoh.Session:
     """Open a client session to the router at ``endpoint``, retrying until ``timeout`` (the world may
     start after us when parts are started by hand)."""
     deadline = time.monotonic() + timeout
@@ -59,7 +61,9 @@ def discover_run(session: zenoh.Session, *, timeout: float) -> str:
         if len(runs) > 1:
             raise TransportError(f"several runs are served here ({', '.join(sorted(runs))}): pass --run")
         if time.monotonic() >= deadline:
-            raise TransportError(f"no run found at this endpoint within {timeout:.0f} s (is a world server up?)")
+            raise TransportError(
+                f"no run found at this endpoint within {timeout:.0f} s (is a world server up?)"
+            )
         time.sleep(0.2)
 
 

@@ -126,4 +126,6 @@ def message_kind(key: str) -> str | None:
         _, kind, _ = parse(key)
     except ValueError:
         return None
-    return {"config": "config", "world/state": "world_state", "detections": "detections", "cmd": "cmd"}.get(kind)
+    return {"config": "config", "world/state": "world_state", "detections": "detections", "cmd": "cmd"}.get(
+        kind
+    )

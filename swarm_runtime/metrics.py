@@ -187,8 +187,14 @@ def summary_rows(m: RunMetrics) -> list[tuple[str, str]]:
         ("initial edges", str(len(m.initial_edges))),
         ("initial edges lost", lost),
         ("min FOV margin", f(m.min_fov_margin, unit=" m")),
-        ("min pair distance", f"{f(m.min_pair_distance_guarded, unit=' m')} guarded, {f(m.min_pair_distance_all, unit=' m')} all"),
-        ("collisions (< D)", f"{m.collisions_guarded} guarded pairs, {m.collisions_unguarded} unguarded pairs"),
+        (
+            "min pair distance",
+            f"{f(m.min_pair_distance_guarded, unit=' m')} guarded, {f(m.min_pair_distance_all, unit=' m')} all",
+        ),
+        (
+            "collisions (< D)",
+            f"{m.collisions_guarded} guarded pairs, {m.collisions_unguarded} unguarded pairs",
+        ),
         ("QP status", status),
         ("QP solve p50 / p99", f"{f(m.solve_us_p50, '{:.0f}')} / {f(m.solve_us_p99, '{:.0f}')} us"),
         ("coverage cost", f"{f(m.initial_coverage_cost)} -> {f(m.final_coverage_cost)}"),

@@ -98,7 +98,9 @@ class Orchestrator:
 
     # ------------------------------------------------------------------------------------ spawning
 
-    def _spawn(self, name: str, argv: list[str], env_extra: dict[str, str], capture_stdout: bool = False) -> Child:
+    def _spawn(
+        self, name: str, argv: list[str], env_extra: dict[str, str], capture_stdout: bool = False
+    ) -> Child:
         log_path = self.tmp / f"{name}.log"
         env = {**os.environ, "PYTHONUNBUFFERED": "1", **env_extra}
         # Only our children's own credentials travel, and never on the command line.
@@ -136,8 +138,20 @@ class Orchestrator:
         self.endpoint = endpoint
         world = self._spawn(
             "world",
-            ["-m", "world_server", str(scenario_file), "--listen", endpoint, "--run", self.run,
-             "--credentials", str(cred_file), "--wait-recorder", "--start-timeout", str(self.start_timeout)],
+            [
+                "-m",
+                "world_server",
+                str(scenario_file),
+                "--listen",
+                endpoint,
+                "--run",
+                self.run,
+                "--credentials",
+                str(cred_file),
+                "--wait-recorder",
+                "--start-timeout",
+                str(self.start_timeout),
+            ],
             {},
             capture_stdout=True,
         )
@@ -147,7 +161,16 @@ class Orchestrator:
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self._spawn(
             "recorder",
-            ["-m", "swarm_runtime.recorder", "--connect", endpoint, "--run", self.run, "--out", str(self.out)],
+            [
+                "-m",
+                "swarm_runtime.recorder",
+                "--connect",
+                endpoint,
+                "--run",
+                self.run,
+                "--out",
+                str(self.out),
+            ],
             # One Zenoh worker thread, as for agents (10-30 % less recorder CPU measured); never for the world.
             {**creds.recorder.to_env(), **transport.AGENT_RUNTIME_ENV},
         )
@@ -257,7 +280,9 @@ def run_scenario(scenario: Scenario, out: Path, progress=None, start_timeout: fl
         orch.start()
         done = orch.supervise()
         orch.stop()
-        return RunOutcome(True, orch.out, done.get("reason", "duration"), time.monotonic() - t0, world_done=done)
+        return RunOutcome(
+            True, orch.out, done.get("reason", "duration"), time.monotonic() - t0, world_done=done
+        )
     except RunError as exc:
         child = exc.args[1] if len(exc.args) > 1 else None
         if child is not None:

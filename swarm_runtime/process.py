@@ -17,7 +17,9 @@ STATUS_PREFIX = "@swarm "
 def setup_logging(name: str, level: str | int = "INFO") -> logging.Logger:
     """Log to stderr as ``<time> <name> <level> <message>``; stdout is kept for status lines."""
     handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("%(asctime)s.%(msecs)03d %(name)s %(levelname)s %(message)s", "%H:%M:%S"))
+    handler.setFormatter(
+        logging.Formatter("%(asctime)s.%(msecs)03d %(name)s %(levelname)s %(message)s", "%H:%M:%S")
+    )
     root = logging.getLogger()
     root.handlers[:] = [handler]
     root.setLevel(level)

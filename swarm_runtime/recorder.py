@@ -55,7 +55,9 @@ class Recorder:
         payload = sample.payload.to_bytes()
         with self.lock:
             if not self.closed:
-                self.writer.write(key, payload, log_time_ns=now, publish_time_ns=sample_publish_time_ns(sample))
+                self.writer.write(
+                    key, payload, log_time_ns=now, publish_time_ns=sample_publish_time_ns(sample)
+                )
 
     def on_liveliness(self, sample: zenoh.Sample) -> None:
         now = time.time_ns()
@@ -75,7 +77,9 @@ class Recorder:
                 return
             self.closed = True
             counts = self.writer.counts
-            self.writer.add_metadata("recorder", {"messages": str(self.writer.total), "channels": str(len(counts))})
+            self.writer.add_metadata(
+                "recorder", {"messages": str(self.writer.total), "channels": str(len(counts))}
+            )
             self.writer.close()
 
 
@@ -103,7 +107,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     recorder: Recorder | None = None
     try:
-        run = keys.check_run_id(args.run) if args.run else discovery.discover_run(session, timeout=args.start_timeout)
+        run = (
+            keys.check_run_id(args.run)
+            if args.run
+            else discovery.discover_run(session, timeout=args.start_timeout)
+        )
         config = discovery.fetch_config(session, run, timeout=args.start_timeout)
         scenario_toml = scenario_from_map(config, source="config").to_toml()
         recorder = Recorder(RecordingWriter(args.out, scenario_toml=scenario_toml))
@@ -123,7 +131,12 @@ def main(argv: list[str] | None = None) -> int:
             finally:
                 token.undeclare()
         recorder.close()
-        log.info("wrote %d messages on %d channels to %s", recorder.writer.total, len(recorder.writer.counts), args.out)
+        log.info(
+            "wrote %d messages on %d channels to %s",
+            recorder.writer.total,
+            len(recorder.writer.counts),
+            args.out,
+        )
         emit_status("closed", messages=recorder.writer.total, out=args.out)
         return 0
     except ScenarioError as exc:

@@ -580,7 +580,9 @@ def _replay(args: argparse.Namespace, plan: ReplayPlan, rec: Recording, stop: th
                         tick = messages.decode_detections(msg.payload).tick
                     except (ValueError, DecodeError):
                         drone = None  # a recorded payload that never decoded: replayed as it was
-                    if drone is not None and not answers.before_detections(drone, tick, args.answer_timeout, stop):
+                    if drone is not None and not answers.before_detections(
+                        drone, tick, args.answer_timeout, stop
+                    ):
                         late_answers[0] += 1
                 pubs[msg.topic].put(msg.payload)
 
@@ -598,7 +600,9 @@ def _replay(args: argparse.Namespace, plan: ReplayPlan, rec: Recording, stop: th
             bar.update(plan.count, force=True)
             bar.close()
             if late_answers[0]:
-                _say(f"warning: {late_answers[0]} detections went out before their drone answered the previous ones")
+                _say(
+                    f"warning: {late_answers[0]} detections went out before their drone answered the previous ones"
+                )
 
             # Let answers and data in flight land: wait until the run has been quiet for `settle` s.
             if not stop.is_set() and settle > 0:

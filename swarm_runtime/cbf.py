@@ -467,10 +467,10 @@ class FovCbf:
     """
 
     def __init__(self, params: CbfParams | None = None) -> None:
-        global linprog
         # Imported here, not on first use: the rare relaxed path must not stall a live drone ~0.3 s.
         from scipy.optimize import linprog
 
+        self._linprog = linprog
         self.params = params if params is not None else CbfParams()
         p = self.params
         self._tan_half = p.half_fov_tan
@@ -600,7 +600,7 @@ class FovCbf:
         A_ub[k:, :2] = self._normals
         b_ub = np.concatenate((-b_cbf, np.full(sides, self._offset)))
         bounds = [(None, None), (None, None), (-p.omega_max, p.omega_max), (0.0, None)]
-        res = linprog(np.array([0.0, 0.0, 0.0, 1.0]), A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
+        res = self._linprog(np.array([0.0, 0.0, 0.0, 1.0]), A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
         if res.status != 0 or not np.isfinite(res.fun):
             return None
         return max(float(res.x[3]), 0.0)
@@ -615,7 +615,6 @@ class FovCbf:
         return CbfResult((0.0, 0.0, 0.0), "hold", tuple(used), tuple(h_report), elapsed)
 
 
-linprog = None  # scipy.optimize.linprog, imported by the first FovCbf
 _SOLVED: tuple[int, ...] = ()
 _UNFINISHED: tuple[int, ...] = ()
 _OSQP_INF = 1e30

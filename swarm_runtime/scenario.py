@@ -752,7 +752,7 @@ def _parse_cbf(value: Any) -> tuple[bool, CbfParams]:
             if not 0.0 < beta < 180.0:
                 raise ScenarioError(name, f"must be in (0, 180) degrees, got {_show(raw)}")
             kwargs[key] = beta
-        elif key in ("safe_distance", "v_max", "omega_max", "gamma_f", "gamma_s", "slack_weight"):
+        elif key in ("safe_distance", "v_max", "omega_max", "gamma_f", "gamma_s"):
             kwargs[key] = _positive(raw, name)
         elif key == "max_neighbors":
             kwargs[key] = _integer(raw, name, 0)

@@ -35,7 +35,6 @@ class RefParams:
     max_neighbors: int = 5
     H: tuple[float, float, float] = (1.0, 1.0, 0.05)
     sides: int = 8
-    slack_weight: float = 100.0
 
     @property
     def t(self) -> float:
@@ -203,16 +202,3 @@ def max_violation(u: Sequence[float], neighbors, p: RefParams, speed_only: bool 
     keep = norms > 0
     viol = (b[keep] - G[keep] @ np.asarray(u, dtype=float)) / norms[keep]
     return float(max(0.0, viol.max()))
-
-
-def relaxed_cost(u: Sequence[float], u_des, neighbors, p: RefParams) -> float:
-    """Cost of the slack relaxation at ``u``, the slacks at their optimum ``s = max(0, b - G u)``."""
-    sel = select(neighbors, p)
-    u = np.asarray(u, dtype=float)
-    d = u - np.asarray(u_des, dtype=float)
-    cost = float(d @ (np.asarray(p.H) * d))
-    for _, x, y in sel:
-        G, b = cbf_rows(x, y, p)
-        s = np.maximum(0.0, b - G @ u)
-        cost += p.slack_weight * float(s @ s)
-    return cost

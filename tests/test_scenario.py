@@ -297,7 +297,6 @@ CASES: list[tuple[str, Callable[[dict[str, Any]], None], str]] = [
     ("omega_max", _set("cbf.omega_max", 0.0), "cbf.omega_max"),
     ("gamma_f", _set("cbf.gamma_f", 0.0), "cbf.gamma_f"),
     ("gamma_s", _set("cbf.gamma_s", -2.0), "cbf.gamma_s"),
-    ("slack_weight", _set("cbf.slack_weight", 0.0), "cbf.slack_weight"),
     ("max_neighbors negative", _set("cbf.max_neighbors", -1), "cbf.max_neighbors"),
     ("max_neighbors float", _set("cbf.max_neighbors", 5.0), "cbf.max_neighbors"),
     ("speed_polygon_sides", _set("cbf.speed_polygon_sides", 2), "cbf.speed_polygon_sides"),

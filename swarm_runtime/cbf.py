@@ -216,8 +216,8 @@ class CbfResult:
 OSQP_SETTINGS: dict[str, object] = {
     "verbose": False,
     "polishing": False,
-    "eps_abs": 1e-6,
-    "eps_rel": 1e-6,
+    "eps_abs": 1e-5,
+    "eps_rel": 1e-5,
     "eps_prim_inf": 1e-9,
     "eps_dual_inf": 1e-9,
     "max_iter": 200,

@@ -238,6 +238,75 @@ _FEAS_TOL = 1e-9
 _DUAL_TOL = 1e-9
 
 
+_NEED_NUMPY = object()
+
+
+def _solve_small(M: list[list[float]], rhs: list[float]) -> list[float] | None:
+    """Gaussian elimination with partial pivoting for k <= 3; None if (numerically) singular."""
+    k = len(rhs)
+    a = [row[:] + [rhs[i]] for i, row in enumerate(M)]
+    for col in range(k):
+        piv = max(range(col, k), key=lambda r: abs(a[r][col]))
+        if abs(a[piv][col]) < 1e-13 * max(1.0, max(abs(v) for row in M for v in row)):
+            return None
+        a[col], a[piv] = a[piv], a[col]
+        for r in range(col + 1, k):
+            f = a[r][col] / a[col][col]
+            for c in range(col, k + 1):
+                a[r][c] -= f * a[col][c]
+    out = [0.0] * k
+    for r in range(k - 1, -1, -1):
+        out[r] = (a[r][k] - sum(a[r][c] * out[c] for c in range(r + 1, k))) / a[r][r]
+    return out
+
+
+def _polish3(P, q, A, lower, upper, x, y):
+    """:func:`polish_active_set` for 3 variables in scalar Python (same rules, same tolerances)."""
+    scale = max(1.0, max((abs(v) for v in y), default=0.0))
+    x0, x1, x2 = x
+    active = []  # (row index, bound value, is_lower)
+    for i, (a0, a1, a2) in enumerate(A):
+        yi = y[i]
+        ax = a0 * x0 + a1 * x1 + a2 * x2
+        lo, hi = lower[i], upper[i]
+        if yi < -1e-6 * scale and ax - lo < 1e-4 * (1.0 + abs(lo)):
+            active.append((abs(yi), i, lo, True))
+        elif yi > 1e-6 * scale and hi - ax < 1e-4 * (1.0 + abs(hi)):
+            active.append((abs(yi), i, hi, False))
+    if len(active) > 3:
+        # Keep the rows with the largest multipliers (a vertex is fixed by 3 rows; the rest is noise).
+        active = sorted(active, key=lambda r: -r[0])[:3]
+        active.sort(key=lambda r: r[1])
+    d_inv = [1.0 / P[0], 1.0 / P[1], 1.0 / P[2]]
+    dq = [d_inv[j] * q[j] for j in range(3)]
+    if not active:
+        xs = [-dq[0], -dq[1], -dq[2]]
+    else:
+        rows = [A[i] for _, i, _, _ in active]
+        bk = [b for _, _, b, _ in active]
+        M = [[sum(r[j] * d_inv[j] * c[j] for j in range(3)) for c in rows] for r in rows]
+        rhs = [-(bk[n] + sum(rows[n][j] * dq[j] for j in range(3))) for n in range(len(rows))]
+        nu = _solve_small(M, rhs)
+        if nu is None:
+            return _NEED_NUMPY
+        xs = [-d_inv[j] * (q[j] + sum(rows[n][j] * nu[n] for n in range(len(rows)))) for j in range(3)]
+        for n, (_, _, b, is_lower) in enumerate(active):
+            sign = -nu[n] if is_lower else nu[n]
+            if sign < -_DUAL_TOL * scale:
+                return None
+            r = rows[n]
+            if abs(r[0] * xs[0] + r[1] * xs[1] + r[2] * xs[2] - b) > _FEAS_TOL * (1.0 + abs(b)) * 10.0:
+                return None
+    if not all(math.isfinite(v) for v in xs):
+        return None
+    for i, (a0, a1, a2) in enumerate(A):
+        ax = a0 * xs[0] + a1 * xs[1] + a2 * xs[2]
+        tol = _FEAS_TOL * (1.0 + abs(ax))
+        if ax < lower[i] - tol or ax > upper[i] + tol:
+            return None
+    return xs
+
+
 def polish_active_set(
     P_diag: np.ndarray,
     q: np.ndarray,
@@ -259,6 +328,13 @@ def polish_active_set(
     array or None
         The polished solution, or None when the guessed active set does not certify optimality.
     """
+    if P_diag.size == 3 and A.shape[0] <= 64:
+        # The drone's QP: the same steps in scalar Python, several times faster than numpy on 3 x m.
+        out = _polish3(P_diag.tolist(), q.tolist(), A.tolist(), lower.tolist(), upper.tolist(), x.tolist(), y.tolist())
+        if out is _NEED_NUMPY:
+            pass  # a singular KKT system: the numpy path below (least squares) decides
+        else:
+            return None if out is None else np.array(out)
     scale = max(1.0, float(np.max(np.abs(y)))) if y.size else 1.0
     # A row is taken as active when its multiplier has clearly left zero and the row is (nearly) tight:
     # OSQP's iterates carry multiplier noise of about its tolerance on inactive rows.

@@ -599,3 +599,23 @@ def test_sigint_mid_run_leaves_no_child_and_a_finished_recording(tmp_path: Path)
     n = len(rec.world_states())
     assert n == summary["ticks"]
     assert_lossless(rec, round(600.0 / scenario.dt), scenario.drone_ids, complete_below=n)
+
+
+@pytest.mark.slow
+def test_sigkill_of_swarm_run_leaves_no_orphan(tmp_path: Path) -> None:
+    """Even a SIGKILLed orchestrator (no handler runs) leaves no child: each has PR_SET_PDEATHSIG, and
+    the recorder, told to stop, still finishes its file."""
+    out = tmp_path / "killed.mcap"
+    with ProcessSet(tmp_path / "logs") as ps:
+        run = ps.spawn("swarm-run", [*CLI, "run", "paper-coverage", "--duration", "600", "--out", str(out)])
+        wait_for(lambda: out.exists() and out.stat().st_size > 16_384, RUN_TIMEOUT, "the recording to grow")
+        kids = children_of(run.pid)
+        ps.adopt(kids)
+        names = {k.pid: cmdline(k.pid) for k in kids}
+        assert len(kids) == 5, names
+        run.popen.send_signal(signal.SIGKILL)
+        run.wait(10)
+        wait_for(lambda: not any(is_running(k) for k in kids), 15.0, "the children to exit")
+    rec = Recording.open(out)
+    assert not rec.truncated
+    assert len(rec.world_states()) > 0

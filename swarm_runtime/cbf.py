@@ -330,7 +330,9 @@ def polish_active_set(
     """
     if P_diag.size == 3 and A.shape[0] <= 64:
         # The drone's QP: the same steps in scalar Python, several times faster than numpy on 3 x m.
-        out = _polish3(P_diag.tolist(), q.tolist(), A.tolist(), lower.tolist(), upper.tolist(), x.tolist(), y.tolist())
+        out = _polish3(
+            P_diag.tolist(), q.tolist(), A.tolist(), lower.tolist(), upper.tolist(), x.tolist(), y.tolist()
+        )
         if out is _NEED_NUMPY:
             pass  # a singular KKT system: the numpy path below (least squares) decides
         else:
@@ -676,7 +678,9 @@ class FovCbf:
         A_ub[k:, :2] = self._normals
         b_ub = np.concatenate((-b_cbf, np.full(sides, self._offset)))
         bounds = [(None, None), (None, None), (-p.omega_max, p.omega_max), (0.0, None)]
-        res = self._linprog(np.array([0.0, 0.0, 0.0, 1.0]), A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
+        res = self._linprog(
+            np.array([0.0, 0.0, 0.0, 1.0]), A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs"
+        )
         if res.status != 0 or not np.isfinite(res.fun):
             return None
         return max(float(res.x[3]), 0.0)

@@ -51,6 +51,7 @@ __all__ = [
     "layout",
     "per_tick_counts",
     "proc_info",
+    "record_run",
     "wait_for",
 ]
 
@@ -81,6 +82,22 @@ def clean_env(extra: dict[str, str] | None = None) -> dict[str, str]:
     env["PYTHONUNBUFFERED"] = "1"
     env.update(extra or {})
     return env
+
+
+def record_run(tmp: Path, scenario: str, duration: float, *extra: str, timeout: float = 120.0) -> Path:
+    """``swarm run SCENARIO --duration D [extra] --out tmp/<scenario>.mcap`` in a fresh process; the file."""
+    out = tmp / f"{scenario}.mcap"
+    proc = subprocess.run(
+        [*CLI, "run", scenario, "--duration", str(duration), *extra, "--out", str(out)],
+        cwd=tmp,
+        env=clean_env(),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert out.stat().st_size > 0
+    return out
 
 
 # --------------------------------------------------------------------------------------------- /proc

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import msgpack
 import pytest
+from helpers import record_run
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
@@ -108,27 +109,7 @@ class Proto:
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("export")
-    out = tmp / "pv.mcap"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "swarm_runtime.cli",
-            "run",
-            "paper-validation",
-            "--duration",
-            "3",
-            "--out",
-            str(out),
-        ],
-        cwd=tmp,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, "PYTHONPATH": str(REPO)},
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    return out
+    return record_run(tmp, "paper-validation", 3)
 
 
 @pytest.fixture(scope="module")

@@ -19,6 +19,7 @@ from pathlib import Path
 import msgpack
 import numpy as np
 import pytest
+from helpers import record_run
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
@@ -32,29 +33,7 @@ FIGURES = ("trajectories", "barriers", "distance", "qp")
 
 
 def _run(tmp: Path, name: str, *extra: str) -> Path:
-    out = tmp / f"{name}.mcap"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "swarm_runtime.cli",
-            "run",
-            name,
-            "--duration",
-            "3",
-            *extra,
-            "--out",
-            str(out),
-        ],
-        cwd=tmp,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, "PYTHONPATH": str(REPO)},
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert out.stat().st_size > 0
-    return out
+    return record_run(tmp, name, 3, *extra)
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,6 @@ into a live recorder (and agents) and compares what arrived with what was record
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -15,6 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from helpers import clean_env, record_run
 
 from swarm_runtime import keys, replay, transport
 from swarm_runtime.errors import RecordingError
@@ -34,12 +34,6 @@ slow = pytest.mark.slow
 # ---------------------------------------------------------------------------------------------- helpers
 
 
-def _env() -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if k not in (transport.ENV_USER, transport.ENV_PASSWORD)}
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
 class Procs:
     """Child processes of one test, each with stdout/stderr in files; all killed (by PID) at the end."""
 
@@ -50,7 +44,7 @@ class Procs:
     def start(self, name: str, *argv: str) -> subprocess.Popen:
         out = open(self.tmp / f"{name}.out", "wb")  # noqa: SIM115 - closed with the process
         err = open(self.tmp / f"{name}.err", "wb")  # noqa: SIM115
-        proc = subprocess.Popen([PY, *argv], stdout=out, stderr=err, cwd=self.tmp, env=_env())
+        proc = subprocess.Popen([PY, *argv], stdout=out, stderr=err, cwd=self.tmp, env=clean_env())
         out.close()
         err.close()
         self.procs[name] = proc
@@ -111,28 +105,7 @@ def procs(tmp_path: Path) -> Iterator[Procs]:
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("rec")
-    out = tmp / "orig.mcap"
-    proc = subprocess.run(
-        [
-            PY,
-            "-m",
-            "swarm_runtime.cli",
-            "run",
-            "paper-validation",
-            "--duration",
-            "2",
-            "--out",
-            str(out),
-            "--json",
-        ],
-        cwd=tmp,
-        env=_env(),
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return out
+    return record_run(tmp, "paper-validation", 2, "--json", timeout=60)
 
 
 def _per_key(path: Path) -> dict[str, list[bytes]]:
@@ -226,7 +199,7 @@ def _bad(tmp_path: Path, *argv: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [PY, "-m", "swarm_runtime.cli", "replay", *argv],
         cwd=tmp_path,
-        env=_env(),
+        env=clean_env(),
         capture_output=True,
         text=True,
         timeout=30,

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from helpers import clean_env, record_run
 
-from swarm_runtime import keys, messages, transport
+from swarm_runtime import keys, messages
 from swarm_runtime.cli import main as cli_main
 from swarm_runtime.recording import RecordedMessage, Recording, RecordingWriter
 from swarm_runtime.verify import verify_recording
@@ -23,35 +23,10 @@ ALTERED_DRONE, ALTERED_TICK = 1, 37
 pytestmark = [pytest.mark.timeout(90), pytest.mark.slow]  # the module recording is made by `swarm run`
 
 
-def _env() -> dict[str, str]:
-    return {k: v for k, v in os.environ.items() if k not in (transport.ENV_USER, transport.ENV_PASSWORD)}
-
-
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("rec")
-    out = tmp / "orig.mcap"
-    proc = subprocess.run(
-        [
-            PY,
-            "-m",
-            "swarm_runtime.cli",
-            "run",
-            "paper-validation",
-            "--duration",
-            "2",
-            "--out",
-            str(out),
-            "--json",
-        ],
-        cwd=tmp,
-        env=_env(),
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return out
+    return record_run(tmp, "paper-validation", 2, "--json", timeout=60)
 
 
 def _rewrite(
@@ -202,7 +177,7 @@ def test_bad_input_exits_2(tmp_path: Path, recording: Path, capsys: pytest.Captu
         capture_output=True,
         text=True,
         timeout=30,
-        env=_env(),
+        env=clean_env(),
     )
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and proc.stderr.startswith("swarm: ")

@@ -31,10 +31,7 @@ from swarm_runtime.cbf import (
     OSQP_SETTINGS,
     CbfParams,
     FovCbf,
-    barrier_gradient_norms,
-    constraint_matrix,
-    constraint_rhs,
-    fov_barrier,
+    neighbor_rows,
     speed_polygon,
 )
 
@@ -92,6 +89,44 @@ def make_problems(n_neighbors: int, count: int, params: CbfParams, seed: int) ->
     return problems
 
 
+def make_sequences(
+    n_neighbors: int, count: int, params: CbfParams, seed: int, length: int = 200, dt: float = 0.02
+) -> list[tuple[list, tuple]]:
+    """``count`` problems as a drone meets them: runs of ``length`` closed-loop ticks at ``dt``.
+
+    Each run starts like :func:`make_problems`. Then, tick by tick, the drone applies the safe command
+    (solved here by a separate, untimed FovCbf) and every neighbour moves at a random, slowly turning
+    velocity of speed ``v_max`` (what the CBF assumes of it); the neighbours' body-frame positions
+    follow exactly, and u* turns slowly. Consecutive problems are close, as they are on a drone.
+    """
+    rng = np.random.default_rng(seed)
+    half = math.radians(params.beta_deg) / 2.0
+    pilot = FovCbf(params)
+    problems: list[tuple[list, tuple]] = []
+    while len(problems) < count:
+        pos, headings = [], []
+        for _ in range(n_neighbors):
+            bearing = rng.uniform(-0.9 * half, 0.9 * half)
+            d = rng.uniform(0.8, 4.0)
+            pos.append((d * math.cos(bearing), d * math.sin(bearing)))
+            headings.append(rng.uniform(-math.pi, math.pi))
+        goal = rng.uniform(-math.pi, math.pi)
+        speed = rng.uniform(0.0, 3.0 * params.v_max)
+        for _ in range(min(length, count - len(problems))):
+            nb = [(j + 1, pos[j][0], pos[j][1]) for j in range(n_neighbors)]
+            u_des = (speed * math.cos(goal), speed * math.sin(goal), 0.0)
+            problems.append((nb, u_des))
+            vx, vy, om = pilot.solve(nb, u_des).u
+            c, s = math.cos(-om * dt), math.sin(-om * dt)
+            for j in range(n_neighbors):
+                headings[j] += rng.normal(0.0, 0.05)
+                x = pos[j][0] + (params.v_max * math.cos(headings[j]) - vx) * dt
+                y = pos[j][1] + (params.v_max * math.sin(headings[j]) - vy) * dt
+                pos[j] = (c * x - s * y, s * x + c * y)
+            goal += rng.normal(0.0, 0.02) - om * dt
+    return problems
+
+
 def _pattern(params: CbfParams) -> np.ndarray:
     """FovCbf's hard-QP sparsity: 3 dense rows per neighbour slot, polygon rows on (vx, vy), yaw row."""
     m_cbf = 3 * params.max_neighbors
@@ -109,7 +144,6 @@ def qp_data(params: CbfParams, selector: FovCbf, nb: list, u_des: tuple) -> dict
     ids = np.array([c[1] for c in chosen], dtype=int)
     xs = np.array([c[2] for c in chosen])
     ys = np.array([c[3] for c in chosen])
-    t = params.half_fov_tan
     normals, offset = speed_polygon(params.v_max, params.speed_polygon_sides)
     n_used = ids.size
     rows = 3 * n_used
@@ -119,9 +153,9 @@ def qp_data(params: CbfParams, selector: FovCbf, nb: list, u_des: tuple) -> dict
     lower = np.full(A.shape[0], -np.inf)
     upper = np.full(A.shape[0], np.inf)
     if n_used:
-        A[:rows] = constraint_matrix(xs, ys, t).reshape(rows, 3)
-        h = fov_barrier(xs, ys, t, params.safe_distance)
-        lower[:rows] = constraint_rhs(h, barrier_gradient_norms(xs, ys, t), params).reshape(rows)
+        A_c, b_c, _ = neighbor_rows(xs, ys, params)
+        A[:rows] = A_c.reshape(rows, 3)
+        lower[:rows] = b_c.reshape(rows)
     A[m_cbf : m_cbf + sides, :2] = normals
     upper[m_cbf : m_cbf + sides] = offset
     A[-1, 2] = 1.0
@@ -146,39 +180,60 @@ def _percentiles(samples_ns: list[int]) -> tuple[float, float]:
 
 
 def _time_calls(
-    call: Callable[[int], object], count: int, warmup: int, after_warmup: Callable[[], object] | None = None
+    call: Callable[[int], object],
+    count: int,
+    warmup: int,
+    after_warmup: Callable[[], object] | None = None,
+    first_timed: int = 0,
 ) -> list[int]:
+    """Call ``call(k)`` for ``warmup`` untimed k (from 0, modulo ``count`` unless ``first_timed``), then
+    time ``count`` calls from ``first_timed`` on (nanoseconds each)."""
     for k in range(warmup):
-        call(k % count)
+        call(k if first_timed else k % count)
     if after_warmup is not None:
         after_warmup()
     out = []
     clock = time.perf_counter_ns
-    for k in range(count):
+    for k in range(first_timed, first_timed + count):
         t0 = clock()
         call(k)
         out.append(clock() - t0)
     return out
 
 
-def bench_cbf(params: CbfParams, count: int, warmup: int) -> list[dict[str, float]]:
-    """FovCbf.solve vs bare persistent OSQP vs OSQP set up per problem, per neighbour count."""
+def bench_cbf(
+    params: CbfParams, count: int, warmup: int, workload: str = "sequences"
+) -> list[dict[str, object]]:
+    """FovCbf.solve vs bare persistent OSQP vs OSQP set up per problem, per neighbour count.
+
+    ``workload`` is ``sequences`` (:func:`make_sequences`, what a drone meets) or ``independent``
+    (:func:`make_problems`: each problem unrelated to the last, the worst case for warm starts).
+    """
     results = []
     pattern = _pattern(params)
     cols, rows = np.nonzero(pattern.T)  # CSC order of the structural nonzeros
     indptr = np.concatenate(([0], np.cumsum(pattern.sum(axis=0)))).astype(np.int64)
+    make = make_sequences if workload == "sequences" else make_problems
     for n in NEIGHBOR_COUNTS:
-        problems = make_problems(n, count, params, seed=1000 + n)
+        problems = make(n, count + warmup, params, seed=1000 + n)
 
         # (1) the library call.
         cbf = FovCbf(params)
         statuses: dict[str, int] = {}
+        solvers: dict[str, int] = {}
 
-        def lib_call(k, cbf=cbf, problems=problems, statuses=statuses):
+        def lib_call(k, cbf=cbf, problems=problems, statuses=statuses, solvers=solvers):
             res = cbf.solve(*problems[k])
             statuses[res.status] = statuses.get(res.status, 0) + 1
+            solvers[res.solver] = solvers.get(res.solver, 0) + 1
 
-        lib = _time_calls(lib_call, count, warmup, after_warmup=statuses.clear)
+        lib = _time_calls(
+            lib_call,
+            count,
+            warmup,
+            after_warmup=lambda statuses=statuses, solvers=solvers: (statuses.clear(), solvers.clear()),
+            first_timed=warmup,
+        )
 
         # Precompute every problem's data (untimed).
         selector = FovCbf(params)
@@ -196,7 +251,7 @@ def bench_cbf(params: CbfParams, count: int, warmup: int) -> list[dict[str, floa
             bare.update(q=d["q"], Ax=Axs[k], l=d["l"], u=d["u"])
             bare.solve()
 
-        bare_t = _time_calls(bare_call, count, warmup)
+        bare_t = _time_calls(bare_call, count, warmup, first_timed=warmup)
 
         # (3) a fresh OSQP per problem, only the problem's own rows.
         P_csc = sp.diags(data[0]["P"], format="csc")
@@ -211,7 +266,7 @@ def bench_cbf(params: CbfParams, count: int, warmup: int) -> list[dict[str, floa
             s.setup(P_csc, q, A, lo, up, **OSQP_SETTINGS)
             s.solve()
 
-        fresh = _time_calls(fresh_call, count, min(warmup, 50))
+        fresh = _time_calls(fresh_call, count, min(warmup, 50), first_timed=warmup)
 
         lp50, lp99 = _percentiles(lib)
         bp50, bp99 = _percentiles(bare_t)
@@ -228,6 +283,7 @@ def bench_cbf(params: CbfParams, count: int, warmup: int) -> list[dict[str, floa
                 "fresh_p99": fp99,
                 "ratio": lp50 / bp50,
                 "statuses": dict(statuses),
+                "solvers": dict(solvers),
             }
         )
     return results
@@ -302,7 +358,7 @@ def _print_table(title: str, headers: list[str], rows: list[list[str]]) -> None:
         table.add_column(h, justify="right")
     for r in rows:
         table.add_row(*r)
-    Console(width=max(100, min(200, 14 * len(headers)))).print(table)
+    Console(width=200).print(table)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -323,37 +379,44 @@ def main(argv: list[str] | None = None) -> int:
     print(f"CbfParams: paper defaults (max_neighbors={params.max_neighbors}); {count} timed solves per row")
     print(f"OSQP_SETTINGS: {OSQP_SETTINGS}")
 
-    res = bench_cbf(params, count, warmup)
-    _print_table(
-        "FOV CBF QP solve time, us (wall, per call)",
-        [
-            "neighbours",
-            "in QP",
-            "FovCbf p50",
-            "FovCbf p99",
-            "bare p50",
-            "bare p99",
-            "setup+solve p50",
-            "setup+solve p99",
-            "FovCbf/bare",
-            "FovCbf statuses",
-        ],
-        [
+    titles = {
+        "sequences": "FOV CBF QP solve time, us: sequences (consecutive ticks at 50 Hz, as on a drone)",
+        "independent": "FOV CBF QP solve time, us: independent problems (each unrelated to the last)",
+    }
+    for workload in ("sequences", "independent"):
+        res = bench_cbf(params, count, warmup, workload)
+        _print_table(
+            titles[workload],
             [
-                str(r["neighbors"]),
-                str(r["used"]),
-                f"{r['cbf_p50']:.1f}",
-                f"{r['cbf_p99']:.1f}",
-                f"{r['bare_p50']:.1f}",
-                f"{r['bare_p99']:.1f}",
-                f"{r['fresh_p50']:.1f}",
-                f"{r['fresh_p99']:.1f}",
-                f"{r['ratio']:.2f}",
-                " ".join(f"{k[:3]} {v}" for k, v in sorted(r["statuses"].items())),
-            ]
-            for r in res
-        ],
-    )
+                "neighbours",
+                "in QP",
+                "FovCbf p50",
+                "FovCbf p99",
+                "bare p50",
+                "bare p99",
+                "setup+solve p50",
+                "setup+solve p99",
+                "FovCbf/bare p50",
+                "status",
+                "found by",
+            ],
+            [
+                [
+                    str(r["neighbors"]),
+                    str(r["used"]),
+                    f"{r['cbf_p50']:.1f}",
+                    f"{r['cbf_p99']:.1f}",
+                    f"{r['bare_p50']:.1f}",
+                    f"{r['bare_p99']:.1f}",
+                    f"{r['fresh_p50']:.1f}",
+                    f"{r['fresh_p99']:.1f}",
+                    f"{r['ratio']:.2f}",
+                    " ".join(f"{k[:3]} {v}" for k, v in sorted(r["statuses"].items())),
+                    " ".join(f"{k} {v}" for k, v in sorted(r["solvers"].items())),
+                ]
+                for r in res
+            ],
+        )
 
     if not args.no_coverage:
         cov = bench_coverage(max(100, count // 3))

@@ -21,6 +21,7 @@ from swarm_runtime.cbf import (
     constraint_rhs,
     fov_barrier,
     fov_margin,
+    neighbor_rows,
     polish_active_set,
     speed_polygon,
     worst_case_neighbor_term,
@@ -88,9 +89,11 @@ def test_fov_barrier_is_eq3():
     for beta in (30.0, 100.0, 170.0):
         t = math.tan(math.radians(beta) / 2)
         xs, ys = rng.uniform(-4, 4, 50), rng.uniform(-4, 4, 50)
-        h = fov_barrier(xs, ys, t, 0.5)
+        h_arrays = np.column_stack(fov_barrier(xs, ys, t, 0.5))  # the same function on arrays
         for k in range(50):
-            assert h[k] == pytest.approx(ref.barrier(xs[k], ys[k], ref.RefParams(beta_deg=beta)), abs=1e-12)
+            h = fov_barrier(float(xs[k]), float(ys[k]), t, 0.5)
+            assert h == pytest.approx(ref.barrier(xs[k], ys[k], ref.RefParams(beta_deg=beta)), abs=1e-12)
+            assert h_arrays[k] == pytest.approx(h, abs=1e-15)
 
 
 def test_gradient_norms_class_k_rhs_margin():
@@ -99,21 +102,28 @@ def test_gradient_norms_class_k_rhs_margin():
     rp = _ref_params(p)
     t = p.half_fov_tan
     xs, ys = rng.uniform(-4, 4, 40), rng.uniform(-4, 4, 40)
-    h = fov_barrier(xs, ys, t, p.safe_distance)
-    norms = barrier_gradient_norms(xs, ys, t)
-    rhs = constraint_rhs(h, norms, p)
-    alpha = class_k(h, p.gamma_f, p.gamma_s)
-    margins = fov_margin(h, norms)
+    A_all, b_all, h_all = neighbor_rows(xs, ys, p)
+    assert A_all.shape == (40, 3, 3) and b_all.shape == (40, 3) and h_all.shape == (40, 3)
+    margins_all = fov_margin(fov_barrier(xs, ys, t, p.safe_distance), barrier_gradient_norms(xs, ys, t))
     for k in range(40):
-        g = ref.barrier_grad(xs[k], ys[k], rp)
-        assert norms[k] == pytest.approx(np.linalg.norm(g, axis=1), abs=1e-12)
-        hk = h[k]
-        assert alpha[k] == pytest.approx([1.7 * hk[0] ** 3, 1.7 * hk[1] ** 3, 2.3 * hk[2]], abs=1e-12)
-        G, b = ref.cbf_rows(xs[k], ys[k], rp)
-        assert rhs[k] == pytest.approx(b, abs=1e-12)
-        assert margins[k] == pytest.approx(ref.margin(xs[k], ys[k], rp), abs=1e-12)
-    assert constraint_matrix(xs, ys, t).shape == (40, 3, 3)
-    assert worst_case_neighbor_term(norms, 0.13) == pytest.approx(0.13 * norms)
+        x, y = float(xs[k]), float(ys[k])
+        h = fov_barrier(x, y, t, p.safe_distance)
+        norms = barrier_gradient_norms(x, y, t)
+        g = ref.barrier_grad(x, y, rp)
+        assert norms == pytest.approx(np.linalg.norm(g, axis=1), abs=1e-12)
+        assert class_k(h, p.gamma_f, p.gamma_s) == pytest.approx(
+            [1.7 * h[0] ** 3, 1.7 * h[1] ** 3, 2.3 * h[2]], abs=1e-12
+        )
+        G, b = ref.cbf_rows(x, y, rp)
+        assert constraint_rhs(h, norms, p) == pytest.approx(b, abs=1e-12)
+        assert np.array(constraint_matrix(x, y, t)) == pytest.approx(G, abs=1e-12)
+        assert fov_margin(h, norms) == pytest.approx(ref.margin(x, y, rp), abs=1e-12)
+        assert worst_case_neighbor_term(norms, 0.13) == pytest.approx([0.13 * v for v in norms])
+        # The stacked arrays are the same functions evaluated on arrays.
+        assert A_all[k] == pytest.approx(G, abs=1e-12)
+        assert b_all[k] == pytest.approx(b, abs=1e-12)
+        assert h_all[k] == pytest.approx(h, abs=1e-12)
+        assert margins_all[k] == pytest.approx(fov_margin(h, norms), abs=1e-12)
 
 
 def test_speed_polygon_geometry():
@@ -155,7 +165,7 @@ def test_eq10_against_finite_differences_of_the_kinematics():
         h_minus = _h_of(integrate_body_velocity(pose, u, -eps), pj - eps * vj, t, 0.5)
         fd = (h_plus - h_minus) / (2 * eps)
         x, y = world_to_body(pose, pj)
-        A = constraint_matrix(np.array([x]), np.array([y]), t)[0]
+        A = np.array(constraint_matrix(x, y, t))
         grad = np.array([[t, 1.0], [t, -1.0], [2 * x, 2 * y]])
         vj_body = np.array(vector_world_to_body(pose[2], vj))
         model = A @ u + grad @ vj_body
@@ -174,9 +184,8 @@ def test_worst_case_neighbor_motion():
         pj = np.array(pose[:2]) + rng.uniform(-4, 4, 2)
         u = rng.normal(size=3) * np.array([0.3, 0.3, 1.0])
         x, y = world_to_body(pose, pj)
-        xs, ys = np.array([x]), np.array([y])
-        Au = constraint_matrix(xs, ys, t)[0] @ u
-        worst = worst_case_neighbor_term(barrier_gradient_norms(xs, ys, t), p.v_max)[0]
+        Au = np.array(constraint_matrix(x, y, t)) @ u
+        worst = np.array(worst_case_neighbor_term(barrier_gradient_norms(x, y, t), p.v_max))
         pose_p = integrate_body_velocity(pose, u, eps)
         pose_m = integrate_body_velocity(pose, u, -eps)
 
@@ -193,9 +202,9 @@ def test_worst_case_neighbor_motion():
         # ... and at full speed within the direction sampling's resolution (half a step) of it.
         assert np.all(full.min(axis=0) <= bound + worst * (1 - math.cos(math.pi / 720)) + 1e-6 * scale)
         # The bound is the CBF row: A_c u >= -alpha + worst  <=>  h_dot_worst >= -alpha.
-        h = fov_barrier(xs, ys, t, p.safe_distance)
-        rhs = constraint_rhs(h, barrier_gradient_norms(xs, ys, t), p)[0]
-        assert rhs == pytest.approx(-class_k(h, p.gamma_f, p.gamma_s)[0] + worst)
+        h = fov_barrier(x, y, t, p.safe_distance)
+        rhs = constraint_rhs(h, barrier_gradient_norms(x, y, t), p)
+        assert rhs == pytest.approx(-np.array(class_k(h, p.gamma_f, p.gamma_s)) + worst)
 
 
 # ------------------------------------------------------------------------------------------ the solver
@@ -304,8 +313,8 @@ def test_solve_matches_exact_reference():
                 assert np.max(np.abs(u - u_relaxed)) <= 1e-5, (p, nb, u_des.tolist(), res.u, u_relaxed)
     assert n_problems >= 500
     assert n_feasible > 300 and n_infeasible > 50, (n_feasible, n_infeasible)
-    # The hard QP reported infeasible although it is not: allowed only rarely (ADMM tolerance).
-    assert len(relaxed_but_feasible) <= 0.01 * n_feasible, relaxed_but_feasible
+    # The hard QP reported infeasible although it is not: never (the dual active-set method decides).
+    assert not relaxed_but_feasible, relaxed_but_feasible
     assert not optimal_but_infeasible, optimal_but_infeasible
     assert worst_err <= 1e-5
 
@@ -369,7 +378,55 @@ def test_solve_long_warm_started_sequences():
                     n_feasible += 1
                     relaxed_but_feasible.append((n, nb, u_des.tolist()))
     assert not wrong, wrong
-    assert len(relaxed_but_feasible) <= 0.01 * n_feasible, relaxed_but_feasible
+    assert not relaxed_but_feasible, relaxed_but_feasible
+
+
+def test_closed_loop_sequences_are_exact_on_every_path():
+    """As on a drone at 50 Hz: the command found is applied, neighbours move at up to v_max, and the
+    problems change a little each tick. Most answers then come from the hot start (the last active set,
+    certified again); OSQP and the exact dual active-set method take the rest. Every answer is the exact
+    optimum, whichever step found it."""
+    p = CbfParams()
+    rp = _ref_params(p)
+    rng = np.random.default_rng(21)
+    dt, half = 0.02, math.radians(p.beta_deg) / 2.0
+    found_by: dict[str, int] = {}
+    wrong = []
+    for n in (1, 3, 5, 8):
+        solver = FovCbf(p)
+        for _ in range(3):
+            pos = [
+                (d * math.cos(b), d * math.sin(b))
+                for b, d in zip(
+                    rng.uniform(-0.8 * half, 0.8 * half, n), rng.uniform(0.8, 3.5, n), strict=True
+                )
+            ]
+            heads = rng.uniform(-math.pi, math.pi, n)
+            goal, speed = rng.uniform(-math.pi, math.pi), rng.uniform(0.5, 3.0) * p.v_max
+            for _ in range(150):
+                nb = [(j + 1, x, y) for j, (x, y) in enumerate(pos)]
+                u_des = np.array([speed * math.cos(goal), speed * math.sin(goal), 0.3 * rng.normal()])
+                res = solver.solve(nb, u_des)
+                found_by[res.solver] = found_by.get(res.solver, 0) + 1
+                if res.status == "optimal" and not _kkt_certified(res.u, u_des, nb, rp):
+                    u_ref, feasible, _ = ref.reference_solve(nb, u_des, rp)
+                    if not feasible or np.max(np.abs(np.array(res.u) - u_ref)) > 1e-5:
+                        wrong.append((n, nb, u_des.tolist(), res))
+                if res.status == "relaxed":
+                    assert not ref.reference_solve(nb, u_des, rp)[1], (nb, u_des.tolist())
+                vx, vy, om = res.u
+                c, s = math.cos(-om * dt), math.sin(-om * dt)
+                heads = heads + rng.normal(0.0, 0.1, n)
+                moved = []
+                for (x, y), a in zip(pos, heads, strict=True):
+                    x, y = x + (p.v_max * math.cos(a) - vx) * dt, y + (p.v_max * math.sin(a) - vy) * dt
+                    moved.append((c * x - s * y, s * x + c * y))
+                pos = moved
+                goal += rng.normal(0.0, 0.05)
+    assert not wrong, wrong[:3]
+    total = sum(found_by.values())
+    assert found_by.get("hot-start", 0) > 0.5 * total, found_by
+    assert found_by.get("osqp", 0) > 0, found_by
 
 
 def _hard_qp_data(p: CbfParams, nb, u_des):
@@ -378,11 +435,9 @@ def _hard_qp_data(p: CbfParams, nb, u_des):
     chosen = FovCbf(p).select(nb)
     xs = np.array([c[2] for c in chosen])
     ys = np.array([c[3] for c in chosen])
-    t = p.half_fov_tan
-    A_c = constraint_matrix(xs, ys, t).reshape(-1, 3)
-    lo_c = constraint_rhs(
-        fov_barrier(xs, ys, t, p.safe_distance), barrier_gradient_norms(xs, ys, t), p
-    ).reshape(-1)
+    A_all, b_all, _ = neighbor_rows(xs, ys, p)
+    A_c = A_all.reshape(-1, 3)
+    lo_c = b_all.reshape(-1)
     normals, offset = speed_polygon(p.v_max, p.speed_polygon_sides)
     sides = normals.shape[0]
     A = np.vstack((A_c, np.column_stack((normals, np.zeros(sides))), [[0.0, 0.0, 1.0]]))

@@ -898,7 +898,13 @@ def test_slow_agents_realtime_zero_order_hold_and_stale_hover(tmp_path: Path) ->
     states = rec.world_states()
     assert all(same_pose(poses(s)[stale], sc.drone(stale).pose) for s in states)
     # 0.05 s < stale_after: held (ZOH), hovering no more than the prompt agent does (machine stalls).
-    assert hover_ticks[late] <= hover_ticks[ref] + 0.05 * ticks, hover_ticks
+    # Counted from each drone's first flown command: before it, start-up order and import time decide.
+    def hovers_after_first_command(drone: int) -> int:
+        flags = [drone in s.extra.get("hover", []) for s in states]
+        first = flags.index(False) if False in flags else len(flags)
+        return sum(flags[first:])
+
+    assert hovers_after_first_command(late) <= hovers_after_first_command(ref) + 0.05 * ticks, hover_ticks
     assert moved(poses(states[0])[late], poses(states[-1])[late]) > 1e-3
     # Nothing drifts: each tick flies the newest command the world had ...
     assert_latest_applied(rec, applied, (late, ref))

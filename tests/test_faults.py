@@ -897,6 +897,7 @@ def test_slow_agents_realtime_zero_order_hold_and_stale_hover(tmp_path: Path) ->
     assert hover_ticks[stale] == ticks
     states = rec.world_states()
     assert all(same_pose(poses(s)[stale], sc.drone(stale).pose) for s in states)
+
     # 0.05 s < stale_after: held (ZOH), hovering no more than the prompt agent does (machine stalls).
     # Counted from each drone's first flown command: before it, start-up order and import time decide.
     def hovers_after_first_command(drone: int) -> int:

@@ -345,6 +345,7 @@ class _PersistentQp:
         if not all(hasattr(self._ext, a) for a in ("update_data_vec", "update_data_mat", "solve", "info")):
             self._ext = None  # pragma: no cover - other osqp builds: the public API below
         self._upper = upper
+        self._k_last = m_cbf  # rows in use at the last call (all, to start: they are all switched off)
         self.iterations = 0
 
     def warm_start(self, x: list[float], y: list[float]) -> None:
@@ -356,11 +357,17 @@ class _PersistentQp:
 
     def solve(self, q: list[float], cbf_rows: list, cbf_lower: list[float]) -> tuple[int, list, list]:
         """Update the CBF rows, their bounds and q, run ADMM from the last iterate; (status, x, y)."""
-        pad = self.m_cbf - len(cbf_rows)
+        k = len(cbf_rows)
         Ax, lower = self.Ax, self.lower
-        for col, start in enumerate(self._col_starts):
-            Ax[start : start + self.m_cbf] = [row[col] for row in cbf_rows] + [0.0] * pad
-        lower[: self.m_cbf] = cbf_lower + [-_OSQP_INF] * pad
+        if k:
+            for start, column in zip(self._col_starts, zip(*cbf_rows, strict=True), strict=True):
+                Ax[start : start + k] = column
+            lower[:k] = cbf_lower
+        if k < self._k_last:  # switch off the rows used last time and not now
+            for start in self._col_starts:
+                Ax[start + k : start + self._k_last] = 0.0
+            lower[k : self._k_last] = -_OSQP_INF
+        self._k_last = k
         q_arr = np.array(q)
         ext = self._ext
         if ext is not None:
@@ -418,11 +425,11 @@ class FovCbf:
         self._limit_rows += [(0.0, 0.0, 1.0, 0.0), (0.0, 0.0, -1.0, 0.0)]
         self._limit_g = [-offset] * len(normals) + [-p.omega_max, -p.omega_max]
         self._limit_norms = [active_set.row_norm(r, self._d_inv) for r in self._limit_rows]
-        self._limit_keys = [(-1, i) for i in range(len(self._limit_rows))]
         self._sides = len(normals)
         # The active set of the last answer, by row name (None: no answer to start from).
-        self._last_active: tuple[tuple[int, int], ...] | None = None
-        self._warm: tuple[list[float], list[float]] | None = None
+        self._last_active: tuple[tuple[int | None, int], ...] | None = None
+        # The last exact answer, for OSQP's next warm start: (x, row names, multipliers).
+        self._warm: tuple | None = None
 
     def select(self, neighbors: Sequence[tuple[int, float, float]]) -> list[tuple[float, int, float, float]]:
         """The at most ``max_neighbors`` neighbours with the lowest margin (:func:`fov_margin`).
@@ -496,17 +503,15 @@ class FovCbf:
         # 0: hot start. The rows active at the last answer, held tight exactly: at 50 Hz the active set
         # rarely changes, and when the KKT conditions hold the answer is the exact optimum, no iteration
         # needed.
-        keys = [(j, r) for j in used for r in (0, 1, 2)] + self._limit_keys
         certified = None
         if self._last_active is not None:
-            index = {key: i for i, key in enumerate(keys)}
-            guess = [index[key] for key in self._last_active if key in index]
+            guess = self._rows_of(self._last_active, used, k)
             certified = active_set.certify_prepared(d_inv, q4, rows, g, guess)
         solver = "hot-start"
         if certified is None:
             # 1-2: OSQP's iterate, made exact by the certified polish.
             if self._warm is not None:
-                self._qp.warm_start(*self._warm)
+                self._warm_start_osqp(used)
             _, _, y = self._qp.solve(q, cbf_rows, cbf_g)
             m_cbf, sides = self._qp.m_cbf, self._sides
             mult = [-v for v in y[:k]] + y[m_cbf : m_cbf + sides] + [-y[-1], y[-1]]
@@ -515,14 +520,14 @@ class FovCbf:
             solver = "osqp"
         if certified is not None:
             x, nu = certified
-            self._remember(keys, guess, x, nu, k, solver)
+            self._remember(used, guess, x, nu, k, solver)
             return self._result(x, status, used, h_report, start, solver=solver)
 
         # 3: the exact dual active-set method.
         norms = [active_set.row_norm(r, d_inv) for r in rows[:k]] + self._limit_norms
         exact = active_set.solve_prepared(d_inv, q4, rows, g, norms, n=3)
         if exact.x is not None:
-            self._remember(keys, exact.active, exact.x, exact.multipliers, k, "active-set")
+            self._remember(used, exact.active, exact.x, exact.multipliers, k, "active-set")
             return self._result(exact.x, status, used, h_report, start, solver="active-set")
         self._last_active, self._warm = None, None
         if not k:  # the speed limits alone are never infeasible: only a solver failure gets here
@@ -539,29 +544,45 @@ class FovCbf:
             return self._hold(start, used, h_report)
         return self._result(relaxed.x, "relaxed", used, h_report, start, delta, solver="active-set")
 
-    def _remember(self, keys, active, x, nu, k: int, solver: str) -> None:
-        """Keep the active set for the next hot start, by stable row names ((neighbour id, row 0-2) for
-        CBF rows, (-1, index) for the speed limits) so that it carries over whatever the neighbours'
-        order; and, unless OSQP found it, the exact answer as OSQP's next warm start (its own iterate is
-        then of an older problem)."""
-        self._last_active = tuple(keys[i] for i in active)
-        if solver == "osqp":
-            self._warm = None
-            return
-        if solver == "hot-start" and self._warm is not None:
-            pass  # refreshed below: the newest exact answer is the best start
-        # OSQP's multipliers: y < 0 on an active lower bound (CBF rows, omega >= -omega_max), y > 0 on an
-        # active upper bound (polygon sides, omega <= omega_max).
-        y = [0.0] * self._qp.m
-        m_cbf, sides = self._qp.m_cbf, self._sides
-        for i, v in zip(active, nu, strict=True):
-            if i < k:
-                y[i] = -v
-            elif i < k + sides:
-                y[m_cbf + i - k] = v
+    # An active set is kept by row names, so that it carries over whatever the neighbours' order:
+    # (neighbour id, 0-2) for a CBF row, (None, index) for a speed-limit row (polygon sides, then
+    # omega >= -omega_max, then omega <= omega_max).
+
+    @staticmethod
+    def _rows_of(names, used: list[int], k: int) -> list[int]:
+        """This call's row indices of the named rows that still exist."""
+        out = []
+        for j, r in names:
+            if j is None:
+                out.append(k + r)
+            elif j in used:
+                out.append(3 * used.index(j) + r)
+        return out
+
+    def _remember(self, used: list[int], active, x, nu, k: int, solver: str) -> None:
+        """Keep the active set for the next hot start and, unless OSQP found the answer, the answer as
+        OSQP's next warm start (its own iterate is then of an older problem)."""
+        names = tuple((used[i // 3], i % 3) if i < k else (None, i - k) for i in active)
+        self._last_active = names
+        self._warm = None if solver == "osqp" else (x, names, tuple(nu))
+
+    def _warm_start_osqp(self, used: list[int]) -> None:
+        """Start ADMM from the last exact answer: its x, and its multipliers in OSQP's convention (y < 0 on
+        an active lower bound: CBF rows, omega >= -omega_max; y > 0 on an active upper bound: polygon
+        sides, omega <= omega_max), on this call's rows."""
+        x, names, nu = self._warm
+        qp = self._qp
+        y = [0.0] * qp.m
+        for (j, r), v in zip(names, nu, strict=True):
+            if j is not None:
+                if j in used:
+                    y[3 * used.index(j) + r] = -v
+            elif r < self._sides:
+                y[qp.m_cbf + r] = v
             else:
-                y[-1] += -v if i == k + sides else v
-        self._warm = (list(x[:3]), y)
+                y[-1] = -v if r == self._sides else v
+        qp.warm_start(list(x[:3]), y)
+        self._warm = None
 
     def _least_relaxation(self, rows, g, k: int) -> float | None:
         """``min delta >= 0`` such that the CBF rows, each loosened by delta, and the speed limits hold."""

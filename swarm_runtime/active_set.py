@@ -63,42 +63,55 @@ def _solve_gram(
     act: Sequence[tuple[float, float, float, float]], w: tuple[float, float, float, float], rhs: list[float]
 ) -> list[float] | None:
     """Solve ``(N W N') v = rhs`` for the k <= 4 rows N of ``act``, W = diag(w) > 0; None if (nearly)
-    singular, that is if the rows are (nearly) linearly dependent. Cholesky, unrolled for k <= 2."""
+    singular, that is if the rows are (nearly) linearly dependent. Closed forms, unrolled: at k <= 4 the
+    loops of a general factorisation cost more than the arithmetic."""
     w0, w1, w2, w3 = w
     k = len(act)
-    if k == 1:
-        a0, a1, a2, a3 = act[0]
-        m = a0 * a0 * w0 + a1 * a1 * w1 + a2 * a2 * w2 + a3 * a3 * w3
-        return [rhs[0] / m] if m > 0.0 else None
     M = [
         [a0 * b0 * w0 + a1 * b1 * w1 + a2 * b2 * w2 + a3 * b3 * w3 for b0, b1, b2, b3 in act]
         for a0, a1, a2, a3 in act
     ]
+    if k == 1:
+        m = M[0][0]
+        return [rhs[0] / m] if m > 0.0 else None
     if k == 2:
         m00, m01, m11 = M[0][0], M[0][1], M[1][1]
         det = m00 * m11 - m01 * m01
         if det <= 1e-14 * m00 * m11:
             return None
         return [(m11 * rhs[0] - m01 * rhs[1]) / det, (m00 * rhs[1] - m01 * rhs[0]) / det]
-    L = [[0.0] * k for _ in range(k)]
-    for i in range(k):
-        Li = L[i]
-        for j in range(i + 1):
-            Lj = L[j]
-            s = M[i][j] - sum(Li[c] * Lj[c] for c in range(j))
-            if i == j:
-                if s <= 1e-14 * M[i][i]:
-                    return None
-                Li[i] = math.sqrt(s)
-            else:
-                Li[j] = s / Lj[j]
-    y = [0.0] * k
-    for i in range(k):
-        y[i] = (rhs[i] - sum(L[i][c] * y[c] for c in range(i))) / L[i][i]
-    out = [0.0] * k
-    for i in range(k - 1, -1, -1):
-        out[i] = (y[i] - sum(L[c][i] * out[c] for c in range(i + 1, k))) / L[i][i]
-    return out
+    inv3 = _inverse3(M)
+    if inv3 is None:
+        return None
+    r0, r1, r2 = rhs[0], rhs[1], rhs[2]
+    (i00, i01, i02), (_, i11, i12), (_, _, i22) = inv3
+    y0 = i00 * r0 + i01 * r1 + i02 * r2
+    y1 = i01 * r0 + i11 * r1 + i12 * r2
+    y2 = i02 * r0 + i12 * r1 + i22 * r2
+    if k == 3:
+        return [y0, y1, y2]
+    # k = 4 by the Schur complement of the leading 3 x 3 block.
+    v0, v1, v2, m33 = M[3]
+    z0 = i00 * v0 + i01 * v1 + i02 * v2
+    z1 = i01 * v0 + i11 * v1 + i12 * v2
+    z2 = i02 * v0 + i12 * v1 + i22 * v2
+    schur = m33 - (v0 * z0 + v1 * z1 + v2 * z2)
+    if schur <= 1e-14 * m33:
+        return None
+    x3 = (rhs[3] - (v0 * y0 + v1 * y1 + v2 * y2)) / schur
+    return [y0 - z0 * x3, y1 - z1 * x3, y2 - z2 * x3, x3]
+
+
+def _inverse3(M: list[list[float]]) -> tuple | None:
+    """The inverse of a symmetric positive definite 3 x 3 matrix (adjugate over determinant), or None if
+    it is nearly singular (determinant below 1e-14 of the product of the diagonal)."""
+    (a, b, c), (_, d, e), (_, _, f) = M[0][:3], M[1][:3], M[2][:3]
+    A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
+    det = a * A + b * B + c * C
+    if det <= 1e-14 * a * d * f:
+        return None
+    D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
+    return ((A / det, B / det, C / det), (B / det, D / det, E / det), (C / det, E / det, F / det))
 
 
 def pad_rows(G: Sequence[Sequence[float]], n: int) -> list[tuple[float, float, float, float]]:
@@ -396,10 +409,13 @@ class LpResult:
         ``optimal`` (certified by LP duality), ``uncertified`` (``x`` is feasible and its objective is
         within ``regularisation * ||x_lp||^2_d / 2`` of the optimum, but no dual certificate was found),
         ``infeasible``.
+    active : tuple of int or None
+        The rows tight at ``x`` that certify it (those held by the active-set method).
     """
 
     x: tuple[float, ...] | None
     status: str
+    active: tuple[int, ...] | None = None
 
     @property
     def found(self) -> bool:
@@ -445,7 +461,7 @@ def solve_lp(
     norms = [row_norm(r, d_inv) for r in rows]
     c4 = tuple(float(v) for v in c) + (0.0,) * (4 - n)
     res = solve_lp_prepared(c4, d_inv, rows, g, norms, n)
-    return res if res.x is None else LpResult(res.x[:n], res.status)
+    return res if res.x is None else LpResult(res.x[:n], res.status, res.active)
 
 
 def solve_lp_prepared(
@@ -464,24 +480,30 @@ def solve_lp_prepared(
             return LpResult(None, "infeasible")
         if res.x is None:
             continue
-        best = res.x
+        best = res
         if _is_nonnegative_combination(c, [rows[i] for i in res.active]):
-            return LpResult(res.x, "optimal")
-    return LpResult(best, "uncertified" if best is not None else "infeasible")
+            return LpResult(res.x, "optimal", res.active)
+    if best is None:
+        return LpResult(None, "infeasible")
+    return LpResult(best.x, "uncertified", best.active)
 
 
-def _is_nonnegative_combination(c: Sequence[float], active_rows: Sequence[Sequence[float]]) -> bool:
-    """True when ``c = sum mu_i row_i`` with every ``mu_i >= 0`` (the rows are linearly independent)."""
+def _is_nonnegative_combination(
+    c: Sequence[float], active_rows: Sequence[tuple[float, float, float, float]]
+) -> bool:
+    """True when ``c = sum mu_i row_i`` with every ``mu_i >= 0`` (4-tuples; the rows are independent)."""
+    c0, c1, c2, c3 = c
     if not active_rows:
-        return all(v == 0.0 for v in c)
-    rows4 = [tuple(r) for r in active_rows]
-    mu = _solve_gram(
-        rows4, (1.0, 1.0, 1.0, 1.0), [sum(a * b for a, b in zip(ra, c, strict=True)) for ra in rows4]
-    )
+        return c0 == c1 == c2 == c3 == 0.0
+    rhs = [a0 * c0 + a1 * c1 + a2 * c2 + a3 * c3 for a0, a1, a2, a3 in active_rows]
+    mu = _solve_gram(active_rows, (1.0, 1.0, 1.0, 1.0), rhs)
     if mu is None or min(mu) < -1e-12 * max(1.0, max(abs(v) for v in mu)):
         return False
-    scale = max(1.0, max(abs(v) for v in c))
-    for j in range(len(c)):
-        if abs(sum(m * r[j] for m, r in zip(mu, active_rows, strict=True)) - c[j]) > 1e-9 * scale:
-            return False
-    return True
+    s0 = s1 = s2 = s3 = 0.0
+    for m, (a0, a1, a2, a3) in zip(mu, active_rows, strict=True):
+        s0 += m * a0
+        s1 += m * a1
+        s2 += m * a2
+        s3 += m * a3
+    tol = 1e-9 * max(1.0, abs(c0), abs(c1), abs(c2), abs(c3))
+    return abs(s0 - c0) <= tol and abs(s1 - c1) <= tol and abs(s2 - c2) <= tol and abs(s3 - c3) <= tol

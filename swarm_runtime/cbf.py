@@ -12,6 +12,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
 
@@ -535,14 +536,24 @@ class FovCbf:
         # Infeasible, or (never seen) the method stopped on round-off: the LP below decides.
 
         # 4: the lexicographic relaxation.
-        delta = self._least_relaxation(rows, g, k)
-        if delta is None:
+        least = self._least_relaxation(rows, g, k)
+        if least is None:
             return self._hold(start, used, h_report)
+        delta, lp_active = least
         loosened = [v - delta - RELAX_MARGIN for v in cbf_g] + self._limit_g
-        relaxed = active_set.solve_prepared(d_inv, q4, rows, loosened, norms, n=3)
-        if relaxed.x is None:
+        # The loosened feasible set is a sliver around the LP's optimal vertex, so the QP's active set is
+        # almost always among the rows tight there: try those (certified as in step 0) before the method.
+        guesses = [lp_active] if len(lp_active) <= 3 else list(combinations(lp_active, 3))
+        for guess in guesses:
+            certified = active_set.certify_prepared(d_inv, q4, rows, loosened, guess)
+            if certified is not None:
+                x = certified[0]
+                break
+        else:
+            x = active_set.solve_prepared(d_inv, q4, rows, loosened, norms, n=3).x
+        if x is None:
             return self._hold(start, used, h_report)
-        return self._result(relaxed.x, "relaxed", used, h_report, start, delta, solver="active-set")
+        return self._result(x, "relaxed", used, h_report, start, delta, solver="active-set")
 
     # An active set is kept by row names, so that it carries over whatever the neighbours' order:
     # (neighbour id, 0-2) for a CBF row, (None, index) for a speed-limit row (polygon sides, then
@@ -584,8 +595,9 @@ class FovCbf:
         qp.warm_start(list(x[:3]), y)
         self._warm = None
 
-    def _least_relaxation(self, rows, g, k: int) -> float | None:
-        """``min delta >= 0`` such that the CBF rows, each loosened by delta, and the speed limits hold."""
+    def _least_relaxation(self, rows, g, k: int) -> tuple[float, list[int]] | None:
+        """``min delta >= 0`` such that the CBF rows, each loosened by delta, and the speed limits hold;
+        with the rows (of ``rows``) tight at the LP's optimum."""
         lp_rows = [(a, b, c, 1.0) for a, b, c, _ in rows[:k]] + rows[k:] + [(0.0, 0.0, 0.0, 1.0)]
         lp_g = list(g) + [0.0]
         # The regulariser's metric: H on u, 1 on delta (any positive one would do: the LP answer is
@@ -593,9 +605,10 @@ class FovCbf:
         d_inv = (1.0 / self.params.H[0], 1.0 / self.params.H[1], 1.0 / self.params.H[2], 1.0)
         norms = [active_set.row_norm(r, d_inv) for r in lp_rows]
         res = active_set.solve_lp_prepared((0.0, 0.0, 0.0, 1.0), d_inv, lp_rows, lp_g, norms)
-        if res.x is None:
+        if res.x is None or res.active is None:
             return None
-        return max(res.x[3], 0.0)
+        delta_row = len(lp_rows) - 1
+        return max(res.x[3], 0.0), [i for i in res.active if i != delta_row]
 
     def _result(
         self, x, status, used, h_report, start, max_slack: float = 0.0, solver: str = "osqp"

@@ -102,6 +102,19 @@ def _solve_gram(
     return [y0 - z0 * x3, y1 - z1 * x3, y2 - z2 * x3, x3]
 
 
+def _combine(
+    weights: Sequence[float], rows: Sequence[tuple[float, float, float, float]]
+) -> tuple[float, float, float, float]:
+    """``sum_i weights[i] rows[i]``, a 4-vector."""
+    s0 = s1 = s2 = s3 = 0.0
+    for w, (a0, a1, a2, a3) in zip(weights, rows, strict=True):
+        s0 += w * a0
+        s1 += w * a1
+        s2 += w * a2
+        s3 += w * a3
+    return s0, s1, s2, s3
+
+
 def _inverse3(M: list[list[float]]) -> tuple | None:
     """The inverse of a symmetric positive definite 3 x 3 matrix (adjugate over determinant), or None if
     it is nearly singular (determinant below 1e-14 of the product of the diagonal)."""
@@ -251,12 +264,7 @@ def certify_prepared(
         if solved is None or min(solved) < -1e-12 * max(1.0, max(solved)):
             return None
         nu = solved
-        s0 = s1 = s2 = s3 = 0.0
-        for v, (a0, a1, a2, a3) in zip(nu, act, strict=True):
-            s0 += v * a0
-            s1 += v * a1
-            s2 += v * a2
-            s3 += v * a3
+        s0, s1, s2, s3 = _combine(nu, act)
         x0, x1, x2, x3 = x0 + d0 * s0, x1 + d1 * s1, x2 + d2 * s2, x3 + d3 * s3
     for (a, b, c, e), gi in zip(rows, g, strict=True):
         slack = a * x0 + b * x1 + c * x2 + e * x3 - gi
@@ -329,12 +337,7 @@ def solve_prepared(
                     # it would be round-off, which must not pass for a step).
                     z0 = z1 = z2 = z3 = 0.0
                 else:
-                    s0 = s1 = s2 = s3 = 0.0
-                    for ra, (a0, a1, a2, a3) in zip(r, act, strict=True):
-                        s0 += ra * a0
-                        s1 += ra * a1
-                        s2 += ra * a2
-                        s3 += ra * a3
+                    s0, s1, s2, s3 = _combine(r, act)
                     z0, z1, z2, z3 = dc0 - d0 * s0, dc1 - d1 * s1, dc2 - d2 * s2, dc3 - d3 * s3
             else:
                 r = []
@@ -499,11 +502,6 @@ def _is_nonnegative_combination(
     mu = _solve_gram(active_rows, (1.0, 1.0, 1.0, 1.0), rhs)
     if mu is None or min(mu) < -1e-12 * max(1.0, max(abs(v) for v in mu)):
         return False
-    s0 = s1 = s2 = s3 = 0.0
-    for m, (a0, a1, a2, a3) in zip(mu, active_rows, strict=True):
-        s0 += m * a0
-        s1 += m * a1
-        s2 += m * a2
-        s3 += m * a3
+    s0, s1, s2, s3 = _combine(mu, active_rows)
     tol = 1e-9 * max(1.0, abs(c0), abs(c1), abs(c2), abs(c3))
     return abs(s0 - c0) <= tol and abs(s1 - c1) <= tol and abs(s2 - c2) <= tol and abs(s3 - c3) <= tol

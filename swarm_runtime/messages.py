@@ -226,8 +226,66 @@ def detections_from_map(obj: dict[str, Any]) -> Detections:
     return Detections(tick, t, pose, tuple(neighbors))  # type: ignore[arg-type]
 
 
+# The fast paths below accept a subset of what the checked decoders accept (exact types, the shapes an
+# encoder writes) and give the same value for it; anything else goes to the checked decoder, which is the
+# one that names the defect. The world decodes N commands a tick: the checked path's per-field names
+# (f-strings built whether or not they are needed) were most of its cost.
+_INT_LIMIT = 2**62
+
+
+def _fast_float(v: Any) -> float | None:
+    t = type(v)
+    if t is float:
+        return v if v - v == 0.0 else None  # inf - inf and nan - nan are nan
+    if t is int:
+        return float(v)  # msgpack integers are within 64 bits: always a finite float
+    return None
+
+
+def _fast_vec3(v: Any) -> tuple[float, float, float] | None:
+    if type(v) is not list or len(v) != 3:
+        return None
+    a, b, c = _fast_float(v[0]), _fast_float(v[1]), _fast_float(v[2])
+    if a is None or b is None or c is None:
+        return None
+    return (a, b, c)
+
+
+def _fast_id(v: Any) -> bool:
+    return type(v) is int and 0 <= v <= _INT_LIMIT
+
+
+def _fast_cmd(obj: dict[str, Any]) -> Command | None:
+    tick, t, qp = obj.get("tick"), _fast_float(obj.get("t")), obj.get("qp")
+    if not _fast_id(tick) or t is None or t < 0.0 or type(qp) is not dict:
+        return None
+    u, u_des = _fast_vec3(obj.get("u")), _fast_vec3(obj.get("u_des"))
+    status, solve_us = qp.get("status"), _fast_float(qp.get("solve_us"))
+    used, h = qp.get("used"), qp.get("h")
+    if u is None or u_des is None or solve_us is None or type(status) is not str or status not in QP_STATUSES:
+        return None
+    if type(used) is not list or type(h) is not list or len(used) > MAX_ITEMS or len(h) > MAX_ITEMS:
+        return None
+    if not all(_fast_id(j) for j in used):
+        return None
+    rows = []
+    for row in h:
+        if type(row) is not list or len(row) != 4 or not _fast_id(row[0]):
+            return None
+        h1, h2, h3 = _fast_float(row[1]), _fast_float(row[2]), _fast_float(row[3])
+        if h1 is None or h2 is None or h3 is None:
+            return None
+        rows.append((row[0], h1, h2, h3))
+    return Command(tick, t, u, u_des, QpReport(status, solve_us, tuple(used), tuple(rows)))
+
+
 def cmd_from_map(obj: dict[str, Any]) -> Command:
     """Validate a decoded cmd map."""
+    fast = _fast_cmd(obj)
+    return fast if fast is not None else _checked_cmd_from_map(obj)
+
+
+def _checked_cmd_from_map(obj: dict[str, Any]) -> Command:
     kind = "cmd"
     tick, t = _stamp(kind, obj)
     u = _vec(kind, _get(kind, obj, "u"), "u", 3)

@@ -762,3 +762,30 @@ def test_schema_rejects_what_the_decoder_rejects(kind, path, value, field):
         pytest.skip("JSON Schema's integer admits 3.0; msgpack (and the decoder) tell 3.0 from 3")
     obj = unpack(mutated(kind, path, value))
     assert satisfies(SCHEMAS[kind], obj) != []
+
+
+@pytest.mark.timeout(120)
+@settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.one_of(mutated_messages(), cmd_st.map(lambda msg: ("cmd", unpack(encode_cmd(msg))))))
+def test_cmd_fast_path_agrees_with_the_checked_decoder(example):
+    """The world's fast cmd decoder may decline anything (the checked one then decides), but what it
+    accepts, the checked decoder accepts with the same value; and every encoder-written cmd goes fast."""
+    kind, obj = example
+    wire = unpack(pack(obj))  # the types msgpack gives back
+    fast = messages._fast_cmd(wire) if isinstance(wire, dict) else None
+    try:
+        checked = messages._checked_cmd_from_map(wire) if isinstance(wire, dict) else None
+    except DecodeError:
+        checked = None
+    if fast is not None:
+        assert checked == fast
+    if kind == "cmd" and checked is not None and obj == unpack(pack(obj)) and _written_by_encoder(wire):
+        assert fast is not None
+
+
+def _written_by_encoder(wire: dict) -> bool:
+    """True when re-encoding the decoded command gives the same map (nothing an encoder would not write)."""
+    try:
+        return unpack(encode_cmd(messages._checked_cmd_from_map(wire))) == wire
+    except DecodeError:
+        return False

@@ -32,16 +32,24 @@ class WorldModel:
         """Neighbours drone ``drone_id`` detects: ``(j, x, y)`` in its body frame, sorted by id.
 
         j is detected iff it lies in the sector of angle beta about the drone's body x axis and within
-        ``detection_range`` (the boundary counts as inside).
+        ``detection_range`` (the boundary counts as inside): :func:`swarm_runtime.frames.in_fov` of
+        :func:`swarm_runtime.frames.world_to_body`, the same arithmetic inlined (this runs N^2 times a tick).
         """
-        pose = self.poses[drone_id]
+        x, y, theta = self.poses[drone_id]
+        c, s = math.cos(theta), math.sin(theta)
+        half_beta, reach = self.beta_rad / 2.0, self.detection_range
         seen = []
-        for j in self.ids:
+        for j, (xj, yj, _) in self.poses.items():
             if j == drone_id:
                 continue
-            rel = frames.world_to_body(pose, self.poses[j][:2])
-            if frames.in_fov(rel, self.beta_rad, self.detection_range):
-                seen.append((j, rel[0], rel[1]))
+            dx, dy = xj - x, yj - y
+            bx, by = c * dx + s * dy, -s * dx + c * dy
+            dist = math.hypot(bx, by)
+            if dist > reach or dist == 0.0:
+                continue
+            if abs(math.atan2(by, bx)) <= half_beta:
+                seen.append((j, bx, by))
+        seen.sort()
         return seen
 
     def all_detections(self) -> dict[int, list[tuple[int, float, float]]]:

@@ -266,14 +266,22 @@ def certify_prepared(
         nu = solved
         s0, s1, s2, s3 = _combine(nu, act)
         x0, x1, x2, x3 = x0 + d0 * s0, x1 + d1 * s1, x2 + d2 * s2, x3 + d3 * s3
+    x = (x0, x1, x2, x3)
+    if not satisfies(rows, g, x) or not all(math.isfinite(v) for v in x):
+        return None
+    return x, nu
+
+
+def satisfies(
+    rows: Sequence[tuple[float, float, float, float]], g: Sequence[float], x: Sequence[float]
+) -> bool:
+    """True when ``x`` (4 entries) satisfies every row ``G_i . x >= g_i`` within :data:`FEASIBILITY_TOL`."""
+    x0, x1, x2, x3 = x
     for (a, b, c, e), gi in zip(rows, g, strict=True):
         slack = a * x0 + b * x1 + c * x2 + e * x3 - gi
         if slack < 0.0 and slack < -FEASIBILITY_TOL * (1.0 + abs(gi)):
-            return None
-    x = (x0, x1, x2, x3)
-    if not all(math.isfinite(v) for v in x):
-        return None
-    return x, nu
+            return False
+    return True
 
 
 def solve_prepared(

@@ -215,7 +215,8 @@ class CbfResult:
         How much every CBF row was loosened (0 unless ``relaxed``).
     solver : str
         Which step found ``u`` (see :class:`FovCbf`): ``hot-start`` (the last call's active set still
-        certifies), ``osqp`` (OSQP's iterate, made exact by the certified polish), ``active-set`` (the
+        certifies), ``speed-limits`` (u* held to the speed limits alone already satisfies every CBF row),
+        ``osqp`` (OSQP's iterate, made exact by the certified polish), ``active-set`` (the
         exact dual active-set method: OSQP's iterate did not certify, or the hard QP is infeasible);
         ``none`` for ``hold``.
     """
@@ -393,6 +394,9 @@ class FovCbf:
     0. Hot start: the rows active at the last answer are held tight, exactly; if the KKT conditions hold
        (multipliers >= 0, every row satisfied), that is the exact optimum and no iteration is needed.
        Between two ticks at 50 Hz the active set rarely changes.
+       Else, u* held to the speed limits alone (exactly, by the method of step 3 on those rows): if that
+       satisfies every CBF row, it is the optimum, since the CBF rows only shrink the feasible set. The
+       filter then passes the task's command through, as a safety filter should when it is safe.
     1. Otherwise OSQP, set up once for ``max_neighbors`` neighbours and updated in place each call, runs ADMM from
        its last iterate, or from the last exact answer when steps 0 or 3 found it (warm start).
     2. The certified polish holds the rows OSQP's multipliers mark as active tight, exactly, and keeps
@@ -509,6 +513,17 @@ class FovCbf:
             guess = self._rows_of(self._last_active, used, k)
             certified = active_set.certify_prepared(d_inv, q4, rows, g, guess)
         solver = "hot-start"
+        if certified is None:
+            # 0b: the command held to the speed limits alone (an exact 3-variable QP on those rows): if it
+            # already satisfies every CBF row it is the optimum, since the CBF rows only shrink the set.
+            # (With no neighbour this is the whole problem.)
+            limited = active_set.solve_prepared(
+                d_inv, q4, self._limit_rows, self._limit_g, self._limit_norms, n=3
+            )
+            if limited.x is not None and active_set.satisfies(rows[:k], cbf_g, limited.x):
+                guess = [k + i for i in limited.active]
+                certified = (limited.x, list(limited.multipliers))
+                solver = "speed-limits"
         if certified is None:
             # 1-2: OSQP's iterate, made exact by the certified polish.
             if self._warm is not None:

@@ -726,3 +726,21 @@ def test_closed_loop_paper_validation():
     assert poses_free[0][0] > gap_x  # it flies through the gap
     assert h_free[:, [0, 1, 3, 4]].min() < -0.1
     assert (0, 1) not in edges_free[-1] and (0, 2) not in edges_free[-1]
+
+
+def test_safe_command_passes_through_the_speed_limits_step():
+    """A fresh instance has no active set to start from; when u* held to the speed limits is already
+    safe, that is the answer (step 0b), and it is the exact optimum. When it is not safe, a later step
+    answers, and the answer differs from the pass-through."""
+    p = CbfParams()
+    rp = _ref_params(p)
+    far_ahead = [(1, 3.0, 0.0)]
+    res = FovCbf(p).solve(far_ahead, (0.3, 0.0, 0.0))  # too fast: the polygon's vertex on +x
+    assert res.solver == "speed-limits" and res.status == "optimal"
+    assert res.u == pytest.approx((0.1, 0.0, 0.0), abs=1e-12)
+    close_ahead = [(1, 0.55, 0.0)]  # 5 cm outside D: moving forward at 0.1 m/s breaks the distance row
+    res = FovCbf(p).solve(close_ahead, (0.3, 0.0, 0.0))
+    u_ref, feasible, _ = ref.reference_solve(close_ahead, (0.3, 0.0, 0.0), rp)
+    assert feasible and res.solver in ("osqp", "active-set")
+    assert np.max(np.abs(np.array(res.u) - u_ref)) <= 1e-9
+    assert res.u[0] < 0.1 - 1e-3

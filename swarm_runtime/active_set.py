@@ -492,17 +492,19 @@ def solve_lp_prepared(
         if res.x is None:
             continue
         best = res
-        if _is_nonnegative_combination(c, [rows[i] for i in res.active]):
+        if certifies_lp_optimum(c, [rows[i] for i in res.active]):
             return LpResult(res.x, "optimal", res.active)
     if best is None:
         return LpResult(None, "infeasible")
     return LpResult(best.x, "uncertified", best.active)
 
 
-def _is_nonnegative_combination(
+def certifies_lp_optimum(
     c: Sequence[float], active_rows: Sequence[tuple[float, float, float, float]]
 ) -> bool:
-    """True when ``c = sum mu_i row_i`` with every ``mu_i >= 0`` (4-tuples; the rows are independent)."""
+    """LP duality: a feasible point of ``min c' x  s.t.  G x >= g`` at which ``active_rows`` are tight is
+    optimal when ``c = sum mu_i row_i`` with every ``mu_i >= 0``. True when that holds (4-tuples; the rows
+    linearly independent, as the active-set method keeps them)."""
     c0, c1, c2, c3 = c
     if not active_rows:
         return c0 == c1 == c2 == c3 == 0.0

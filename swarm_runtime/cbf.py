@@ -385,6 +385,31 @@ class _PersistentQp:
         return res.info.status_val, res.x.tolist(), res.y.tolist()  # pragma: no cover
 
 
+@dataclass
+class _Qp:
+    """One call's hard QP in the active-set solver's form."""
+
+    used: list[int]  # neighbour ids in the QP, rows 3i..3i+2 are neighbour used[i]'s
+    k: int  # number of CBF rows
+    q4: tuple[float, float, float, float]
+    rows: list[tuple[float, float, float, float]]  # CBF rows, then the speed limits
+    g: list[float]
+
+
+@dataclass
+class _Lp:
+    """The relaxation LP of step 4 in the active-set solver's form (variables vx, vy, omega, delta)."""
+
+    rows: list[tuple[float, float, float, float]]
+    g: list[float]
+    d_inv: tuple[float, float, float, float]
+    norms: list[float]
+
+
+#: A least loosening this small cannot tell an infeasible hard QP from a feasible one (row tolerance).
+_INFEASIBLE_DELTA = 1e-9
+
+
 class FovCbf:
     """The FOV CBF safety filter of one drone: neighbours in, the closest safe command out (eq. 11).
 
@@ -397,8 +422,8 @@ class FovCbf:
        Else, u* held to the speed limits alone (exactly, by the method of step 3 on those rows): if that
        satisfies every CBF row, it is the optimum, since the CBF rows only shrink the feasible set. The
        filter then passes the task's command through, as a safety filter should when it is safe.
-    1. Otherwise OSQP, set up once for ``max_neighbors`` neighbours and updated in place each call, runs ADMM from
-       its last iterate, or from the last exact answer when steps 0 or 3 found it (warm start).
+    1. Otherwise OSQP, set up once for ``max_neighbors`` neighbours and updated in place when it runs, runs
+       ADMM from its last iterate, or from the last exact answer when steps 0 or 3 found it (warm start).
     2. The certified polish holds the rows OSQP's multipliers mark as active tight, exactly, and keeps
        the answer only if the KKT conditions hold: then it is the exact optimum.
     3. Otherwise the exact dual active-set method (:mod:`swarm_runtime.active_set`) solves the QP, or
@@ -407,7 +432,8 @@ class FovCbf:
        is lexicographic. First the least uniform amount ``delta`` by which every CBF row must be loosened
        for the speed-limited QP to be feasible (a 4-variable LP, certified by duality), then the same QP
        with every CBF row loosened by ``delta + RELAX_MARGIN``. The speed limits are never relaxed;
-       ``delta`` is reported as ``max_slack``.
+       ``delta`` is reported as ``max_slack``. When the last answer was relaxed too, its LP optimum and
+       loosened active set are certified again first (a relaxed hot start, like step 0).
 
     Parameters
     ----------
@@ -435,6 +461,9 @@ class FovCbf:
         self._last_active: tuple[tuple[int | None, int], ...] | None = None
         # The last exact answer, for OSQP's next warm start: (x, row names, multipliers).
         self._warm: tuple | None = None
+        # When the last answer was relaxed: the names of the rows tight at the LP's optimum and at the
+        # loosened QP's (the relaxed hot start).
+        self._last_relaxed: tuple | None = None
 
     def select(self, neighbors: Sequence[tuple[int, float, float]]) -> list[tuple[float, int, float, float]]:
         """The at most ``max_neighbors`` neighbours with the lowest margin (:func:`fov_margin`).
@@ -497,82 +526,147 @@ class FovCbf:
             h_report.append((j, *h))
         H = p.H
         q = [-2.0 * H[0] * u_star[0], -2.0 * H[1] * u_star[1], -2.0 * H[2] * u_star[2]]
-        status = "optimal" if cbf_rows else "unconstrained"
         k = len(cbf_rows)
-        # One-sided rows G u >= g (4-tuples, the active-set solver's form): CBF rows, then speed limits.
-        rows = [(a, b, c, 0.0) for a, b, c in cbf_rows] + self._limit_rows
-        g = cbf_g + self._limit_g
-        q4 = (q[0], q[1], q[2], 0.0)
-        d_inv = self._d_inv
+        qp = _Qp(
+            used=used,
+            k=k,
+            q4=(q[0], q[1], q[2], 0.0),
+            # One-sided rows G u >= g (4-tuples, the active-set solver's form): CBF rows, speed limits.
+            rows=[(a, b, c, 0.0) for a, b, c in cbf_rows] + self._limit_rows,
+            g=cbf_g + self._limit_g,
+        )
+        status = "optimal" if k else "unconstrained"
 
-        # 0: hot start. The rows active at the last answer, held tight exactly: at 50 Hz the active set
-        # rarely changes, and when the KKT conditions hold the answer is the exact optimum, no iteration
-        # needed.
-        certified = None
-        if self._last_active is not None:
-            guess = self._rows_of(self._last_active, used, k)
-            certified = active_set.certify_prepared(d_inv, q4, rows, g, guess)
-        solver = "hot-start"
-        if certified is None:
-            # 0b: the command held to the speed limits alone (an exact 3-variable QP on those rows): if it
-            # already satisfies every CBF row it is the optimum, since the CBF rows only shrink the set.
-            # (With no neighbour this is the whole problem.)
-            limited = active_set.solve_prepared(
-                d_inv, q4, self._limit_rows, self._limit_g, self._limit_norms, n=3
-            )
-            if limited.x is not None and active_set.satisfies(rows[:k], cbf_g, limited.x):
-                guess = [k + i for i in limited.active]
-                certified = (limited.x, list(limited.multipliers))
-                solver = "speed-limits"
-        if certified is None:
-            # 1-2: OSQP's iterate, made exact by the certified polish.
-            if self._warm is not None:
-                self._warm_start_osqp(used)
-            _, _, y = self._qp.solve(q, cbf_rows, cbf_g)
-            m_cbf, sides = self._qp.m_cbf, self._sides
-            mult = [-v for v in y[:k]] + y[m_cbf : m_cbf + sides] + [-y[-1], y[-1]]
-            guess = active_set.guess_active_set(mult, 3)
-            certified = active_set.certify_prepared(d_inv, q4, rows, g, guess)
-            solver = "osqp"
-        if certified is not None:
-            x, nu = certified
-            self._remember(used, guess, x, nu, k, solver)
+        if self._last_relaxed is not None:
+            relaxed = self._relaxed_hot_start(qp)
+            if relaxed is not None:
+                return self._result(relaxed[0], "relaxed", used, h_report, start, relaxed[1], "hot-start")
+        answer = self._exact_shortcut(qp)  # steps 0 and 0b
+        if answer is None:  # steps 1-2
+            answer = self._osqp_polished(qp, q, cbf_rows, cbf_g)
+        if answer is not None:
+            x, active, nu, solver = answer
+            self._remember(qp, active, x, nu, solver)
             return self._result(x, status, used, h_report, start, solver=solver)
 
         # 3: the exact dual active-set method.
-        norms = [active_set.row_norm(r, d_inv) for r in rows[:k]] + self._limit_norms
-        exact = active_set.solve_prepared(d_inv, q4, rows, g, norms, n=3)
+        exact = active_set.solve_prepared(self._d_inv, qp.q4, qp.rows, qp.g, self._norms(qp), n=3)
         if exact.x is not None:
-            self._remember(used, exact.active, exact.x, exact.multipliers, k, "active-set")
+            self._remember(qp, exact.active, exact.x, exact.multipliers, "active-set")
             return self._result(exact.x, status, used, h_report, start, solver="active-set")
         self._last_active, self._warm = None, None
         if not k:  # the speed limits alone are never infeasible: only a solver failure gets here
             return self._hold(start, used, h_report)
-        # Infeasible, or (never seen) the method stopped on round-off: the LP below decides.
-
-        # 4: the lexicographic relaxation.
-        least = self._least_relaxation(rows, g, k)
-        if least is None:
+        # Infeasible, or (never seen) the method stopped on round-off: the LP of step 4 decides.
+        relaxed = self._relaxed(qp)
+        if relaxed is None:
             return self._hold(start, used, h_report)
-        delta, lp_active = least
-        loosened = [v - delta - RELAX_MARGIN for v in cbf_g] + self._limit_g
-        # The loosened feasible set is a sliver around the LP's optimal vertex, so the QP's active set is
-        # almost always among the rows tight there: try those (certified as in step 0) before the method.
-        guesses = [lp_active] if len(lp_active) <= 3 else list(combinations(lp_active, 3))
-        for guess in guesses:
-            certified = active_set.certify_prepared(d_inv, q4, rows, loosened, guess)
+        return self._result(relaxed[0], "relaxed", used, h_report, start, relaxed[1], "active-set")
+
+    def _norms(self, qp: _Qp) -> list[float]:
+        return [active_set.row_norm(r, self._d_inv) for r in qp.rows[: qp.k]] + self._limit_norms
+
+    def _exact_shortcut(self, qp: _Qp):
+        """Steps 0 and 0b: the last active set, then u* held to the speed limits; (x, active, nu, solver)
+        when one of them certifies, else None."""
+        if self._last_active is not None:
+            guess = self._rows_of(self._last_active, qp.used, qp.k)
+            certified = active_set.certify_prepared(self._d_inv, qp.q4, qp.rows, qp.g, guess)
             if certified is not None:
-                x = certified[0]
+                return certified[0], guess, certified[1], "hot-start"
+        # u* held to the speed limits alone (an exact QP on those rows): if it already satisfies every CBF
+        # row it is the optimum, since the CBF rows only shrink the set. (With no neighbour this is the
+        # whole problem.)
+        limited = active_set.solve_prepared(
+            self._d_inv, qp.q4, self._limit_rows, self._limit_g, self._limit_norms, n=3
+        )
+        if limited.x is not None and active_set.satisfies(qp.rows[: qp.k], qp.g[: qp.k], limited.x):
+            return limited.x, [qp.k + i for i in limited.active], list(limited.multipliers), "speed-limits"
+        return None
+
+    def _osqp_polished(self, qp: _Qp, q: list[float], cbf_rows: list, cbf_g: list[float]):
+        """Steps 1-2: OSQP's iterate, made exact by the certified polish; (x, active, nu, "osqp") or None."""
+        if self._warm is not None:
+            self._warm_start_osqp(qp.used)
+        _, _, y = self._qp.solve(q, cbf_rows, cbf_g)
+        k, m_cbf, sides = qp.k, self._qp.m_cbf, self._sides
+        mult = [-v for v in y[:k]] + y[m_cbf : m_cbf + sides] + [-y[-1], y[-1]]
+        guess = active_set.guess_active_set(mult, 3)
+        certified = active_set.certify_prepared(self._d_inv, qp.q4, qp.rows, qp.g, guess)
+        return None if certified is None else (certified[0], guess, certified[1], "osqp")
+
+    def _relaxed(self, qp: _Qp) -> tuple[tuple[float, ...], float] | None:
+        """Step 4, the lexicographic relaxation of an infeasible hard QP: (x, delta), or None."""
+        lp = self._relaxation_lp(qp)
+        res = active_set.solve_lp_prepared((0.0, 0.0, 0.0, 1.0), lp.d_inv, lp.rows, lp.g, lp.norms)
+        if res.x is None or res.active is None:
+            return None
+        delta = max(res.x[3], 0.0)
+        loosened = self._loosened(qp, delta)
+        # The loosened feasible set is a sliver around the LP's optimal vertex, so the QP's active set is
+        # almost always among the rows tight there (less the delta row): try those before the method.
+        lp_active = [i for i in res.active if i != len(lp.rows) - 1]
+        guesses = [lp_active] if len(lp_active) <= 3 else [list(c) for c in combinations(lp_active, 3)]
+        x = None
+        for guess in guesses:
+            certified = active_set.certify_prepared(self._d_inv, qp.q4, qp.rows, loosened, guess)
+            if certified is not None:
+                x, active = certified[0], guess
                 break
         else:
-            x = active_set.solve_prepared(d_inv, q4, rows, loosened, norms, n=3).x
+            found = active_set.solve_prepared(self._d_inv, qp.q4, qp.rows, loosened, self._norms(qp), n=3)
+            x, active = found.x, list(found.active)
         if x is None:
-            return self._hold(start, used, h_report)
-        return self._result(x, "relaxed", used, h_report, start, delta, solver="active-set")
+            return None
+        self._last_relaxed = (self._names(qp, res.active), self._names(qp, active))
+        return x, delta
+
+    def _relaxed_hot_start(self, qp: _Qp) -> tuple[tuple[float, ...], float] | None:
+        """Step 4 from the last call's answer, when that was relaxed too: the LP's tight rows of then,
+        certified again (the regularised LP's KKT conditions and LP duality), prove that the hard QP is
+        still infeasible and give delta; then the loosened QP's active set of then is certified again.
+        None when either fails (the full steps then run)."""
+        lp_names, qp_names = self._last_relaxed
+        self._last_relaxed = None
+        lp = self._relaxation_lp(qp)
+        guess = self._rows_of(lp_names, qp.used, qp.k)
+        eps = active_set.LP_REGULARISATIONS[0]
+        certified = active_set.certify_prepared(lp.d_inv, (0.0, 0.0, 0.0, 1.0 / eps), lp.rows, lp.g, guess)
+        if certified is None or not active_set.certifies_lp_optimum(
+            (0.0, 0.0, 0.0, 1.0), [lp.rows[i] for i in guess]
+        ):
+            return None
+        delta = certified[0][3]
+        if delta <= _INFEASIBLE_DELTA:  # feasible, or too close to tell: the full steps decide
+            return None
+        loosened = self._loosened(qp, delta)
+        qp_guess = self._rows_of(qp_names, qp.used, qp.k)
+        again = active_set.certify_prepared(self._d_inv, qp.q4, qp.rows, loosened, qp_guess)
+        if again is None:
+            return None
+        self._last_relaxed = (lp_names, qp_names)
+        return again[0], delta
+
+    def _relaxation_lp(self, qp: _Qp) -> _Lp:
+        """``min delta`` s.t. ``A_c u + delta >= b`` (every CBF row loosened by delta), the speed limits and
+        ``delta >= 0``, in the active-set solver's form (variables vx, vy, omega, delta)."""
+        k = qp.k
+        rows = [(a, b, c, 1.0) for a, b, c, _ in qp.rows[:k]] + qp.rows[k:] + [(0.0, 0.0, 0.0, 1.0)]
+        # The regulariser's metric: H on u, 1 on delta (any positive one would do: the answer is certified).
+        H = self.params.H
+        d_inv = (1.0 / H[0], 1.0 / H[1], 1.0 / H[2], 1.0)
+        return _Lp(rows, list(qp.g) + [0.0], d_inv, [active_set.row_norm(r, d_inv) for r in rows])
+
+    def _loosened(self, qp: _Qp, delta: float) -> list[float]:
+        return [v - delta - RELAX_MARGIN for v in qp.g[: qp.k]] + self._limit_g
 
     # An active set is kept by row names, so that it carries over whatever the neighbours' order:
-    # (neighbour id, 0-2) for a CBF row, (None, index) for a speed-limit row (polygon sides, then
-    # omega >= -omega_max, then omega <= omega_max).
+    # (neighbour id, 0-2) for a CBF row, (None, index) for the other rows in their order (polygon
+    # sides, omega >= -omega_max, omega <= omega_max, and in the relaxation LP delta >= 0).
+
+    @staticmethod
+    def _names(qp: _Qp, active) -> tuple[tuple[int | None, int], ...]:
+        return tuple((qp.used[i // 3], i % 3) if i < qp.k else (None, i - qp.k) for i in active)
 
     @staticmethod
     def _rows_of(names, used: list[int], k: int) -> list[int]:
@@ -585,11 +679,11 @@ class FovCbf:
                 out.append(3 * used.index(j) + r)
         return out
 
-    def _remember(self, used: list[int], active, x, nu, k: int, solver: str) -> None:
+    def _remember(self, qp: _Qp, active, x, nu, solver: str) -> None:
         """Keep the active set for the next hot start and, unless OSQP found the answer, the answer as
         OSQP's next warm start (its own iterate is then of an older problem)."""
-        names = tuple((used[i // 3], i % 3) if i < k else (None, i - k) for i in active)
-        self._last_active = names
+        names = self._names(qp, active)
+        self._last_active, self._last_relaxed = names, None
         self._warm = None if solver == "osqp" else (x, names, tuple(nu))
 
     def _warm_start_osqp(self, used: list[int]) -> None:
@@ -609,21 +703,6 @@ class FovCbf:
                 y[-1] = -v if r == self._sides else v
         qp.warm_start(list(x[:3]), y)
         self._warm = None
-
-    def _least_relaxation(self, rows, g, k: int) -> tuple[float, list[int]] | None:
-        """``min delta >= 0`` such that the CBF rows, each loosened by delta, and the speed limits hold;
-        with the rows (of ``rows``) tight at the LP's optimum."""
-        lp_rows = [(a, b, c, 1.0) for a, b, c, _ in rows[:k]] + rows[k:] + [(0.0, 0.0, 0.0, 1.0)]
-        lp_g = list(g) + [0.0]
-        # The regulariser's metric: H on u, 1 on delta (any positive one would do: the LP answer is
-        # certified).
-        d_inv = (1.0 / self.params.H[0], 1.0 / self.params.H[1], 1.0 / self.params.H[2], 1.0)
-        norms = [active_set.row_norm(r, d_inv) for r in lp_rows]
-        res = active_set.solve_lp_prepared((0.0, 0.0, 0.0, 1.0), d_inv, lp_rows, lp_g, norms)
-        if res.x is None or res.active is None:
-            return None
-        delta_row = len(lp_rows) - 1
-        return max(res.x[3], 0.0), [i for i in res.active if i != delta_row]
 
     def _result(
         self, x, status, used, h_report, start, max_slack: float = 0.0, solver: str = "osqp"

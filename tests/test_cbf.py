@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -744,3 +745,33 @@ def test_safe_command_passes_through_the_speed_limits_step():
     assert feasible and res.solver in ("osqp", "active-set")
     assert np.max(np.abs(np.array(res.u) - u_ref)) <= 1e-9
     assert res.u[0] < 0.1 - 1e-3
+
+
+def test_relaxed_hot_start_matches_the_full_relaxation():
+    """Two neighbours near opposite FOV borders, 1 m away: the worst case asks for more than the speed
+    limits allow, tick after tick. From the second tick on, the last LP optimum and loosened active set,
+    certified again, answer (solver "hot-start", status "relaxed"); every answer equals a fresh instance's
+    full relaxation, and is the documented relaxation by an independent LP."""
+    p = CbfParams()
+    rp = _ref_params(p)
+    solver = FovCbf(p)
+    bearing = math.radians(49.0)
+    found_by = Counter()
+    for tick in range(60):
+        d = 1.0 + 0.002 * tick
+        nb = [
+            (1, d * math.cos(bearing), d * math.sin(bearing)),
+            (2, d * math.cos(bearing), -d * math.sin(bearing)),
+        ]
+        u_des = (0.1, 0.02 * math.sin(tick / 5.0), 0.0)
+        res = solver.solve(nb, u_des)
+        fresh = FovCbf(p).solve(nb, u_des)
+        assert res.status == fresh.status == "relaxed"
+        found_by[res.solver] += 1
+        assert res.u == pytest.approx(fresh.u, abs=1e-9)
+        assert res.max_slack == pytest.approx(fresh.max_slack, abs=1e-9)
+        if tick % 10 == 0:
+            delta_ref, u_relaxed = _lexicographic_relaxation(nb, np.array(u_des), rp)
+            assert res.max_slack == pytest.approx(delta_ref, abs=1e-6)
+            assert np.max(np.abs(np.array(res.u) - u_relaxed)) <= 1e-5
+    assert found_by["hot-start"] >= 50, found_by

@@ -1,0 +1,89 @@
+"""The world's ground truth (world_server.model): detections and integration, against swarm_runtime.frames."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarm_runtime import frames
+from swarm_runtime.scenario import load_scenario
+from world_server.model import HOVER, WorldModel
+
+
+def _model(n: int, rng, spread: float = 6.0) -> WorldModel:
+    model = WorldModel(load_scenario("ring-12"))
+    ids = [int(j) for j in rng.permutation(40)[:n]]  # ids not in order: detections must still be sorted
+    model.ids = tuple(ids)
+    model.poses = {
+        j: (
+            float(rng.uniform(0, spread)),
+            float(rng.uniform(0, spread)),
+            float(rng.uniform(-math.pi, math.pi)),
+        )
+        for j in ids
+    }
+    return model
+
+
+def _reference_detections(model: WorldModel, i: int) -> list[tuple[int, float, float]]:
+    """The definition, through the frames functions: j is seen iff in_fov(world_to_body(pose_i, p_j))."""
+    out = []
+    for j in sorted(model.ids):
+        if j == i:
+            continue
+        rel = frames.world_to_body(model.poses[i], model.poses[j][:2])
+        if frames.in_fov(rel, model.beta_rad, model.detection_range):
+            out.append((j, rel[0], rel[1]))
+    return out
+
+
+def test_detections_are_in_fov_of_world_to_body_exactly():
+    rng = np.random.default_rng(3)
+    seen = 0
+    for _ in range(200):
+        model = _model(int(rng.integers(1, 15)), rng)
+        for i in model.ids:
+            got = model.detections(i)
+            assert got == _reference_detections(model, i)  # bit for bit: the same arithmetic
+            seen += len(got)
+        assert model.all_detections() == {i: model.detections(i) for i in model.ids}
+    assert seen > 500
+
+
+def test_detection_boundaries():
+    model = _model(1, np.random.default_rng(0))
+    half = model.beta_rad / 2.0
+    reach = model.detection_range
+    model.ids = (0, 1, 2, 3, 4)
+    model.poses = {
+        0: (0.0, 0.0, 0.0),
+        1: (
+            reach * math.cos(half * 0.999),
+            reach * math.sin(half * 0.999),
+            0.0,
+        ),  # on the range, inside the FOV
+        2: (math.cos(half * 1.001), math.sin(half * 1.001), 0.0),  # just outside the FOV
+        3: (0.0, 0.0, 1.0),  # coincident: not a detection
+        4: (reach * 1.0001, 0.0, 0.0),  # beyond the range
+    }
+    assert [j for j, _, _ in model.detections(0)] == [1]
+    assert model.detections(0) == _reference_detections(model, 0)
+
+
+def test_step_is_the_exact_integration_and_hovers_without_a_command():
+    rng = np.random.default_rng(5)
+    model = _model(6, rng)
+    before = dict(model.poses)
+    ids = list(model.ids)
+    commands = {j: (0.1, -0.05, 0.7) for j in ids[:4]}
+    model.step(commands)
+    for j in ids[:4]:
+        assert model.poses[j] == frames.integrate_body_velocity(before[j], commands[j], model.dt)
+    for j in ids[4:]:
+        assert model.poses[j] == pytest.approx(frames.integrate_body_velocity(before[j], HOVER, model.dt))
+    # A command that would make the pose non-finite is not applied: ground truth never becomes inf.
+    held = model.poses[ids[0]]
+    model.step({ids[0]: (math.inf, 0.0, 0.0)})
+    assert model.poses[ids[0]] == held

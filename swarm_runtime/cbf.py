@@ -236,7 +236,7 @@ class CbfResult:
 
 
 #: OSQP settings of every FovCbf instance (passed to its own solver: nothing process-global). OSQP's own
-#: polishing prints to stdout, so it is off; the certified polish (:func:`polish_active_set`) does that
+#: polishing prints to stdout, so it is off; the certified polish of :class:`FovCbf` (step 2) does that
 #: job exactly.
 OSQP_SETTINGS: dict[str, object] = {
     "verbose": False,
@@ -253,53 +253,6 @@ OSQP_SETTINGS: dict[str, object] = {
 #: Extra loosening of every CBF row in the relaxed QP, beyond the least feasible amount: a micrometre per
 #: second, physically nothing, so the relaxed feasible set is never a single point.
 RELAX_MARGIN = 1e-6
-
-
-def _one_sided(A: np.ndarray, lower: np.ndarray, upper: np.ndarray, y: np.ndarray | None = None):
-    """``lower <= A x <= upper`` as rows ``G x >= g`` (a finite lower bound, then a finite upper bound,
-    per row), with the matching one-sided multipliers of OSQP's ``y`` (negative y: lower bound active)."""
-    G, g, mult = [], [], []
-    for i in range(A.shape[0]):
-        if np.isfinite(lower[i]) and lower[i] > -1e29:
-            G.append(A[i].tolist())
-            g.append(float(lower[i]))
-            mult.append(0.0 if y is None else float(-y[i]))
-        if np.isfinite(upper[i]) and upper[i] < 1e29:
-            G.append((-A[i]).tolist())
-            g.append(float(-upper[i]))
-            mult.append(0.0 if y is None else float(y[i]))
-    return G, g, mult
-
-
-def polish_active_set(
-    P_diag: np.ndarray,
-    q: np.ndarray,
-    A: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    x: np.ndarray,
-    y: np.ndarray,
-) -> np.ndarray | None:
-    """Exact solution of ``min 1/2 x'Px + q'x, lower <= A x <= upper`` on the active set OSQP found.
-
-    The active set is read from the sign of OSQP's multipliers ``y`` (``y < 0``: lower bound, ``y > 0``:
-    upper bound; at most 3 rows, the largest first) and, of those, the rows nearly tight at OSQP's
-    iterate ``x``; then :func:`swarm_runtime.active_set.certify_active_set` holds them tight exactly and
-    accepts the answer only when the KKT conditions hold (multipliers of the right sign, every row
-    satisfied). Then it is the exact optimum (the problem is strictly convex).
-
-    Returns
-    -------
-    array or None
-        The polished solution, or None when the guessed active set does not certify optimality.
-    """
-    G, g, mult = _one_sided(A, lower, upper, y)
-    for i, (row, gi) in enumerate(zip(G, g, strict=True)):
-        if float(np.dot(row, x)) - gi > 1e-4 * (1.0 + abs(gi)):
-            mult[i] = 0.0  # not tight at the iterate: its multiplier is noise
-    guess = active_set.guess_active_set(mult, P_diag.size)
-    out = active_set.certify_active_set(P_diag.tolist(), q.tolist(), G, g, guess)
-    return None if out is None else np.array(out)
 
 
 class _PersistentQp:
@@ -348,7 +301,6 @@ class _PersistentQp:
             self._ext = None  # pragma: no cover - other osqp builds: the public API below
         self._upper = upper
         self._k_last = m_cbf  # rows in use at the last call (all, to start: they are all switched off)
-        self.iterations = 0
 
     def warm_start(self, x: list[float], y: list[float]) -> None:
         """Start the next ADMM run from ``(x, y)`` instead of the last iterate."""
@@ -357,8 +309,9 @@ class _PersistentQp:
         else:  # pragma: no cover
             self.solver.warm_start(x=np.array(x), y=np.array(y))
 
-    def solve(self, q: list[float], cbf_rows: list, cbf_lower: list[float]) -> tuple[int, list, list]:
-        """Update the CBF rows, their bounds and q, run ADMM from the last iterate; (status, x, y)."""
+    def solve(self, q: list[float], cbf_rows: list, cbf_lower: list[float]) -> list[float]:
+        """Update the CBF rows, their bounds and q, run ADMM from the last iterate; return its multipliers
+        y (its iterate x and its verdict are not needed: the certified polish uses y, and decides)."""
         k = len(cbf_rows)
         Ax, lower = self.Ax, self.lower
         if k:
@@ -376,13 +329,9 @@ class _PersistentQp:
             ext.update_data_vec(q=q_arr, l=lower, u=None)
             ext.update_data_mat(P_x=None, P_i=None, A_x=Ax, A_i=None)
             ext.solve()
-            info = ext.info
-            self.iterations = info.iter
-            return info.status_val, ext.solution.x.tolist(), ext.solution.y.tolist()
+            return ext.solution.y.tolist()
         self.solver.update(q=q_arr, Ax=Ax, l=lower, u=self._upper)  # pragma: no cover
-        res = self.solver.solve(raise_error=False)  # pragma: no cover
-        self.iterations = res.info.iter  # pragma: no cover
-        return res.info.status_val, res.x.tolist(), res.y.tolist()  # pragma: no cover
+        return self.solver.solve(raise_error=False).y.tolist()  # pragma: no cover
 
 
 @dataclass
@@ -588,7 +537,7 @@ class FovCbf:
         """Steps 1-2: OSQP's iterate, made exact by the certified polish; (x, active, nu, "osqp") or None."""
         if self._warm is not None:
             self._warm_start_osqp(qp.used)
-        _, _, y = self._qp.solve(q, cbf_rows, cbf_g)
+        y = self._qp.solve(q, cbf_rows, cbf_g)
         k, m_cbf, sides = qp.k, self._qp.m_cbf, self._sides
         mult = [-v for v in y[:k]] + y[m_cbf : m_cbf + sides] + [-y[-1], y[-1]]
         guess = active_set.guess_active_set(mult, 3)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog, minimize, nnls
 
+from swarm_runtime import active_set
 from swarm_runtime import cbf as cbf_mod
 from swarm_runtime.cbf import (
     RELAX_MARGIN,
@@ -23,7 +24,6 @@ from swarm_runtime.cbf import (
     fov_barrier,
     fov_margin,
     neighbor_rows,
-    polish_active_set,
     speed_polygon,
     worst_case_neighbor_term,
 )
@@ -448,8 +448,25 @@ def _hard_qp_data(p: CbfParams, nb, u_des):
     return 2.0 * H, -2.0 * H * np.asarray(u_des, dtype=float), A, lower, upper
 
 
+def _polish(P_diag, q, A, lower, upper, y):
+    """FovCbf's step 2 on a problem ``lower <= A x <= upper``: the rows OSQP's multipliers ``y`` mark as
+    active (y < 0: lower bound, y > 0: upper bound), held tight by the certified polish."""
+    G, g, mult = [], [], []
+    for i in range(A.shape[0]):
+        if np.isfinite(lower[i]):
+            G.append(A[i].tolist())
+            g.append(float(lower[i]))
+            mult.append(float(-y[i]))
+        if np.isfinite(upper[i]):
+            G.append((-A[i]).tolist())
+            g.append(float(-upper[i]))
+            mult.append(float(y[i]))
+    x = active_set.certify_active_set(P_diag.tolist(), q.tolist(), G, g, active_set.guess_active_set(mult, 3))
+    return None if x is None else np.array(x)
+
+
 def test_polish_never_certifies_a_non_optimum_rank_deficient_guess():
-    """polish_active_set must return None or the exact optimum, whatever active set the multipliers suggest.
+    """The polish must return None or the exact optimum, whatever active set the multipliers suggest.
 
     Found in a warm-started sequence (benchmarks' problem set, 5 neighbours, problem 301): ADMM's
     iterate marks 4 rows active (2 CBF rows, 2 speed-polygon sides) in a 3-variable problem. Their KKT
@@ -472,7 +489,7 @@ def test_polish_never_certifies_a_non_optimum_rank_deficient_guess():
     y[[18, 19]] = 1.0  # upper bounds of two speed-polygon sides
     u_ref, feasible, _ = ref.reference_solve(nb, u_des, _ref_params(p))
     assert feasible
-    x = polish_active_set(P_diag, q, A, lower, upper, np.zeros(3), y)
+    x = _polish(P_diag, q, A, lower, upper, y)
     assert x is None or np.max(np.abs(x - u_ref)) <= 1e-8, (x, u_ref)
 
 
@@ -499,7 +516,7 @@ def test_polish_is_sound_on_random_active_set_guesses():
                 y[r] = rng.uniform(0.1, 3.0) * (
                     -1.0 if abs(Ax[r] - lower[r]) < abs(Ax[r] - upper[r]) else 1.0
                 )
-            x = polish_active_set(P_diag, q, A, lower, upper, u_ref, y)
+            x = _polish(P_diag, q, A, lower, upper, y)
             if x is not None:
                 accepted += 1
                 assert np.max(np.abs(x - u_ref)) <= 1e-8, (nb, u_des.tolist(), rows, x, u_ref)

@@ -45,6 +45,9 @@ class ActiveSetResult:
         Their Lagrange multipliers, all >= 0, same order as ``active``.
     iterations : int
         Rows added plus rows dropped.
+    blocking : int or None
+        When ``infeasible``: the violated row that no step could satisfy; with ``active`` it is a
+        subsystem of rows that no point satisfies.
     """
 
     x: tuple[float, ...] | None
@@ -52,6 +55,7 @@ class ActiveSetResult:
     active: tuple[int, ...]
     multipliers: tuple[float, ...]
     iterations: int
+    blocking: int | None = None
 
     @property
     def found(self) -> bool:
@@ -199,7 +203,7 @@ def solve_qp(
     res = solve_prepared(d_inv, q4, rows, g, norms, n, max_iterations)
     if res.x is None:
         return res
-    return ActiveSetResult(res.x[:n], res.status, res.active, res.multipliers, res.iterations)
+    return ActiveSetResult(res.x[:n], res.status, res.active, res.multipliers, res.iterations, res.blocking)
 
 
 def certify_active_set(
@@ -305,9 +309,9 @@ def solve_prepared(
     lam: list[float] = []
     iterations = 0
 
-    def result(status: str, with_x: bool) -> ActiveSetResult:
+    def result(status: str, with_x: bool, blocking: int | None = None) -> ActiveSetResult:
         x = (x0, x1, x2, x3) if with_x else None
-        return ActiveSetResult(x, status, tuple(active), tuple(lam), iterations)
+        return ActiveSetResult(x, status, tuple(active), tuple(lam), iterations, blocking)
 
     while True:
         # The most violated row, in units of its own norm.
@@ -316,7 +320,7 @@ def solve_prepared(
             slack = a * x0 + b * x1 + c * x2 + e * x3 - g[i]
             if slack < 0.0 and slack < -FEASIBILITY_TOL * (1.0 + abs(g[i])):
                 if norms[i] == 0.0:
-                    return result("infeasible", False)
+                    return result("infeasible", False, i)
                 score = slack / norms[i]
                 if score < worst:
                     worst, p = score, i
@@ -376,7 +380,7 @@ def solve_prepared(
             if t_primal == math.inf and t_dual == math.inf:
                 # Violated, not reducible along the active set, and no active row can give way: no
                 # point satisfies the active rows and row p together.
-                return result("infeasible", False)
+                return result("infeasible", False, p)
             step = min(t_primal, t_dual)
             if t_primal < math.inf:
                 x0, x1, x2, x3 = x0 + step * z0, x1 + step * z1, x2 + step * z2, x3 + step * z3

@@ -352,7 +352,6 @@ class _Lp:
     rows: list[tuple[float, float, float, float]]
     g: list[float]
     d_inv: tuple[float, float, float, float]
-    norms: list[float]
 
 
 #: A least loosening this small cannot tell an infeasible hard QP from a feasible one (row tolerance).
@@ -507,7 +506,8 @@ class FovCbf:
         if not k:  # the speed limits alone are never infeasible: only a solver failure gets here
             return self._hold(start, used, h_report)
         # Infeasible, or (never seen) the method stopped on round-off: the LP of step 4 decides.
-        relaxed = self._relaxed(qp)
+        proof = [*exact.active, exact.blocking] if exact.blocking is not None else []
+        relaxed = self._relaxed(qp, proof)
         if relaxed is None:
             return self._hold(start, used, h_report)
         return self._result(relaxed[0], "relaxed", used, h_report, start, relaxed[1], "active-set")
@@ -544,17 +544,24 @@ class FovCbf:
         certified = active_set.certify_prepared(self._d_inv, qp.q4, qp.rows, qp.g, guess)
         return None if certified is None else (certified[0], guess, certified[1], "osqp")
 
-    def _relaxed(self, qp: _Qp) -> tuple[tuple[float, ...], float] | None:
-        """Step 4, the lexicographic relaxation of an infeasible hard QP: (x, delta), or None."""
+    def _relaxed(self, qp: _Qp, proof: list[int]) -> tuple[tuple[float, ...], float] | None:
+        """Step 4, the lexicographic relaxation of an infeasible hard QP: (x, delta), or None. ``proof``:
+        the rows step 3 found no point satisfies together; the least loosening is usually decided by
+        exactly those, so they are tried as the LP's active set first."""
         lp = self._relaxation_lp(qp)
-        res = active_set.solve_lp_prepared((0.0, 0.0, 0.0, 1.0), lp.d_inv, lp.rows, lp.g, lp.norms)
-        if res.x is None or res.active is None:
-            return None
-        delta = max(res.x[3], 0.0)
+        found = self._certified_lp(lp, proof) if proof else None
+        if found is None:
+            norms = [active_set.row_norm(r, lp.d_inv) for r in lp.rows]
+            res = active_set.solve_lp_prepared((0.0, 0.0, 0.0, 1.0), lp.d_inv, lp.rows, lp.g, norms)
+            if res.x is None or res.active is None:
+                return None
+            found = (res.x[3], list(res.active))
+        delta = max(found[0], 0.0)
+        lp_active_rows = found[1]
         loosened = self._loosened(qp, delta)
         # The loosened feasible set is a sliver around the LP's optimal vertex, so the QP's active set is
         # almost always among the rows tight there (less the delta row): try those before the method.
-        lp_active = [i for i in res.active if i != len(lp.rows) - 1]
+        lp_active = [i for i in lp_active_rows if i != len(lp.rows) - 1]
         guesses = [lp_active] if len(lp_active) <= 3 else [list(c) for c in combinations(lp_active, 3)]
         x = None
         for guess in guesses:
@@ -567,8 +574,21 @@ class FovCbf:
             x, active = found.x, list(found.active)
         if x is None:
             return None
-        self._last_relaxed = (self._names(qp, res.active), self._names(qp, active))
+        self._last_relaxed = (self._names(qp, lp_active_rows), self._names(qp, active))
         return x, delta
+
+    @staticmethod
+    def _certified_lp(lp: _Lp, guess: list[int]) -> tuple[float, list[int]] | None:
+        """``(delta, guess)`` when ``guess`` is an optimal active set of the relaxation LP: the regularised
+        LP's KKT conditions hold on it (so the point is the regularised optimum) and LP duality certifies the
+        point optimal for the LP itself. Else None."""
+        eps = active_set.LP_REGULARISATIONS[0]
+        certified = active_set.certify_prepared(lp.d_inv, (0.0, 0.0, 0.0, 1.0 / eps), lp.rows, lp.g, guess)
+        if certified is None or not active_set.certifies_lp_optimum(
+            (0.0, 0.0, 0.0, 1.0), [lp.rows[i] for i in guess]
+        ):
+            return None
+        return certified[0][3], guess
 
     def _relaxed_hot_start(self, qp: _Qp) -> tuple[tuple[float, ...], float] | None:
         """Step 4 from the last call's answer, when that was relaxed too: the LP's tight rows of then,
@@ -578,14 +598,10 @@ class FovCbf:
         lp_names, qp_names = self._last_relaxed
         self._last_relaxed = None
         lp = self._relaxation_lp(qp)
-        guess = self._rows_of(lp_names, qp.used, qp.k)
-        eps = active_set.LP_REGULARISATIONS[0]
-        certified = active_set.certify_prepared(lp.d_inv, (0.0, 0.0, 0.0, 1.0 / eps), lp.rows, lp.g, guess)
-        if certified is None or not active_set.certifies_lp_optimum(
-            (0.0, 0.0, 0.0, 1.0), [lp.rows[i] for i in guess]
-        ):
+        found = self._certified_lp(lp, self._rows_of(lp_names, qp.used, qp.k))
+        if found is None:
             return None
-        delta = certified[0][3]
+        delta = found[0]
         if delta <= _INFEASIBLE_DELTA:  # feasible, or too close to tell: the full steps decide
             return None
         loosened = self._loosened(qp, delta)
@@ -604,7 +620,7 @@ class FovCbf:
         # The regulariser's metric: H on u, 1 on delta (any positive one would do: the answer is certified).
         H = self.params.H
         d_inv = (1.0 / H[0], 1.0 / H[1], 1.0 / H[2], 1.0)
-        return _Lp(rows, list(qp.g) + [0.0], d_inv, [active_set.row_norm(r, d_inv) for r in rows])
+        return _Lp(rows, list(qp.g) + [0.0], d_inv)
 
     def _loosened(self, qp: _Qp, delta: float) -> list[float]:
         return [v - delta - RELAX_MARGIN for v in qp.g[: qp.k]] + self._limit_g

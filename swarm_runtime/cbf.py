@@ -251,12 +251,13 @@ OSQP_SETTINGS: dict[str, object] = {
 }
 
 #: Extra loosening of every CBF row in the relaxed QP, beyond the least feasible amount: a micrometre per
-#: second, physically nothing, so the relaxed feasible set is never a single point.
+#: second, physically nothing, so the relaxed feasible set is a sliver, never a single point on which
+#: round-off would decide feasibility.
 RELAX_MARGIN = 1e-6
 
 
 class _PersistentQp:
-    """One OSQP instance with FovCbf's fixed sparsity pattern, updated in place every call (warm start).
+    """One OSQP instance with FovCbf's fixed sparsity pattern, updated in place whenever it runs (warm start).
 
     Rows: ``3 max_neighbors`` CBF rows (``A_c u >= b``; unused slots are all-zero rows with no bound),
     the speed polygon's sides (``n . v <= offset``) and the yaw-rate row (``|omega| <= omega_max``).

@@ -792,3 +792,38 @@ def test_relaxed_hot_start_matches_the_full_relaxation():
             assert res.max_slack == pytest.approx(delta_ref, abs=1e-6)
             assert np.max(np.abs(np.array(res.u) - u_relaxed)) <= 1e-5
     assert found_by["hot-start"] >= 50, found_by
+
+
+def test_hot_start_survives_neighbours_coming_going_and_reordering():
+    """The last active set is kept by neighbour id: shuffle the detections' order, drop a neighbour, bring
+    it back, bring in a new one. Every answer stays the exact optimum, and reordering alone keeps the hot
+    start answering."""
+    p = CbfParams()
+    rp = _ref_params(p)
+    rng = np.random.default_rng(33)
+    solver = FovCbf(p)
+    # Neighbour 3 starts 6 cm outside D straight ahead, so its distance row binds, and drifts away.
+    base = [(1, 0.9, 0.25), (2, 1.4, -0.6), (3, 0.56, 0.05), (4, 2.5, 1.2)]
+    u_des = np.array([0.25, -0.05, 0.4])  # too fast: the speed limits bind too
+    speed_limited = np.array(FovCbf(p).solve([], u_des).u)
+    found_by = Counter()
+    cbf_binds = 0
+    for tick in range(120):
+        nb = [(j, x + 0.002 * tick, y) for j, x, y in base]
+        if 40 <= tick < 60:
+            nb = [n for n in nb if n[0] != 3]  # neighbour 3 out of sight
+        if tick >= 80:
+            nb = [*nb, (9, 1.1, 0.4)]  # a new one
+        order = rng.permutation(len(nb))
+        nb = [nb[i] for i in order]
+        res = solver.solve(nb, u_des)
+        found_by[res.solver] += 1
+        u_ref, feasible, _ = ref.reference_solve(nb, u_des, rp)
+        if feasible:
+            assert res.status == "optimal"
+            assert np.max(np.abs(np.array(res.u) - u_ref)) <= 1e-9, (tick, res)
+        else:
+            assert res.status == "relaxed"
+        cbf_binds += bool(np.max(np.abs(np.array(res.u) - speed_limited)) > 1e-3)
+    assert found_by["hot-start"] > 90, found_by
+    assert cbf_binds >= 20  # the CBF rows, not just the speed limits, were in the carried active sets

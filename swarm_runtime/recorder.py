@@ -1,8 +1,9 @@
 """The recorder process (``swarm record``): every sample of a run into one MCAP file, losing none.
 
-It subscribes to ``swarm/<run>/**`` before announcing itself, writes each sample as it arrives (log time
-= its wall clock at receipt; publish time = the router's timestamp when the sample carries one), flushes
-the open chunk at least every second, records liveliness changes of the run's processes, and finishes
+It subscribes to ``swarm/<run>/**`` before announcing itself, stamps and queues each sample as it arrives
+(log time = its wall clock at receipt; publish time = the router's timestamp when the sample carries one)
+and writes the queue from a thread of its own, so that a slow disk never stalls Zenoh's delivery; it
+flushes the open chunk at least every second, records liveliness changes of the run's processes, and finishes
 the file when the world's token goes away, or on SIGINT / SIGTERM.
 """
 
@@ -12,12 +13,13 @@ import argparse
 import logging
 import threading
 import time
+from collections import deque
 
 import msgpack
 import zenoh
 
 from . import discovery, keys
-from .errors import ScenarioError, SwarmError
+from .errors import RecordingError, ScenarioError, SwarmError
 from .process import emit_status, install_signal_handlers, setup_logging
 from .recording import RecordingWriter
 from .scenario import scenario_from_map
@@ -42,40 +44,78 @@ def sample_publish_time_ns(sample: zenoh.Sample) -> int | None:
 
 
 class Recorder:
-    """Writes samples of one run into a :class:`RecordingWriter` (thread-safe)."""
+    """Writes samples of one run into a :class:`RecordingWriter`.
+
+    Zenoh's callbacks only stamp each sample and queue it; a writer thread of its own does the file I/O.
+    A callback that waits on the disk stalls Zenoh's delivery to this session, and a stall of about a
+    second (seen under load on this machine) lost every sample of that second. The queue is unbounded:
+    at this rate a stall of a minute holds a few MB.
+    """
 
     def __init__(self, writer: RecordingWriter) -> None:
         self.writer = writer
-        self.lock = threading.Lock()
+        self.lock = threading.Lock()  # the writer's: the writer thread, flush and close take it
         self.closed = False
+        self.write_errors = 0
+        self._queue: deque[tuple[str, bytes, int, int | None]] = deque()
+        self._wake = threading.Event()
+        self._stopping = False
+        self._thread = threading.Thread(target=self._write_loop, name="recorder-writer", daemon=True)
+        self._thread.start()
 
     def on_sample(self, sample: zenoh.Sample) -> None:
-        now = time.time_ns()
-        key = str(sample.key_expr)
-        payload = sample.payload.to_bytes()
-        with self.lock:
-            if not self.closed:
-                self.writer.write(
-                    key, payload, log_time_ns=now, publish_time_ns=sample_publish_time_ns(sample)
-                )
+        if not self.closed:
+            now = time.time_ns()
+            self._queue.append(
+                (str(sample.key_expr), sample.payload.to_bytes(), now, sample_publish_time_ns(sample))
+            )
+            self._wake.set()
 
     def on_liveliness(self, sample: zenoh.Sample) -> None:
-        now = time.time_ns()
-        alive = sample.kind == zenoh.SampleKind.PUT
+        if not self.closed:
+            now = time.time_ns()
+            alive = sample.kind == zenoh.SampleKind.PUT
+            self._queue.append((str(sample.key_expr), msgpack.packb({"alive": alive}), now, None))
+            self._wake.set()
+
+    def _write_loop(self) -> None:
+        while not self._stopping:
+            self._wake.wait()
+            self._wake.clear()
+            self._write_queued()
+
+    def _write_queued(self) -> None:
         with self.lock:
-            if not self.closed:
-                self.writer.write(str(sample.key_expr), msgpack.packb({"alive": alive}), log_time_ns=now)
+            while self._queue:
+                key, payload, log_time_ns, publish_time_ns = self._queue.popleft()
+                if self.writer.closed:
+                    continue
+                try:
+                    self.writer.write(key, payload, log_time_ns=log_time_ns, publish_time_ns=publish_time_ns)
+                except RecordingError as exc:  # logged, counted; the rest of the run is still recorded
+                    self.write_errors += 1
+                    if self.write_errors == 1:
+                        log.error("could not record a sample: %s", exc)
 
     def flush(self) -> None:
+        """Write what is queued and close the open chunk, so a kill loses as little as possible."""
+        self._write_queued()
         with self.lock:
-            if not self.closed:
+            if not self.writer.closed:
                 self.writer.flush()
 
     def close(self) -> None:
+        """Stop taking samples, write what is queued, and finish the file (summary, index, metadata)."""
+        if self.closed:
+            return
+        self.closed = True
+        self._stopping = True
+        self._wake.set()
+        self._thread.join(timeout=10.0)
+        self._write_queued()
         with self.lock:
-            if self.closed:
+            if self.writer.closed:
                 return
-            self.closed = True
             counts = self.writer.counts
             self.writer.add_metadata(
                 "recorder", {"messages": str(self.writer.total), "channels": str(len(counts))}

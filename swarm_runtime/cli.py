@@ -116,7 +116,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     try:
-        outcome = run_scenario(scenario, out, progress)
+        view = (args.view_port if args.view_port is not None else 8765) if args.view else None
+        outcome = run_scenario(scenario, out, progress, view_port=view)
     finally:
         if bar is not None:
             bar.stop()
@@ -164,6 +165,12 @@ def cmd_record(args: argparse.Namespace, rest: list[str]) -> int:
     return recorder_main(rest)
 
 
+def cmd_view(args: argparse.Namespace, rest: list[str]) -> int:
+    from .viewer import main as viewer_main
+
+    return viewer_main(rest)
+
+
 def cmd_list(args: argparse.Namespace) -> int:
     from rich.table import Table
 
@@ -199,14 +206,31 @@ def cmd_credentials(args: argparse.Namespace) -> int:
     transport.write_private(
         out / "recorder.json", json.dumps({"run": run, **creds.recorder.to_dict()}, indent=2) + "\n"
     )
+    if creds.viewer is not None:  # swarm view: read-only
+        transport.write_private(
+            out / "viewer.json", json.dumps({"run": run, **creds.viewer.to_dict()}, indent=2) + "\n"
+        )
     print(
-        f"wrote {out}/run.json (world: --credentials), recorder.json and drone-<id>.json for drones "
+        f"wrote {out}/run.json (world: --credentials), recorder.json, viewer.json and drone-<id>.json for drones "
         f"{list(scenario.drone_ids)} (each host gets only its own file; all mode 0600)"
     )
     return EXIT_OK
 
 
 # ------------------------------------------------------------------------------------------ recordings
+
+
+def _channel_kind(topic: str) -> str:
+    """What a recording's channel holds: the message kind, or ``liveliness (<who>)`` for token channels."""
+    from . import keys
+
+    try:
+        _, kind, _ = keys.parse(topic)
+    except ValueError:
+        return "-"
+    if kind.endswith("/alive"):
+        return f"liveliness ({kind.split('/')[0]})"
+    return {"world/state": "world state", "cmd": "command"}.get(kind, kind)
 
 
 def cmd_info(args: argparse.Namespace) -> int:
@@ -219,8 +243,15 @@ def cmd_info(args: argparse.Namespace) -> int:
     except (RecordingError, ValueError, ScenarioError) as exc:
         _err(str(exc) if str(args.file) in str(exc) else f"{args.file}: {exc}")
         return EXIT_USAGE
+    run = rec.run_id
     channels = [
-        {"topic": c.topic, "encoding": c.message_encoding, "schema": c.schema_name, "messages": c.count}
+        {
+            "topic": c.topic,
+            "kind": _channel_kind(c.topic),
+            "encoding": c.message_encoding,
+            "schema": c.schema_name,
+            "messages": c.count,
+        }
         for c in rec.channels
     ]
     start, end = rec.start_ns, rec.end_ns
@@ -228,6 +259,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     if args.json:
         out = {
             "file": str(args.file),
+            "run": run,
             "duration": duration,
             "channels": channels,
             "metrics": metrics.to_dict(),
@@ -238,17 +270,35 @@ def cmd_info(args: argparse.Namespace) -> int:
         return EXIT_OK
     from rich.table import Table
 
+    from . import keys
+
     con = _console(stderr=False)
     con.print(
         f"[bold]file[/bold]      {args.file}"
         + ("  [red](truncated: run `swarm recover`)[/red]" if rec.truncated else "")
     )
+    con.print(f"[bold]run[/bold]       {run or '-'}")
     con.print(
         f"[bold]duration[/bold]  {duration:.3f} s" if duration is not None else "[bold]duration[/bold]  -"
     )
-    table = Table("topic", "encoding", "schema", "messages", box=None)
+    encodings = sorted({c["encoding"] for c in channels})
+    if encodings == ["msgpack"]:
+        con.print(
+            "[bold]format[/bold]    msgpack (Foxglove cannot read it): swarm export FILE --foxglove OUT.mcap"
+        )
+    else:
+        con.print(f"[bold]format[/bold]    {', '.join(encodings) or '-'}")
+    prefix = f"{keys.run_root(run)}/" if run else None
+    head = f"topic (under {keys.PREFIX}/<run>/)" if prefix else "topic"
+    table = Table(head, "kind", "schema", "messages", box=None)
     for c in channels:
-        table.add_row(c["topic"], c["encoding"], c["schema"] or "-", str(c["messages"]))
+        topic = c["topic"]
+        if prefix and topic.startswith(prefix):
+            topic = topic[len(prefix) :]
+        schema = c["schema"] or "-"
+        if c["encoding"] != "msgpack":
+            schema = f"{schema} ({c['encoding']})"
+        table.add_row(topic, c["kind"], schema, str(c["messages"]))
     con.print(table)
     print_metrics(metrics, False)
     return EXIT_OK
@@ -295,12 +345,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-cbf", action="store_true", help="run without the CBF (the paper's Fig. 9)")
     r.add_argument("--seed", type=int, help="override the seed")
     r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    r.add_argument("--view", action="store_true", help="also serve the run live to Foxglove (swarm view)")
+    r.add_argument(
+        "--view-port", type=int, default=None, metavar="P", help="the viewer's WebSocket port (default 8765)"
+    )
     r.set_defaults(func=cmd_run)
 
     for name, helptext, func in (
         ("world", "run the world server (router) by hand; see `swarm world -h`", cmd_world),
         ("agent", "run one drone agent by hand; see `swarm agent -h`", cmd_agent),
         ("record", "record a run to MCAP by hand; see `swarm record -h`", cmd_record),
+        ("view", "serve a run live to Foxglove (WebSocket, read-only); see `swarm view -h`", cmd_view),
     ):
         q = sub.add_parser(name, help=helptext, add_help=False)
         q.set_defaults(func=func, passthrough=True)
@@ -308,7 +363,9 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("credentials", help="write per-run credentials for a run spread over hosts")
     c.add_argument("scenario")
     c.add_argument("--run", required=True, help="the run id the world will serve")
-    c.add_argument("--out", required=True, help="directory for run.json, recorder.json, drone-<id>.json")
+    c.add_argument(
+        "--out", required=True, help="directory for run.json, recorder.json, viewer.json, drone-<id>.json"
+    )
     c.set_defaults(func=cmd_credentials)
 
     ls = sub.add_parser("list", help="list the built-in scenarios")
@@ -342,6 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex = sub.add_parser("export", help="export a recording for Foxglove")
     ex.add_argument("file")
     ex.add_argument("--foxglove", required=True, metavar="OUT", help="the Foxglove-viewable MCAP to write")
+    ex.add_argument("--layout", metavar="FILE", help="also write the Foxglove layout (JSON) for it")
     ex.set_defaults(func=lambda a: _lazy("export", "cmd_export", a))
 
     rc = sub.add_parser("recover", help="rebuild an indexed, finished MCAP from a truncated one")
@@ -360,10 +418,11 @@ def _lazy(module: str, func: str, args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    # world/agent/record forward their arguments to the process's own parser.
-    if argv and argv[0] in ("world", "agent", "record"):
+    # world/agent/record/view forward their arguments to the process's own parser.
+    if argv and argv[0] in ("world", "agent", "record", "view"):
         args = argparse.Namespace(verb=argv[0])
-        return {"world": cmd_world, "agent": cmd_agent, "record": cmd_record}[argv[0]](args, argv[1:])
+        verbs = {"world": cmd_world, "agent": cmd_agent, "record": cmd_record, "view": cmd_view}
+        return verbs[argv[0]](args, argv[1:])
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, stream=sys.stderr)
     try:

@@ -410,7 +410,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                 "type": "object",
                 "required": ["status", "solve_us", "used", "h"],
                 "properties": {
-                    "status": {"enum": list(QP_STATUSES)},
+                    "status": {"type": "string", "enum": list(QP_STATUSES)},
                     "solve_us": _NUM,
                     "used": {"type": "array", "items": _ID},
                     "h": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM, _NUM)},

@@ -82,8 +82,17 @@ class Orchestrator:
         Called with each world status event (``tick``, ``done``...).
     """
 
-    def __init__(self, scenario: Scenario, out: Path, progress=None, start_timeout: float = 60.0) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        out: Path,
+        progress=None,
+        start_timeout: float = 60.0,
+        view_port: int | None = None,
+    ) -> None:
         self.scenario = scenario
+        self.view_port = view_port  # swarm run --view: serve the run live to Foxglove on this port
+        self.view_events: list[dict] = []
         self.out = Path(out)
         self.progress = progress
         self.start_timeout = start_timeout
@@ -158,6 +167,8 @@ class Orchestrator:
         self.world = world
         threading.Thread(target=self._read_status, args=(world,), daemon=True).start()
         self._wait_event("listening", timeout=30.0)
+        if self.view_port is not None:
+            self._start_viewer(endpoint, creds)
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self._spawn(
             "recorder",
@@ -180,6 +191,32 @@ class Orchestrator:
                 ["-m", "drone_agent", "--id", str(i), "--connect", endpoint, "--run", self.run],
                 {**creds.drone(i).to_env(), **transport.AGENT_RUNTIME_ENV},
             )
+
+    def _start_viewer(self, endpoint: str, creds: transport.RunCredentials) -> None:
+        """``swarm run --view``: the viewer, ready before the recorder (so before tick 0: the world
+        waits for the recorder), so it sees the whole run."""
+        viewer_creds = creds.viewer or creds.monitor
+        assert viewer_creds is not None
+        argv = ["-m", "swarm_runtime.viewer", "--connect", endpoint, "--run", self.run]
+        viewer = self._spawn("viewer", [*argv, "--port", str(self.view_port)], viewer_creds.to_env(), True)
+        ready = threading.Event()
+
+        def read() -> None:
+            assert viewer.proc.stdout is not None
+            for raw in viewer.proc.stdout:
+                event = parse_status(raw.decode("utf-8", errors="replace"))
+                if event is not None:
+                    self.view_events.append(event)
+                    ready.set()
+
+        threading.Thread(target=read, daemon=True).start()
+        deadline = time.monotonic() + 30.0
+        while not ready.wait(0.1):
+            self._check_children()
+            if time.monotonic() > deadline:
+                raise RunError("the viewer did not report ready within 30 s", viewer)
+        url = self.view_events[0].get("url")
+        print(f"swarm view: open {url} (ws://127.0.0.1:{self.view_events[0].get('port')})", file=sys.stderr)
 
     def _wait_event(self, name: str, timeout: float) -> dict:
         deadline = time.monotonic() + timeout
@@ -270,9 +307,14 @@ class Orchestrator:
         self._tmp.cleanup()
 
 
-def run_scenario(scenario: Scenario, out: Path, progress=None, start_timeout: float = 60.0) -> RunOutcome:
-    """Run a scenario end to end; always leaves every child stopped and the recording finished."""
-    orch = Orchestrator(scenario, out, progress, start_timeout)
+def run_scenario(
+    scenario: Scenario, out: Path, progress=None, start_timeout: float = 60.0, view_port: int | None = None
+) -> RunOutcome:
+    """Run a scenario end to end; always leaves every child stopped and the recording finished.
+
+    With ``view_port``, a viewer (``swarm view``) serves the run live to Foxglove on that port.
+    """
+    orch = Orchestrator(scenario, out, progress, start_timeout, view_port)
     t0 = time.monotonic()
     failed_child = None
     tail = ""
@@ -296,4 +338,12 @@ def run_scenario(scenario: Scenario, out: Path, progress=None, start_timeout: fl
         return RunOutcome(False, orch.out, "interrupted", time.monotonic() - t0)
     finally:
         orch.stop(grace=2.0)
+        closed = [e for e in orch.view_events if e.get("event") == "closed"]
+        if closed:
+            c = closed[-1]
+            print(
+                f"swarm view: received {c.get('received')} samples, published {c.get('published')} "
+                f"({c.get('scenes')} scenes), superseded {c.get('superseded')}, dropped {c.get('dropped_queue')}",
+                file=sys.stderr,
+            )
         orch.cleanup()

@@ -10,7 +10,9 @@ client mode (a star). With credentials, the router authenticates every client by
   config (also ``swarm/*/config``, to find the run), put only ``swarm/<run>/drone/<id>/cmd``, declare its
   liveliness token ``swarm/<run>/drone/<id>/alive`` and watch ``swarm/<run>/world/alive``;
 * the recorder (and a monitor) may read everything of the run and write nothing but the recorder's own
-  liveliness token ``swarm/<run>/recorder/alive``.
+  liveliness token ``swarm/<run>/recorder/alive``;
+* the viewer (``swarm view``) may read everything of the run and write nothing at all: no put, no
+  token, no queryable, no reply.
 
 What the router denies it drops silently; the sender gets no error. A drone that puts another drone's
 command, or the world state, raises nothing: the sample goes nowhere. A subscriber on a key its owner may
@@ -205,7 +207,9 @@ class RunCredentials:
     drones : dict of int to Credentials
         One per drone id.
     monitor : Credentials or None
-        Optional read-only observer (a viewer, ``swarm replay`` reading back, a test).
+        Optional read-only observer (``swarm replay`` reading back, a test).
+    viewer : Credentials or None
+        Optional read-only ``swarm view`` (the monitor's rights, its own user).
     """
 
     run: str
@@ -213,6 +217,7 @@ class RunCredentials:
     recorder: Credentials
     drones: dict[int, Credentials]
     monitor: Credentials | None = None
+    viewer: Credentials | None = None
 
     def __post_init__(self) -> None:
         keys.check_run_id(self.run)
@@ -234,7 +239,8 @@ class RunCredentials:
         Returns
         -------
         RunCredentials
-            Users ``world-<run>``, ``recorder-<run>``, ``monitor-<run>``, ``drone-<id>-<run>``; each password
+            Users ``world-<run>``, ``recorder-<run>``, ``monitor-<run>``, ``viewer-<run>``, ``drone-<id>-<run>``;
+            each password
             is ``secrets.token_urlsafe(24)``.
         """
         keys.check_run_id(run)
@@ -244,13 +250,16 @@ class RunCredentials:
             recorder=Credentials(f"recorder-{run}", _new_secret()),
             drones={int(i): Credentials(f"drone-{int(i)}-{run}", _new_secret()) for i in drone_ids},
             monitor=Credentials(f"monitor-{run}", _new_secret()),
+            viewer=Credentials(f"viewer-{run}", _new_secret()),
         )
 
     def all(self) -> list[Credentials]:
-        """Every credential of the run (world, recorder, monitor if any, drones by id)."""
+        """Every credential of the run (world, recorder, monitor and viewer if any, drones by id)."""
         out = [self.world, self.recorder]
         if self.monitor is not None:
             out.append(self.monitor)
+        if self.viewer is not None:
+            out.append(self.viewer)
         out.extend(self.drones[i] for i in sorted(self.drones))
         return out
 
@@ -289,6 +298,8 @@ class RunCredentials:
         }
         if self.monitor is not None:
             out["monitor"] = self.monitor.to_dict()
+        if self.viewer is not None:
+            out["viewer"] = self.viewer.to_dict()
         return out
 
     @classmethod
@@ -302,12 +313,14 @@ class RunCredentials:
         """
         try:
             monitor = data.get("monitor")
+            viewer = data.get("viewer")
             return cls(
                 run=str(data["run"]),
                 world=Credentials.from_dict(data["world"]),
                 recorder=Credentials.from_dict(data["recorder"]),
                 drones={int(k): Credentials.from_dict(v) for k, v in dict(data["drones"]).items()},
                 monitor=Credentials.from_dict(monitor) if monitor is not None else None,
+                viewer=Credentials.from_dict(viewer) if viewer is not None else None,
             )
         except KeyError as exc:
             raise ValueError(f"run credentials lack {exc.args[0]!r}") from exc
@@ -448,12 +461,14 @@ def acl_config(creds: RunCredentials) -> dict[str, Any]:
         ],
     )
 
-    # Readers: the recorder (with its own token) and the monitor (nothing to write at all).
+    # Readers: the recorder (with its own token), the monitor and the viewer (nothing to write at all).
     read_in = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
     read_out = ["put", "delete", "reply", "liveliness_token", "declare_queryable"]
     readers = [("recorder", creds.recorder, True)]
     if creds.monitor is not None:
         readers.append(("monitor", creds.monitor, False))
+    if creds.viewer is not None:
+        readers.append(("viewer", creds.viewer, False))
     for name, cred, has_token in readers:
         its = [
             _rule(f"{name}-read-in", "ingress", read_in, [everything]),

@@ -173,7 +173,7 @@ def test_scene_channel_has_the_foxglove_schema(exported) -> None:
 def test_json_channels_have_json_schemas(exported, source) -> None:
     drones = sorted({p[0] for p in source["states"][0]["poses"]})
     expected = {f"/drone/{i}/{k}" for i in drones for k in ("h", "u", "u_des", "qp", "pose", "detections")}
-    expected.add("/world/metrics")
+    expected |= {"/world/metrics", "/world/qp"}
     json_topics = {t for t, (c, _) in exported["channels"].items() if c.message_encoding == "json"}
     assert json_topics == expected
     for topic in json_topics:
@@ -207,6 +207,9 @@ def test_scene_entities_are_the_drones(exported, source) -> None:
     for (_, data), state in zip(exported["messages"]["/scene"], states, strict=True):
         update = Proto(data, "foxglove.SceneUpdate", fields)
         entities = [Proto(e, "foxglove.SceneEntity", fields) for e in update.all("entities")]
+        pairs = [e for e in entities if e.get("id") == b"guarded pairs"]
+        entities = [e for e in entities if e.get("id") != b"guarded pairs"]
+        assert len(pairs) == 1
         assert len(entities) == len(state["poses"])
         poses = {f"drone {p[0]}": p for p in state["poses"]}
         edges = {}

@@ -1,0 +1,350 @@
+"""Tests of swarm_runtime.scene: the scene builder, and every JSON Schema it writes against Foxglove's rules.
+
+:func:`foxglove_schema_errors` applies the rules of the JSON Schema reader of the Foxglove app
+(``parseJsonSchema`` in ``packages/mcap-support/src/parseJsonSchema.ts`` of the app's open-source code,
+carried on as Lichtblick): a channel's schema is turned into field types, and one property it cannot type
+makes it reject the whole channel ("Unsupported type undefined for status"). The rules:
+
+* the root and every nested object schema must say ``"type": "object"``; ``properties`` may be missing;
+* a property with ``oneOf`` is accepted only if every alternative has a numeric ``const`` (a named
+  constant: its ``title`` is the name); any other ``oneOf`` is rejected;
+* otherwise its ``type`` must be exactly one of ``boolean``, ``string`` (``contentEncoding`` absent or
+  ``base64``), ``number``, ``integer``, ``object`` (checked recursively) or ``array``: no ``null``, no
+  missing type (an ``enum``-only field), no list of types (so no nullable union ``["number", "null"]``:
+  an optional field is left out of ``required`` instead);
+* an array's ``items`` must be one schema whose ``type`` is ``boolean``, ``string`` (without
+  ``contentEncoding``), ``number``, ``integer`` or ``object``: no array of arrays, no tuple
+  (``prefixItems``) without ``items``.
+
+Every channel of a real export is checked against them, and every message of it against its schema.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+from foxglove_proto import drone_poses, message_class
+from helpers import record_run
+from mcap.reader import make_reader
+
+from swarm_runtime import cli
+from swarm_runtime.messages import Command, QpReport, WorldState
+from swarm_runtime.scenario import load_scenario
+from swarm_runtime.scene import SCENE_TOPIC, SceneBuilder, json_schemas, layout_json, qp_message
+
+_SCALARS = {"boolean", "number", "integer"}
+
+
+def _js(value: Any) -> str:
+    """``JSON.stringify`` as Foxglove's messages print it (a missing value is ``undefined``)."""
+    return "undefined" if value is None else json.dumps(value)
+
+
+def foxglove_schema_errors(schema: Any, name: str = "") -> list[str]:
+    """Why Foxglove's JSON Schema reader would reject ``schema`` (empty: it accepts it)."""
+    errors: list[str] = []
+
+    def check_object(s: Any, path: str) -> None:
+        if not isinstance(s, dict) or s.get("type") != "object":
+            got = s.get("type") if isinstance(s, dict) else s
+            errors.append(f'{path or name}: expected "type": "object", got {json.dumps(got)}')
+            return
+        props = s.get("properties", {})
+        if not isinstance(props, dict):
+            errors.append(f"{path or name}: properties is not an object")
+            return
+        for field, fs in props.items():
+            where = f"{path}.{field}" if path else field
+            if not isinstance(fs, dict):
+                errors.append(f"{where}: schema is not an object")
+                continue
+            if isinstance(fs.get("oneOf"), list):
+                ok = all(
+                    isinstance(alt, dict)
+                    and isinstance(alt.get("const"), int | float)
+                    and not isinstance(alt.get("const"), bool)
+                    and isinstance(alt.get("title"), str)
+                    for alt in fs["oneOf"]
+                )
+                if not ok:
+                    errors.append(f"{where}: oneOf alternatives must have number values (and titles)")
+                continue
+            kind = fs.get("type")
+            if not isinstance(kind, str):  # missing (enum-only), null, or a union such as ["number", "null"]
+                errors.append(f"Unsupported type {_js(kind)} for {where}")
+            elif kind in _SCALARS:
+                pass
+            elif kind == "string":
+                if fs.get("contentEncoding") not in (None, "base64"):
+                    errors.append(f"{where}: unsupported contentEncoding {fs['contentEncoding']!r}")
+            elif kind == "object":
+                check_object(fs, where)
+            elif kind == "array":
+                items = fs.get("items")
+                if not isinstance(items, dict):
+                    errors.append(f"{where}: array without one items schema")
+                    continue
+                item = items.get("type")
+                if item in _SCALARS:
+                    pass
+                elif item == "string":
+                    if items.get("contentEncoding") is not None:
+                        errors.append(f"{where}[]: contentEncoding on array items")
+                elif item == "object":
+                    check_object(items, where)
+                else:
+                    errors.append(f"Unsupported type {_js(item)} for array item {where}")
+            else:
+                errors.append(f"Unsupported type {_js(kind)} for {where}")
+
+    check_object(schema, "")
+    return errors
+
+
+def message_errors(msg: Any, schema: dict[str, Any], path: str = "") -> list[str]:
+    """Where ``msg`` does not have the types ``schema`` declares (or has an undeclared or missing key)."""
+    out: list[str] = []
+    props = schema.get("properties", {})
+    for key in schema.get("required", []):
+        if key not in msg:
+            out.append(f"{path}{key}: required, missing")
+    for key, value in msg.items():
+        where = f"{path}{key}"
+        if key not in props:
+            out.append(f"{where}: not declared in the schema")
+            continue
+        fs = props[key]
+        kind = fs["type"]
+        if kind == "array":
+            if not isinstance(value, list):
+                out.append(f"{where}: not an array")
+                continue
+            for n, v in enumerate(value):
+                out += _value_errors(v, fs["items"], f"{where}[{n}]")
+        else:
+            out += _value_errors(value, fs, where)
+    return out
+
+
+def _value_errors(value: Any, fs: dict[str, Any], where: str) -> list[str]:
+    kind = fs["type"]
+    if kind == "object":
+        return (
+            message_errors(value, fs, where + ".") if isinstance(value, dict) else [f"{where}: not an object"]
+        )
+    ok = {
+        "boolean": isinstance(value, bool),
+        "integer": isinstance(value, int) and not isinstance(value, bool),
+        "number": isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value),
+        "string": isinstance(value, str),
+    }[kind]
+    return [] if ok else [f"{where}: {value!r} is not a {kind}"]
+
+
+# ------------------------------------------------------------------------------------ the checker itself
+
+
+@pytest.mark.parametrize(
+    ("schema", "why"),
+    [
+        ({"type": "object", "properties": {"status": {"enum": ["a", "b"]}}}, "Unsupported type undefined"),
+        ({"type": "object", "properties": {"x": {"type": ["number", "null"]}}}, "Unsupported type"),
+        ({"type": "object", "properties": {"x": {"type": "null"}}}, "Unsupported type"),
+        ({"type": "object", "properties": {"v": {"type": "array"}}}, "without one items"),
+        (
+            {"type": "object", "properties": {"v": {"type": "array", "prefixItems": [{"type": "number"}]}}},
+            "items",
+        ),
+        (
+            {
+                "type": "object",
+                "properties": {"v": {"type": "array", "items": {"type": "array", "items": {}}}},
+            },
+            "array item",
+        ),
+        ({"type": "object", "properties": {"o": {"properties": {}}}}, "Unsupported type"),
+        (
+            {"type": "object", "properties": {"o": {"type": "object", "properties": {"e": {"enum": [1]}}}}},
+            "o.e",
+        ),
+        ({"type": "object", "properties": {"s": {"oneOf": [{"type": "string"}]}}}, "oneOf"),
+        ({"properties": {}}, '"type": "object"'),
+        (
+            {"type": "object", "properties": {"b": {"type": "string", "contentEncoding": "hex"}}},
+            "contentEncoding",
+        ),
+    ],
+)
+def test_the_checker_rejects_what_foxglove_rejects(schema: dict[str, Any], why: str) -> None:
+    errors = foxglove_schema_errors(schema, "t")
+    assert errors and any(why in e for e in errors), errors
+
+
+def test_the_checker_accepts_what_foxglove_reads() -> None:
+    schema = {
+        "type": "object",
+        "properties": {
+            "a": {"type": "number"},
+            "b": {"type": "integer", "minimum": 0},
+            "c": {"type": "boolean"},
+            "d": {"type": "string", "enum": ["x", "y"]},
+            "e": {"type": "string", "contentEncoding": "base64"},
+            "f": {"type": "array", "items": {"type": "object", "properties": {"g": {"type": "number"}}}},
+            "h": {"type": "object"},
+            "k": {"oneOf": [{"title": "A", "const": 0}, {"title": "B", "const": 1}]},
+        },
+    }
+    assert foxglove_schema_errors(schema) == []
+
+
+def test_the_old_qp_schema_is_rejected_and_the_new_one_passes() -> None:
+    old = {
+        "type": "object",
+        "properties": {"status": {"enum": ["optimal", "relaxed"]}, "solve_us": {"type": "number"}},
+    }
+    assert foxglove_schema_errors(old) == ["Unsupported type undefined for status"]
+    assert foxglove_schema_errors(json_schemas()["qp"]) == []
+
+
+def test_every_builder_schema_passes() -> None:
+    for kind, schema in json_schemas().items():
+        assert foxglove_schema_errors(schema, kind) == [], kind
+
+
+# ------------------------------------------------------------------------------------ a real export
+
+
+@pytest.fixture(scope="module")
+def export(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    tmp = tmp_path_factory.mktemp("scene")
+    src = record_run(tmp, "paper-coverage", 2)
+    out = tmp / "fox.mcap"
+    layout = tmp / "layout.json"
+    assert cli.main(["export", str(src), "--foxglove", str(out), "--layout", str(layout)]) == 0
+    channels: dict[str, tuple[Any, Any]] = {}
+    messages: dict[str, list[bytes]] = {}
+    with open(out, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        for c in summary.channels.values():
+            channels[c.topic] = (c, summary.schemas.get(c.schema_id))
+        for _, channel, message in reader.iter_messages():
+            messages.setdefault(channel.topic, []).append(bytes(message.data))
+    return {"channels": channels, "messages": messages, "layout": layout}
+
+
+def test_every_json_schema_of_a_real_export_passes_foxglove_rules(export) -> None:
+    json_channels = {t: cs for t, cs in export["channels"].items() if cs[0].message_encoding == "json"}
+    assert len(json_channels) == 3 * 6 + 2  # six per drone, /world/metrics, /world/qp
+    for topic, (_, schema) in json_channels.items():
+        assert schema is not None and schema.encoding == "jsonschema", topic
+        body = json.loads(schema.data)
+        assert foxglove_schema_errors(body, schema.name) == [], topic
+        msgs = export["messages"].get(topic, [])
+        assert msgs, f"{topic}: no message"
+        for data in msgs:
+            assert message_errors(json.loads(data), body) == [], topic
+    # the rest are Foxglove's own protobuf schemas
+    others = {t for t in export["channels"] if t not in json_channels}
+    assert others == {"/scene", "/room"}
+    assert all(export["channels"][t][1].encoding == "protobuf" for t in others)
+
+
+def test_the_layout_names_only_exported_topics(export) -> None:
+    layout = json.loads(Path(export["layout"]).read_text())
+    assert layout == json.loads(layout_json())
+    assert {"configById", "layout", "globalVariables", "userNodes", "playbackConfig"} <= set(layout)
+    kinds = {panel.split("!")[0] for panel in layout["configById"]}
+    assert {"3D", "Plot", "StateTransitions"} <= kinds
+
+    def leaves(node: Any) -> list[str]:
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(layout["configById"])
+    schemas = {
+        t: json.loads(s.data) for t, (c, s) in export["channels"].items() if c.message_encoding == "json"
+    }
+    three_d = layout["configById"]["3D!swarm"]
+    assert set(three_d["topics"]) <= set(export["channels"]) and three_d["followTf"] == "world"
+    paths = [
+        p["value"]
+        for cfg in layout["configById"].values()
+        for p in cfg.get("paths", [])
+        if not _is_number(p["value"])
+    ]
+    assert paths
+    for path in paths:
+        topic, field = path.split(".", 1)
+        assert topic in schemas, path
+        assert field in schemas[topic]["properties"], path
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+# ------------------------------------------------------------------------------------ the builder
+
+
+def _cmd(tick: int, status: str = "optimal", h=((1, 0.5, 0.7, 2.0),), **qp_extra: Any) -> Any:
+    qp = QpReport(status, 12.5, tuple(r[0] for r in h), h)
+    if qp_extra:  # a controller that also reports proximity / slack (the safety branch's QpReport)
+        qp = SimpleNamespace(**vars(qp), **qp_extra)
+    return Command(tick, tick * 0.02, (0.1, 0.0, 0.2), (0.2, 0.0, 0.0), qp)
+
+
+def test_qp_message_takes_slack_and_proximity_when_present() -> None:
+    plain = qp_message(_cmd(3))
+    assert plain["status"] == "optimal" and plain["status_code"] == 0 and "slack_fov" not in plain
+    newer = qp_message(_cmd(3, "relaxed", proximity=(4,), slack={"fov": 0.25, "distance": 0.0}))
+    assert newer["proximity"] == [4] and newer["slack_fov"] == 0.25 and newer["slack_distance"] == 0.0
+    assert newer["status_code"] == 2
+    schema = json_schemas()["qp"]
+    assert message_errors(plain, schema) == [] and message_errors(newer, schema) == []
+
+
+def test_world_state_scene_carries_the_tick_and_guards_the_first_edges() -> None:
+    scenario = load_scenario("paper-coverage")
+    builder = SceneBuilder(scenario)
+    for i in scenario.drone_ids:
+        builder.command(i, _cmd(0, h=((9, 0.1 * (i + 1), 0.3, -0.2),)))
+    ws0 = WorldState(0, 0.0, ((0, 1.0, 1.0, 0.0), (1, 2.0, 1.0, 3.1), (2, 1.0, 3.0, -1.0)), ((0, 1), (1, 0)))
+    items = {it.topic: it for it in builder.world_state(ws0, 1_000)}
+    assert set(items) >= {SCENE_TOPIC, "/world/metrics", "/world/qp", "/drone/0/pose"}
+    summary = items["/world/qp"].msg
+    assert summary["min_h1"] == pytest.approx(0.1) and summary["min_h3"] == -0.2 and summary["n_optimal"] == 3
+    metrics = items["/world/metrics"].msg
+    assert metrics["min_distance_guarded"] == 1.0 and metrics["initial_edges_kept"] == 2
+    assert [(p["i"], p["j"], p["guarded"]) for p in metrics["pairs"]] == [
+        (0, 1, True),
+        (0, 2, False),
+        (1, 2, False),
+    ]
+    # later edges do not change which pairs are guarded
+    ws1 = WorldState(1, 0.02, ws0.poses, ((0, 2),))
+    metrics1 = {it.topic: it for it in builder.world_state(ws1, 2_000)}["/world/metrics"].msg
+    assert metrics1["initial_edges_kept"] == 0 and metrics1["min_distance_guarded"] == 1.0
+    for it in builder.world_state(ws1, 3_000):
+        if it.kind != "scene":
+            assert message_errors(it.msg, json_schemas()[it.kind]) == [], it.kind
+    # the scene, decoded with the schema the SDK advertises for it
+    update_cls = message_class("foxglove.SceneUpdate", items[SCENE_TOPIC].msg.get_schema().data)
+    update = update_cls.FromString(items[SCENE_TOPIC].msg.encode())
+    poses = drone_poses(update)
+    assert poses == {
+        i: (0, x, y, pytest.approx(math.sin(th / 2)), pytest.approx(math.cos(th / 2)))
+        for i, x, y, th in ws0.poses
+    }
+    pairs = next(e for e in update.entities if e.id == "guarded pairs")
+    assert [t.text for t in pairs.texts] == ["1.00 m"]  # the guarded pair (0, 1), 1 m apart
+    drone0 = next(e for e in update.entities if e.id == "drone 0")
+    assert len(drone0.triangles) == 1 and len(drone0.lines) == 2  # FOV wedge; its outline, its edge to 1

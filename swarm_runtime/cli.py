@@ -44,8 +44,10 @@ def _load(args: argparse.Namespace):
     )
 
 
-def print_metrics(metrics, as_json: bool, extra: dict[str, Any] | None = None) -> None:
-    """The run summary: one JSON object, or a table."""
+def print_metrics(
+    metrics, as_json: bool, extra: dict[str, Any] | None = None, skip: tuple[str, ...] = ()
+) -> None:
+    """The run summary: one JSON object, or a table (without the rows labelled in ``skip``)."""
     from .metrics import summary_rows
 
     if as_json:
@@ -59,7 +61,8 @@ def print_metrics(metrics, as_json: bool, extra: dict[str, Any] | None = None) -
     table.add_column(style="bold")
     table.add_column()
     for label, value in summary_rows(metrics):
-        table.add_row(label, value)
+        if label not in skip:
+            table.add_row(label, value)
     for label, value in (extra or {}).items():
         table.add_row(label, str(value))
     _console(stderr=False).print(table)
@@ -233,6 +236,19 @@ def _channel_kind(topic: str) -> str:
     return {"world/state": "world state", "cmd": "command"}.get(kind, kind)
 
 
+def _channel_order(topic: str) -> tuple[int, int, str]:
+    """Config, world, recorder, then each drone's channels by id."""
+    from . import keys
+
+    try:
+        _, kind, drone = keys.parse(topic)
+    except ValueError:
+        return (9, 0, topic)
+    if drone is not None:
+        return (3, drone, kind)
+    return ({"config": 0, "world/state": 1, "world/alive": 1, "recorder/alive": 2}.get(kind, 9), 0, kind)
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     from .metrics import compute
     from .recording import Recording
@@ -283,15 +299,13 @@ def cmd_info(args: argparse.Namespace) -> int:
     )
     encodings = sorted({c["encoding"] for c in channels})
     if encodings == ["msgpack"]:
-        con.print(
-            "[bold]format[/bold]    msgpack (Foxglove cannot read it): swarm export FILE --foxglove OUT.mcap"
-        )
+        con.print("[bold]format[/bold]    msgpack, not for Foxglove: swarm export FILE --foxglove OUT.mcap")
     else:
         con.print(f"[bold]format[/bold]    {', '.join(encodings) or '-'}")
     prefix = f"{keys.run_root(run)}/" if run else None
     head = f"topic (under {keys.PREFIX}/<run>/)" if prefix else "topic"
     table = Table(head, "kind", "schema", "messages", box=None)
-    for c in channels:
+    for c in sorted(channels, key=lambda c: _channel_order(c["topic"])):
         topic = c["topic"]
         if prefix and topic.startswith(prefix):
             topic = topic[len(prefix) :]
@@ -300,7 +314,7 @@ def cmd_info(args: argparse.Namespace) -> int:
             schema = f"{schema} ({c['encoding']})"
         table.add_row(topic, c["kind"], schema, str(c["messages"]))
     con.print(table)
-    print_metrics(metrics, False)
+    print_metrics(metrics, False, skip=("run",))  # the run id is printed once, above
     return EXIT_OK
 
 

@@ -330,3 +330,56 @@ def test_cli_subprocess_no_traceback(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and proc.stderr.startswith("swarm: ")
     assert "Traceback" not in proc.stderr
+
+
+# ------------------------------------------------------------------------------------------ swarm info
+
+
+def test_info_reads_at_80_columns_and_points_at_the_export(recording: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarm_runtime.cli", "info", str(recording)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": str(REPO), "COLUMNS": "80"},
+    )
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert max(len(line.rstrip()) for line in lines) <= 80, proc.stdout
+    as_json = json.loads(
+        subprocess.run(
+            [sys.executable, "-m", "swarm_runtime.cli", "info", str(recording), "--json"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env={**os.environ, "PYTHONPATH": str(REPO)},
+        ).stdout
+    )
+    run = as_json["run"]
+    assert run and sum(run in line for line in lines) == 1  # the run id once
+    # full keys in --json, relative ones in the table, each channel once
+    topics = {c["topic"]: c for c in as_json["channels"]}
+    assert all(t.startswith(f"swarm/{run}/") for t in topics)
+    rows = {
+        line.split()[0]: line
+        for line in lines
+        if line.strip() and line.split()[0] in {t.removeprefix(f"swarm/{run}/") for t in topics}
+    }
+    assert set(rows) == {t.removeprefix(f"swarm/{run}/") for t in topics}
+    assert "liveliness (world)" in rows["world/alive"] and "liveliness (drone)" in rows["drone/0/alive"]
+    assert "command" in rows["drone/0/cmd"] and rows["drone/0/cmd"].split()[-1] == str(
+        topics[f"swarm/{run}/drone/0/cmd"]["messages"]
+    )
+    assert topics[f"swarm/{run}/drone/0/alive"]["kind"] == "liveliness (drone)"
+    # raw recordings stay msgpack, and say where a Foxglove copy comes from, in one line
+    fmt = [line for line in lines if line.startswith("format")]
+    assert len(fmt) == 1 and "msgpack" in fmt[0] and "swarm export FILE --foxglove" in fmt[0]
+    assert {c["encoding"] for c in as_json["channels"]} == {"msgpack"}
+
+
+def test_export_writes_the_layout(recording: Path, tmp_path: Path) -> None:
+    from swarm_runtime.scene import layout_json
+
+    out, layout = tmp_path / "x.mcap", tmp_path / "swarm-layout.json"
+    assert cli.main(["export", str(recording), "--foxglove", str(out), "--layout", str(layout)]) == 0
+    assert json.loads(layout.read_text()) == json.loads(layout_json())

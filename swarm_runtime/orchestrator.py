@@ -343,7 +343,8 @@ def run_scenario(
             c = closed[-1]
             print(
                 f"swarm view: received {c.get('received')} samples, published {c.get('published')} "
-                f"({c.get('scenes')} scenes), superseded {c.get('superseded')}, dropped {c.get('dropped_queue')}",
+                f"({c.get('scenes')} scenes), superseded {c.get('superseded')}, dropped {c.get('dropped_queue')}; "
+                f"{c.get('cpu_s')} s of CPU",
                 file=sys.stderr,
             )
         orch.cleanup()

@@ -108,7 +108,8 @@ class LiveView:
             self.counts.dropped_queue += 1
         q.append((str(sample.key_expr), sample.payload.to_bytes()))
         self.counts.received += 1
-        self._wake.set()
+        # No wake-up per sample: the worker drains once a frame (waking it for each sample cost the
+        # run's processes the GIL and a thread switch per sample).
 
     def _drain(self) -> None:
         latest, q = self._latest, self._queue
@@ -124,13 +125,11 @@ class LiveView:
     def _work(self) -> None:
         next_frame = time.monotonic()
         while not self._stopping:
-            self._wake.wait(max(0.0, next_frame - time.monotonic()))
-            self._wake.clear()
+            self._wake.wait(max(0.0, next_frame - time.monotonic()))  # set only to stop
             self._drain()
-            now = time.monotonic()
-            if now >= next_frame and self._latest:
+            next_frame = time.monotonic() + self.period
+            if self._latest:
                 self._publish()
-                next_frame = now + self.period
 
     def _publish(self) -> None:
         """Decode the newest sample of every key and log what it makes: detections, then commands, then
@@ -271,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
             counts = view.close()
             log.info(
                 "received %d samples: published %d (%d scenes), superseded by newer %d (--rate %g), "
-                "dropped %d (queue full), ignored %d, rejected %d",
+                "dropped %d (queue full), ignored %d, rejected %d; %.2f s of CPU",
                 counts.received,
                 counts.published,
                 counts.scenes,
@@ -280,8 +279,10 @@ def main(argv: list[str] | None = None) -> int:
                 counts.dropped_queue,
                 counts.ignored,
                 counts.rejected,
+                time.process_time(),
             )
-            emit_status("closed", **asdict(counts))
+            cpu_s = time.process_time()
+            emit_status("closed", **asdict(counts), cpu_s=round(cpu_s, 3))
         if sink is not None:
             sink.close()
         if server is not None:

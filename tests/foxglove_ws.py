@@ -60,14 +60,15 @@ class FoxgloveClient:
         )
         self.subprotocol = self.ws.subprotocol
         self.server_info: dict[str, Any] | None = None
-        self.channels: dict[int, dict[str, Any]] = {}
+        self.channels: dict[int, dict[str, Any]] = {}  # advertised now
+        self.advertised: dict[int, dict[str, Any]] = {}  # ever advertised (the server unadvertises at exit)
         self.subscriptions: dict[int, dict[str, Any]] = {}
         self.frames: list[tuple[int, int, bytes]] = []
         self.closed = False
 
     def topic(self, name: str) -> dict[str, Any] | None:
-        """The advertised channel of topic ``name``, if any."""
-        return next((c for c in self.channels.values() if c["topic"] == name), None)
+        """The channel of topic ``name`` that was advertised last, if any."""
+        return next((c for c in reversed(self.advertised.values()) if c["topic"] == name), None)
 
     def _handle(self, msg: str | bytes) -> None:
         if isinstance(msg, str):
@@ -77,7 +78,7 @@ class FoxgloveClient:
                 self.server_info = obj
             elif op == "advertise":
                 for ch in obj["channels"]:
-                    self.channels[int(ch["id"])] = ch
+                    self.channels[int(ch["id"])] = self.advertised[int(ch["id"])] = ch
             elif op == "unadvertise":
                 for cid in obj["channelIds"]:
                     self.channels.pop(int(cid), None)

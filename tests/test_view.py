@@ -184,7 +184,7 @@ def test_a_foxglove_client_sees_each_drone_where_the_recording_has_it(tmp_path: 
     assert qp_ch["encoding"] == "json"
     qp_schema = json.loads(qp_ch["schema"])
     assert foxglove_schema_errors(qp_schema, qp_ch["schemaName"]) == []
-    advertised = {c["topic"] for c in client.channels.values()}
+    advertised = {c["topic"] for c in client.advertised.values()}
     assert {f"/drone/{i}/{k}" for i in (0, 1, 2) for k in ("pose", "h", "u", "u_des", "qp")} <= advertised
 
     # the scene against the recording
@@ -237,7 +237,7 @@ def test_a_client_that_stops_reading_costs_the_run_nothing(tmp_path: Path) -> No
         stalled = FoxgloveClient(ready["ws"], rcvbuf=4096, max_queue=1)
         try:
             assert stalled.pump(lambda: stalled.topic("/scene") and stalled.topic("/drone/2/detections"), 20)
-            stalled.subscribe(sorted(c["topic"] for c in stalled.channels.values()))
+            stalled.subscribe(sorted(c["topic"] for c in stalled.advertised.values()))
             run.start_rest()
             wait_for(lambda: viewer.poll() is not None, PART_TIMEOUT, "the viewer to end with the run")
             stalled.pump(None, 10)  # now read what reached it

@@ -17,6 +17,7 @@ import re
 import secrets
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -29,10 +30,9 @@ from helpers import CLI, Proc, ProcessSet, clean_env, free_endpoint, last_json_o
 from swarm_runtime import keys, messages
 from swarm_runtime.recording import Recording
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.scene import layout_json
+from swarm_runtime.scene import SceneBuilder, layout_json
 from swarm_runtime.transport import AGENT_RUNTIME_ENV, RunCredentials, client_config, open_session
-
-pytestmark = pytest.mark.slow
+from swarm_runtime.viewer import LiveView
 
 PART_TIMEOUT = 90.0
 
@@ -150,6 +150,7 @@ def assert_lossless(rec: Recording, ticks: int, ids: tuple[int, ...]) -> None:
 # ------------------------------------------------------------------------------------ the live scene
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_a_foxglove_client_sees_each_drone_where_the_recording_has_it(tmp_path: Path) -> None:
     layout = tmp_path / "layout.json"
@@ -228,6 +229,7 @@ def test_a_foxglove_client_sees_each_drone_where_the_recording_has_it(tmp_path: 
 # ------------------------------------------------------------------------------------ a stalled client
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_a_client_that_stops_reading_costs_the_run_nothing(tmp_path: Path) -> None:
     with ProcessSet(tmp_path / "logs") as ps:
@@ -267,6 +269,7 @@ def test_a_client_that_stops_reading_costs_the_run_nothing(tmp_path: Path) -> No
 # ------------------------------------------------------------------------------------ read-only
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_the_viewers_credentials_cannot_write(tmp_path: Path) -> None:
     with ProcessSet(tmp_path / "logs") as ps:
@@ -368,6 +371,7 @@ def test_the_viewers_credentials_cannot_write(tmp_path: Path) -> None:
 # ------------------------------------------------------------------------------------ swarm run --view
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_swarm_run_view_serves_the_run_and_keeps_its_summary(tmp_path: Path) -> None:
     port = int(free_endpoint().rsplit(":", 1)[1])
@@ -411,3 +415,67 @@ def test_swarm_run_view_serves_the_run_and_keeps_its_summary(tmp_path: Path) -> 
     assert re.search(r"swarm view: received \d+ samples", orch.stderr()), orch.stderr()
     rec = Recording.open(out)
     assert_lossless(rec, 1500, (0, 1, 2))
+
+
+# ------------------------------------------------------------------------------------ the pipeline alone
+
+
+class _Payload:
+    def __init__(self, data: bytes) -> None:
+        self._data = data
+
+    def to_bytes(self) -> bytes:
+        return self._data
+
+
+class _Sink:
+    def __init__(self) -> None:
+        self.items: list[Any] = []
+
+    def log(self, items: Any, log_time_ns: int | None = None) -> None:
+        self.items.extend(items)
+
+
+def _state(run: str, tick: int) -> Any:
+    payload = messages.encode_world_state(
+        messages.WorldState(tick, tick * 0.02, ((0, 1.0 + tick, 1.0, 0.0), (1, 3.0, 1.0, 0.0)), ((0, 1),))
+    )
+    return SimpleNamespace(key_expr=keys.world_state(run), payload=_Payload(payload))
+
+
+@pytest.mark.timeout(60)
+def test_the_callback_only_queues_and_a_full_queue_drops_the_oldest() -> None:
+    scenario = load_scenario("paper-coverage")
+    sink = _Sink()
+    view = LiveView(SceneBuilder(scenario), sink, rate=0.5, queue_size=10)  # one frame per 2 s: none now
+    try:
+        time.sleep(0.1)  # the worker's first (empty) frame is over
+        samples = [_state("r", tick) for tick in range(25)]
+        samples.append(SimpleNamespace(key_expr="swarm/r/drone/0/cmd", payload=_Payload(b"\xc1 not msgpack")))
+        t0 = time.perf_counter()
+        for sample in samples:
+            view.on_sample(sample)
+        per_sample = (time.perf_counter() - t0) / 26
+        assert not sink.items  # nothing decoded or built in the callback
+    finally:
+        counts = view.close()
+    assert counts.received == 26 and counts.dropped_queue == 16  # 26 into a queue of 10
+    assert counts.superseded == 8  # of the 9 world states left, the newest is published
+    assert counts.rejected == 1 and counts.published == 1 and counts.scenes == 1
+    assert counts.received == counts.published + counts.superseded + counts.dropped_queue + counts.rejected
+    poses = [it.msg for it in sink.items if it.topic == "/drone/0/pose"]
+    assert [p["tick"] for p in poses] == [24] and poses[0]["x"] == 25.0
+    print(f"callback: {per_sample * 1e6:.1f} us a sample")
+
+
+def test_bad_arguments_exit_2_without_traceback(tmp_path: Path) -> None:
+    import subprocess
+
+    proc = subprocess.run(
+        [*CLI, "view", "--connect", "tcp/127.0.0.1:9", "--rate", "0"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=clean_env(),
+    )
+    assert proc.returncode == 2 and "--rate must be > 0" in proc.stderr and "Traceback" not in proc.stderr

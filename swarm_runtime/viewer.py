@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import socket
 import threading
 import time
 from collections import deque
@@ -30,7 +31,8 @@ from . import discovery, keys, messages
 from .errors import DecodeError, ScenarioError, SwarmError
 from .process import RejectLog, emit_status, install_signal_handlers, setup_logging
 from .scenario import scenario_from_map
-from .scene import FoxgloveChannels, Item, SceneBuilder, write_layout
+from .scene import Item, SceneBuilder
+from .scene_channels import FoxgloveChannels, write_layout
 
 __all__ = ["DEFAULT_PORT", "DEFAULT_RATE", "LiveView", "ViewCounts", "app_url", "main"]
 
@@ -51,7 +53,10 @@ _ORDER = {"detections": 0, "cmd": 1, "world/state": 2}
 
 
 def app_url(host: str, port: int) -> str:
-    """The Foxglove app URL that opens the WebSocket at ``ws://host:port``."""
+    """The Foxglove app URL that opens the WebSocket at ``ws://host:port`` (a wildcard bind address is
+    named by this machine's host name, which a browser can reach)."""
+    if host in ("", "0.0.0.0", "::"):
+        host = socket.gethostname()
     return f"https://app.foxglove.dev/?ds=foxglove-websocket&ds.url=ws://{host}:{port}"
 
 

@@ -19,7 +19,8 @@ from mcap.reader import make_reader
 from swarm_runtime import cli
 from swarm_runtime.messages import Command, QpReport, WorldState
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.scene import SCENE_TOPIC, SceneBuilder, json_schemas, layout_json, qp_message
+from swarm_runtime.scene import SCENE_TOPIC, SceneBuilder, qp_message
+from swarm_runtime.scene_channels import json_schemas, layout_json
 
 # ------------------------------------------------------------------------------------ the checker itself
 

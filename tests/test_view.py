@@ -30,7 +30,8 @@ from helpers import CLI, Proc, ProcessSet, clean_env, free_endpoint, last_json_o
 from swarm_runtime import keys, messages
 from swarm_runtime.recording import Recording
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.scene import SceneBuilder, layout_json
+from swarm_runtime.scene import SceneBuilder
+from swarm_runtime.scene_channels import layout_json
 from swarm_runtime.transport import AGENT_RUNTIME_ENV, RunCredentials, client_config, open_session
 from swarm_runtime.viewer import LiveView
 

@@ -25,7 +25,7 @@ import zenoh
 from foxglove_proto import drone_poses, message_class
 from foxglove_rules import foxglove_schema_errors, message_errors
 from foxglove_ws import SUBPROTOCOLS, FoxgloveClient
-from helpers import CLI, Proc, ProcessSet, clean_env, free_endpoint, last_json_object, wait_for
+from helpers import CLI, Proc, ProcessSet, clean_env, free_endpoint, last_json_object, record_run, wait_for
 
 from swarm_runtime import keys, messages
 from swarm_runtime.recording import Recording
@@ -480,3 +480,33 @@ def test_bad_arguments_exit_2_without_traceback(tmp_path: Path) -> None:
         env=clean_env(),
     )
     assert proc.returncode == 2 and "--rate must be > 0" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_swarm_view_shows_a_replay(tmp_path: Path) -> None:
+    src = record_run(tmp_path, "paper-validation", 2.0)
+    endpoint = free_endpoint()
+    with ProcessSet(tmp_path / "logs") as ps:
+        replay = ps.spawn(
+            "replay", [*CLI, "replay", str(src), "--listen", endpoint, "--start-delay", "3", "--rate", "0.5"]
+        )
+        viewer = ps.spawn("viewer", [*CLI, "view", "--connect", endpoint, "--port", "0"])
+        ready = viewer.wait_event("ready", PART_TIMEOUT)
+        client = FoxgloveClient(ready["ws"])
+        try:
+            assert client.pump(lambda: client.topic("/scene"), 20)
+            client.subscribe(["/scene"])
+            client.pump(None, PART_TIMEOUT)
+        finally:
+            client.close()
+        codes = ps.wait_all([replay, viewer], PART_TIMEOUT)
+        assert codes == {"replay": 0, "viewer": 0}, "\n".join(p.describe() for p in ps.procs)
+    states = {s.tick: s for s in Recording.open(src).world_states()}
+    update_cls = message_class("foxglove.SceneUpdate", base64.b64decode(client.topic("/scene")["schema"]))
+    scenes = [drone_poses(update_cls.FromString(p)) for _, p in client.messages("/scene")]
+    assert len(scenes) >= 3
+    for poses in scenes:
+        for i, x, y, _ in states[next(iter(poses.values()))[0]].poses:
+            assert poses[i][1:3] == (x, y)
+    assert next(iter(scenes[-1].values()))[0] == max(states)

@@ -12,7 +12,8 @@ Three configurations of the same lockstep run (``paper-coverage``, 3 drones), in
 
 Measured from each run's recording: ticks/s ``(ticks - 1) / (last - first world/state log time)``, and
 the world's tick wait p50 / p99 (``wait_us``: from sending tick k's detections to having every command
-of tick k). Printed: the median over the repeats, the spread (min-max), and the ratio of medians to the
+of tick k); and the CPU time of every process of the run (``swarm run`` and all its children, from
+``getrusage(RUSAGE_CHILDREN)``) per tick, which a busy machine disturbs far less than ticks/s. Printed: the median over the repeats, the spread (min-max), and the ratio of medians to the
 baseline; the viewer's own counts (samples received, published, superseded by ``--rate``) and the
 frames the client got.
 """
@@ -23,6 +24,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import socket
 import statistics
 import subprocess
@@ -129,6 +131,7 @@ def one_run(config: str, duration: float, tmp: Path, k: int) -> dict[str, Any]:
     client: dict[str, Any] = {}
     stop = threading.Event()
     thread = None
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     with open(err_path, "w") as err:
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, text=True, cwd=tmp, env=env)
         if config == "view+client":
@@ -141,20 +144,26 @@ def one_run(config: str, duration: float, tmp: Path, k: int) -> dict[str, Any]:
             thread = threading.Thread(target=read_everything, args=(url, stop, client), daemon=True)
             thread.start()
         stdout, _ = proc.communicate(timeout=600)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     stop.set()
     if thread is not None:
         thread.join(timeout=10)
     if proc.returncode != 0:
         raise SystemExit(f"{config} run failed ({proc.returncode}):\n{err_path.read_text()[-2000:]}")
     row: dict[str, Any] = {"config": config, **measure(out)}
+    # every process of the run (swarm run and its children, all waited for): CPU per tick
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    row["cpu_ms_per_tick"] = cpu * 1e3 / row["ticks"]
     text = err_path.read_text()
     m = re.search(
-        r"swarm view: received (\d+) samples, published (\d+) \((\d+) scenes\), superseded (\d+)", text
+        r"swarm view: received (\d+) samples, published (\d+) \((\d+) scenes\), superseded (\d+), "
+        r"dropped (\d+); ([\d.]+) s of CPU",
+        text,
     )
     if m:
-        row["viewer"] = dict(
-            zip(("received", "published", "scenes", "superseded"), map(int, m.groups()), strict=True)
-        )
+        names = ("received", "published", "scenes", "superseded", "dropped")
+        row["viewer"] = dict(zip(names, map(int, m.groups()[:5]), strict=True))
+        row["viewer"]["cpu_s"] = float(m.group(6))
     if client:
         row["client"] = client
     summary = json.loads(stdout.strip().splitlines()[-1])
@@ -180,19 +189,24 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append(row)
     base = statistics.median(r["ticks_per_s"] for r in rows if r["config"] == "baseline")
     base_p99 = statistics.median(r["wait_p99_ms"] for r in rows if r["config"] == "baseline")
+    base_cpu = statistics.median(r["cpu_ms_per_tick"] for r in rows if r["config"] == "baseline")
     print(f"paper-coverage, {args.duration:g} s sim ({rows[0]['ticks']} ticks) x {args.repeats} repeats")
     print(
-        "| configuration | ticks/s median (min-max) | vs baseline | tick wait p50 / p99 ms | p99 vs baseline |"
+        "| configuration | ticks/s median (min-max) | vs baseline | tick wait p50 / p99 ms | p99 vs baseline "
+        "| CPU ms/tick, all processes (min-max) | vs baseline |"
     )
-    print("|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     for config in CONFIGS:
         mine = [r for r in rows if r["config"] == config]
         tps = [r["ticks_per_s"] for r in mine]
+        cpu = [r["cpu_ms_per_tick"] for r in mine]
         p50 = statistics.median(r["wait_p50_ms"] for r in mine)
         p99 = statistics.median(r["wait_p99_ms"] for r in mine)
         print(
             f"| {config} | {statistics.median(tps):.0f} ({min(tps):.0f}-{max(tps):.0f}) | "
-            f"{statistics.median(tps) / base:.2f} | {p50:.2f} / {p99:.2f} | {p99 / base_p99:.2f} |"
+            f"{statistics.median(tps) / base:.2f} | {p50:.2f} / {p99:.2f} | {p99 / base_p99:.2f} | "
+            f"{statistics.median(cpu):.2f} ({min(cpu):.2f}-{max(cpu):.2f}) | "
+            f"{statistics.median(cpu) / base_cpu:.2f} |"
         )
     for r in rows:
         if "viewer" in r or "client" in r:

@@ -93,6 +93,7 @@ class Orchestrator:
         self.scenario = scenario
         self.view_port = view_port  # swarm run --view: serve the run live to Foxglove on this port
         self.view_events: list[dict] = []
+        self.view_reader: threading.Thread | None = None
         self.out = Path(out)
         self.progress = progress
         self.start_timeout = start_timeout
@@ -209,7 +210,8 @@ class Orchestrator:
                     self.view_events.append(event)
                     ready.set()
 
-        threading.Thread(target=read, daemon=True).start()
+        self.view_reader = threading.Thread(target=read, daemon=True)
+        self.view_reader.start()
         deadline = time.monotonic() + 30.0
         while not ready.wait(0.1):
             self._check_children()
@@ -338,6 +340,8 @@ def run_scenario(
         return RunOutcome(False, orch.out, "interrupted", time.monotonic() - t0)
     finally:
         orch.stop(grace=2.0)
+        if orch.view_reader is not None:
+            orch.view_reader.join(timeout=2.0)  # the viewer's last status line (its counts)
         closed = [e for e in orch.view_events if e.get("event") == "closed"]
         if closed:
             c = closed[-1]

@@ -186,6 +186,11 @@ def main(argv: list[str] | None = None) -> int:
                 log(f"repeat {k + 1}/{args.repeats}: {config} (load {os.getloadavg()[0]:.2f})")
                 row = one_run(config, args.duration, tmp, k)
                 log(f"  {json.dumps(row)}")
+                expected = round(args.duration / 0.02)
+                if row["ticks"] != expected:
+                    print(
+                        f"WARNING: {config} repeat {k + 1}: the recording holds {row['ticks']} of {expected} ticks"
+                    )
                 rows.append(row)
     base = statistics.median(r["ticks_per_s"] for r in rows if r["config"] == "baseline")
     base_p99 = statistics.median(r["wait_p99_ms"] for r in rows if r["config"] == "baseline")

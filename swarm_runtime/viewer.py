@@ -48,6 +48,8 @@ QUEUE_SIZE = 8192
 DRAIN_S = 0.3
 #: Messages the server buffers per client before it drops that client's oldest.
 CLIENT_BACKLOG = 1024
+#: Bound on stopping the server at exit, s.
+STOP_TIMEOUT_S = 2.0
 
 _ORDER = {"detections": 0, "cmd": 1, "world/state": 2}
 
@@ -209,6 +211,16 @@ def _start_server(host: str, port: int, run: str, context: Any) -> Any:
     )
 
 
+def _stop_server(server: Any, timeout: float = STOP_TIMEOUT_S) -> None:
+    """Stop the WebSocket server, waiting at most ``timeout`` s: the server's stop waits for every client to
+    take what it has queued, and a client that stopped reading held it 30 s (measured)."""
+    stopper = threading.Thread(target=server.stop, name="viewer-stop", daemon=True)
+    stopper.start()
+    stopper.join(timeout)
+    if stopper.is_alive():
+        log.warning("a client has not taken its data after %.0f s: leaving without it", timeout)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m swarm_runtime.viewer`` and ``swarm view``."""
     parser = build_parser()
@@ -291,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
         if sink is not None:
             sink.close()
         if server is not None:
-            server.stop()
+            _stop_server(server)
         session.close()
 
 

@@ -55,6 +55,7 @@ class FoxgloveClient:
             max_size=None,
             max_queue=max_queue,
             open_timeout=timeout,
+            close_timeout=2.0,
             proxy=None,
             legacy=True,  # a plain connection object, closed by close()
         )

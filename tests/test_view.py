@@ -234,7 +234,7 @@ def test_a_foxglove_client_sees_each_drone_where_the_recording_has_it(tmp_path: 
 @pytest.mark.timeout(240)
 def test_a_client_that_stops_reading_costs_the_run_nothing(tmp_path: Path) -> None:
     with ProcessSet(tmp_path / "logs") as ps:
-        run = Run(ps, tmp_path, "paper-coverage", 20.0)
+        run = Run(ps, tmp_path, "paper-coverage", 10.0)
         # every tick, every channel: as much traffic as the viewer can make
         viewer, ready = run.viewer("--rate", "100000")
         stalled = FoxgloveClient(ready["ws"], rcvbuf=4096, max_queue=1)
@@ -242,8 +242,11 @@ def test_a_client_that_stops_reading_costs_the_run_nothing(tmp_path: Path) -> No
             assert stalled.pump(lambda: stalled.topic("/scene") and stalled.topic("/drone/2/detections"), 20)
             stalled.subscribe(sorted(c["topic"] for c in stalled.advertised.values()))
             run.start_rest()
+            t0 = time.monotonic()
             wait_for(lambda: viewer.poll() is not None, PART_TIMEOUT, "the viewer to end with the run")
-            stalled.pump(None, 10)  # now read what reached it
+            t1 = time.monotonic()
+            stalled.pump(None, 3)  # now read what reached it
+            print(f"run + viewer exit {t1 - t0:.1f} s, reading after {time.monotonic() - t1:.1f} s")
         finally:
             stalled.close()
         run.wait()

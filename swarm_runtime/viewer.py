@@ -101,8 +101,8 @@ class LiveView:
         self.period = 1.0 / rate
         self.counts = ViewCounts()
         self.rejects = RejectLog(log)
-        self._queue: deque[tuple[str, bytes]] = deque(maxlen=queue_size)
-        self._latest: dict[str, bytes] = {}
+        self._queue: deque[tuple[str, Any]] = deque(maxlen=queue_size)
+        self._latest: dict[str, Any] = {}  # key -> the payload (zenoh.ZBytes) of its newest sample
         self._wake = threading.Event()
         self._stopping = False
         self._thread = threading.Thread(target=self._work, name="viewer-scene", daemon=True)
@@ -113,7 +113,7 @@ class LiveView:
         q = self._queue
         if len(q) == q.maxlen:
             self.counts.dropped_queue += 1
-        q.append((str(sample.key_expr), sample.payload.to_bytes()))
+        q.append((str(sample.key_expr), sample.payload))  # copied out only if it is published
         self.counts.received += 1
         # No wake-up per sample: the worker drains once a frame (waking it for each sample cost the
         # run's processes the GIL and a thread switch per sample).
@@ -143,7 +143,7 @@ class LiveView:
         the world state (whose QP summary uses the commands just seen)."""
         latest, self._latest = self._latest, {}
         parsed = []
-        for key, payload in latest.items():
+        for key, zbytes in latest.items():
             try:
                 _, kind, drone = keys.parse(key)
             except ValueError:
@@ -151,7 +151,7 @@ class LiveView:
             if kind not in _ORDER:
                 self.counts.ignored += 1
                 continue
-            parsed.append((_ORDER[kind], drone if drone is not None else -1, kind, key, payload))
+            parsed.append((_ORDER[kind], drone if drone is not None else -1, kind, key, zbytes.to_bytes()))
         items: list[Item] = []
         scene = False
         for _, drone, kind, key, payload in sorted(parsed):

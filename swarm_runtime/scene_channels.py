@@ -132,7 +132,7 @@ class FoxgloveChannels:
         Where the channels live: every sink of the context (an MCAP writer, a WebSocket server) gets
         every message.
     topics : list of (str, str)
-        ``(topic, kind)`` to declare now (:meth:`SceneBuilder.topics`); others are declared when first
+        ``(topic, kind)`` to declare now (:meth:`~swarm_runtime.scene.SceneBuilder.topics`); others are declared when first
         logged.
     """
 

@@ -15,6 +15,7 @@ import json
 import math
 import re
 import secrets
+import signal
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -485,10 +486,16 @@ def test_bad_arguments_exit_2_without_traceback(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "--rate must be > 0" in proc.stderr and "Traceback" not in proc.stderr
 
 
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A short real recording to replay."""
+    return record_run(tmp_path_factory.mktemp("recorded"), "paper-validation", 2.0)
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(240)
-def test_swarm_view_shows_a_replay(tmp_path: Path) -> None:
-    src = record_run(tmp_path, "paper-validation", 2.0)
+def test_swarm_view_shows_a_replay(tmp_path: Path, recorded: Path) -> None:
+    src = recorded
     endpoint = free_endpoint()
     with ProcessSet(tmp_path / "logs") as ps:
         replay = ps.spawn(
@@ -513,3 +520,33 @@ def test_swarm_view_shows_a_replay(tmp_path: Path) -> None:
         for i, x, y, _ in states[next(iter(poses.values()))[0]].poses:
             assert poses[i][1:3] == (x, y)
     assert next(iter(scenes[-1].values()))[0] == max(states)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_the_viewer_leaves_cleanly_on_a_signal(tmp_path: Path, recorded: Path, sig: int) -> None:
+    src = recorded
+    endpoint = free_endpoint()
+    with ProcessSet(tmp_path / "logs") as ps:
+        replay = ps.spawn(
+            "replay", [*CLI, "replay", str(src), "--listen", endpoint, "--loop", "--rate", "0.2"]
+        )
+        viewer = ps.spawn("viewer", [*CLI, "view", "--connect", endpoint, "--port", "0"])
+        ready = viewer.wait_event("ready", PART_TIMEOUT)
+        client = FoxgloveClient(ready["ws"])
+        try:
+            assert client.pump(lambda: client.topic("/scene"), 20)
+            client.subscribe(["/scene"])
+            assert client.pump(lambda: client.messages("/scene"), 30)  # it is serving
+            t0 = time.monotonic()
+            viewer.popen.send_signal(sig)
+            code = viewer.wait(15)
+            took = time.monotonic() - t0
+        finally:
+            client.close()
+        assert replay.poll() is None  # the viewer's going did nothing to the run
+    assert code == 128 + sig, viewer.describe()
+    counts = closed_counts(viewer)
+    assert counts["scenes"] >= 1
+    print(f"viewer left {took:.2f} s after signal {sig}")

@@ -19,6 +19,9 @@ import numpy as np
 from . import active_set
 from .errors import ParameterError
 
+#: The relaxations of an infeasible hard QP (:class:`CbfParams` ``relaxation``; DESIGN.md).
+RELAXATIONS = ("safety-first", "uniform")
+
 
 @dataclass(frozen=True)
 class CbfParams:
@@ -44,6 +47,12 @@ class CbfParams:
         Diagonal of the cost matrix of eq. (4), on (vx, vy, omega).
     speed_polygon_sides : int
         Sides of the regular polygon inscribed in the disc of radius v_max that bounds the planar speed.
+    max_proximity : int
+        At most this many drones sensed by the all-round proximity sensor (and not already in the QP as FOV
+        neighbours) get a distance row, lowest h3 first.
+    relaxation : str
+        What gives way when the hard QP is infeasible: ``"safety-first"`` (the distance rows as little as
+        the speed limits allow, then the FOV rows) or ``"uniform"`` (every CBF row by one least amount).
     """
 
     beta_deg: float = 100.0
@@ -55,6 +64,8 @@ class CbfParams:
     max_neighbors: int = 5
     H: tuple[float, float, float] = (1.0, 1.0, 0.05)
     speed_polygon_sides: int = 8
+    max_proximity: int = 5
+    relaxation: str = "safety-first"
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -78,6 +89,16 @@ class CbfParams:
             or self.speed_polygon_sides < 3
         ):
             raise ParameterError(f"speed_polygon_sides must be an int >= 3, got {self.speed_polygon_sides!r}")
+        if (
+            isinstance(self.max_proximity, bool)
+            or not isinstance(self.max_proximity, int)
+            or self.max_proximity < 0
+        ):
+            raise ParameterError(f"max_proximity must be an int >= 0, got {self.max_proximity!r}")
+        if self.relaxation not in RELAXATIONS:
+            raise ParameterError(
+                f"relaxation must be one of {', '.join(RELAXATIONS)}, got {self.relaxation!r}"
+            )
         H = tuple(self.H)
         if len(H) != 3 or not all(isinstance(v, int | float) and math.isfinite(v) and v > 0 for v in H):
             raise ParameterError(f"H must be 3 finite numbers > 0, got {self.H!r}")

@@ -26,22 +26,37 @@ MAX_PAYLOAD = 4 * 1024 * 1024
 
 @dataclass(frozen=True)
 class Detections:
-    """What drone ``id`` senses at tick ``tick``: own odometry pose (world) and body-frame neighbours."""
+    """What drone ``id`` senses at tick ``tick``: own odometry pose (world) and body-frame neighbours.
+
+    ``neighbors`` are what the camera detects (the FOV sector within ``detection_range``); ``proximity``
+    what the all-round proximity sensor senses (every drone within ``world.proximity_range``, any
+    direction; empty without the sensor, and when an older message lacks the field).
+    """
 
     tick: int
     t: float
     pose: tuple[float, float, float]
     neighbors: tuple[tuple[int, float, float], ...]
+    proximity: tuple[tuple[int, float, float], ...] = ()
 
 
 @dataclass(frozen=True)
 class QpReport:
-    """Diagnostics of one CBF QP solve, as carried in the cmd message."""
+    """Diagnostics of one CBF QP solve, as carried in the cmd message.
+
+    ``used``: the FOV neighbours that entered with their three rows (``h`` their eq. (3) values);
+    ``proximity``: the sensed drones that entered with the distance row only; ``slack_fov`` /
+    ``slack_distance``: how much the FOV and the distance rows were loosened (``qp.slack``; 0 unless
+    relaxed, and when an older message lacks the fields).
+    """
 
     status: str
     solve_us: float
     used: tuple[int, ...] = ()
     h: tuple[tuple[int, float, float, float], ...] = ()
+    proximity: tuple[int, ...] = ()
+    slack_fov: float = 0.0
+    slack_distance: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -85,6 +100,7 @@ def encode_detections(msg: Detections) -> bytes:
             "t": _f(msg.t),
             "pose": [_f(v) for v in msg.pose],
             "neighbors": [[int(j), _f(x), _f(y)] for j, x, y in msg.neighbors],
+            "proximity": [[int(j), _f(x), _f(y)] for j, x, y in msg.proximity],
         }
     )
 
@@ -101,6 +117,8 @@ def cmd_to_map(msg: Command) -> dict[str, Any]:
             "solve_us": _f(msg.qp.solve_us),
             "used": [int(j) for j in msg.qp.used],
             "h": [[int(j), _f(a), _f(b), _f(c)] for j, a, b, c in msg.qp.h],
+            "proximity": [int(j) for j in msg.qp.proximity],
+            "slack": {"fov": _f(msg.qp.slack_fov), "distance": _f(msg.qp.slack_distance)},
         },
     }
 
@@ -213,17 +231,25 @@ def detections_from_map(obj: dict[str, Any]) -> Detections:
     kind = "detections"
     tick, t = _stamp(kind, obj)
     pose = _vec(kind, _get(kind, obj, "pose"), "pose", 3)
-    neighbors = []
-    for n, item in enumerate(_list(kind, _get(kind, obj, "neighbors"), "neighbors")):
-        row = _list(kind, item, f"neighbors[{n}]", 3)
-        neighbors.append(
+    neighbors = _body_points(kind, _get(kind, obj, "neighbors"), "neighbors")
+    # Recordings from before the proximity sensor have no such field: nothing sensed.
+    proximity = _body_points(kind, obj["proximity"], "proximity") if "proximity" in obj else ()
+    return Detections(tick, t, pose, neighbors, proximity)
+
+
+def _body_points(kind: str, value: Any, name: str) -> tuple[tuple[int, float, float], ...]:
+    """A list of ``[id, x, y]`` body-frame points."""
+    out = []
+    for n, item in enumerate(_list(kind, value, name)):
+        row = _list(kind, item, f"{name}[{n}]", 3)
+        out.append(
             (
-                _int(kind, row[0], f"neighbors[{n}][0]", minimum=0),
-                _float(kind, row[1], f"neighbors[{n}][1]"),
-                _float(kind, row[2], f"neighbors[{n}][2]"),
+                _int(kind, row[0], f"{name}[{n}][0]", minimum=0),
+                _float(kind, row[1], f"{name}[{n}][1]"),
+                _float(kind, row[2], f"{name}[{n}][2]"),
             )
         )
-    return Detections(tick, t, pose, tuple(neighbors))  # type: ignore[arg-type]
+    return tuple(out)
 
 
 # The fast paths below accept a subset of what the checked decoders accept (exact types, the shapes an
@@ -231,6 +257,7 @@ def detections_from_map(obj: dict[str, Any]) -> Detections:
 # one that names the defect. The world decodes N commands a tick: the checked path's per-field names
 # (f-strings built whether or not they are needed) were most of its cost.
 _INT_LIMIT = 2**62
+_NO_SLACK = {"fov": 0.0, "distance": 0.0}
 
 
 def _fast_float(v: Any) -> float | None:
@@ -276,7 +303,17 @@ def _fast_cmd(obj: dict[str, Any]) -> Command | None:
         if h1 is None or h2 is None or h3 is None:
             return None
         rows.append((row[0], h1, h2, h3))
-    return Command(tick, t, u, u_des, QpReport(status, solve_us, tuple(used), tuple(rows)))
+    # The proximity sensor's fields: absent in older recordings (nothing sensed, nothing loosened).
+    proximity, slack = qp.get("proximity", []), qp.get("slack", _NO_SLACK)
+    if type(proximity) is not list or len(proximity) > MAX_ITEMS or not all(_fast_id(j) for j in proximity):
+        return None
+    if type(slack) is not dict or len(slack) != 2:
+        return None
+    slack_fov, slack_distance = _fast_float(slack.get("fov")), _fast_float(slack.get("distance"))
+    if slack_fov is None or slack_distance is None or slack_fov < 0.0 or slack_distance < 0.0:
+        return None
+    report = QpReport(status, solve_us, tuple(used), tuple(rows), tuple(proximity), slack_fov, slack_distance)
+    return Command(tick, t, u, u_des, report)
 
 
 def cmd_from_map(obj: dict[str, Any]) -> Command:
@@ -308,7 +345,22 @@ def _checked_cmd_from_map(obj: dict[str, Any]) -> Command:
             (_int(kind, row[0], f"qp.h[{n}][0]", minimum=0),)
             + tuple(_float(kind, v, f"qp.h[{n}][{k + 1}]") for k, v in enumerate(row[1:]))
         )
-    return Command(tick, t, u, u_des, QpReport(status, solve_us, used, tuple(h)))  # type: ignore[arg-type]
+    # Absent in recordings from before the proximity sensor: nothing sensed, nothing loosened.
+    proximity = tuple(
+        _int(kind, j, f"qp.proximity[{n}]", minimum=0)
+        for n, j in enumerate(_list(kind, qp.get("proximity", []), "qp.proximity"))
+    )
+    slack = qp.get("slack", _NO_SLACK)
+    if not isinstance(slack, dict):
+        raise DecodeError(kind, f"expected a map, got {type(slack).__name__}", "qp.slack")
+    slacks = []
+    for name in ("fov", "distance"):
+        value = _float(kind, _get(kind, slack, name, f"qp.slack.{name}"), f"qp.slack.{name}")
+        if value < 0.0:
+            raise DecodeError(kind, f"must be >= 0, got {value}", f"qp.slack.{name}")
+        slacks.append(value)
+    report = QpReport(status, solve_us, used, tuple(h), proximity, slacks[0], slacks[1])  # type: ignore[arg-type]
+    return Command(tick, t, u, u_des, report)
 
 
 def world_state_from_map(obj: dict[str, Any]) -> WorldState:
@@ -387,13 +439,15 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "detections": {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "swarm.Detections",
-        "description": "What one drone senses at a tick: own world pose, neighbours in its body frame.",
+        "description": "What one drone senses at a tick: own world pose; the camera's neighbours and the "
+        "proximity sensor's drones in its body frame.",
         "type": "object",
         "required": ["tick", "t", "pose", "neighbors"],
         "properties": {
             **_STAMP,
             "pose": _vec_schema(3),
             "neighbors": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM)},
+            "proximity": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM)},
         },
     },
     "cmd": {
@@ -410,10 +464,19 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                 "type": "object",
                 "required": ["status", "solve_us", "used", "h"],
                 "properties": {
-                    "status": {"enum": list(QP_STATUSES)},
+                    "status": {"type": "string", "enum": list(QP_STATUSES)},
                     "solve_us": _NUM,
                     "used": {"type": "array", "items": _ID},
                     "h": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM, _NUM)},
+                    "proximity": {"type": "array", "items": _ID},
+                    "slack": {
+                        "type": "object",
+                        "required": ["fov", "distance"],
+                        "properties": {
+                            "fov": {"type": "number", "minimum": 0},
+                            "distance": {"type": "number", "minimum": 0},
+                        },
+                    },
                 },
             },
         },

@@ -21,11 +21,14 @@ File format (every field but ``drones`` and, for a string, ``name`` is optional)
     detection_range = 6.0
     stale_after = 0.2
     agent_timeout = 2.0
+    proximity_range = 0.0         # m, all-round proximity sensor (>= 0); 0 = none, the paper
 
     [cbf]                         # the fields of CbfParams, plus `enabled`
     enabled = true
     beta_deg = 100.0
     ...
+    max_proximity = 5             # sensed drones that get a distance row (int >= 0)
+    relaxation = "safety-first"   # or "uniform"
 
     [task]
     kind = "coverage"             # "coverage" | "waypoint" | "hold"
@@ -57,7 +60,7 @@ from typing import Any
 
 import tomli_w
 
-from .cbf import CbfParams
+from .cbf import RELAXATIONS, CbfParams
 from .errors import ParameterError, ScenarioError
 
 __all__ = [
@@ -98,7 +101,7 @@ _MAX_FILE_BYTES = 4 * 1024 * 1024
 _GEOM_EPS = 1e-9
 
 _TOP_FIELDS = ("name", "description", "dt", "duration", "seed", "mode", "world", "cbf", "task", "drones")
-_WORLD_FIELDS = ("bounds", "detection_range", "stale_after", "agent_timeout")
+_WORLD_FIELDS = ("bounds", "detection_range", "stale_after", "agent_timeout", "proximity_range")
 _TASK_FIELDS = ("kind", "k_prop", "sensing_radius", "density", "goal")
 _DRONE_FIELDS = ("id", "pose", "task")
 _CBF_PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(CbfParams))
@@ -199,12 +202,16 @@ class WorldConfig:
         Realtime mode: a command older than this (s) is replaced by hover.
     agent_timeout : float
         Lockstep mode: an agent silent this long (s) is treated as dead and its drone hovers.
+    proximity_range : float
+        Range of the all-round proximity sensor, m (>= 0): every other drone this close, in any direction,
+        is in the detections' ``proximity``. 0 means no such sensor (the paper).
     """
 
     bounds: tuple[tuple[float, float], ...] = ((0.0, 0.0), (10.0, 0.0), (10.0, 6.0), (0.0, 6.0))
     detection_range: float = 6.0
     stale_after: float = 0.2
     agent_timeout: float = 2.0
+    proximity_range: float = 0.0
 
     def to_map(self) -> dict[str, Any]:
         """The world as a plain map.
@@ -212,13 +219,15 @@ class WorldConfig:
         Returns
         -------
         dict
-            ``{"bounds": [[x, y], ...], "detection_range", "stale_after", "agent_timeout"}``.
+            ``{"bounds": [[x, y], ...], "detection_range", "stale_after", "agent_timeout",
+            "proximity_range"}``.
         """
         return {
             "bounds": [[float(x), float(y)] for x, y in self.bounds],
             "detection_range": self.detection_range,
             "stale_after": self.stale_after,
             "agent_timeout": self.agent_timeout,
+            "proximity_range": self.proximity_range,
         }
 
 
@@ -635,6 +644,13 @@ def _positive(value: Any, field_name: str, unit: str = "") -> float:
     return out
 
 
+def _non_negative(value: Any, field_name: str, unit: str = "") -> float:
+    out = _number(value, field_name)
+    if out < 0.0:
+        raise ScenarioError(field_name, f"must be >= 0{unit}, got {_show(value)}")
+    return out
+
+
 def _integer(value: Any, field_name: str, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise ScenarioError(field_name, f"expected an integer, got {_type_name(value)} {_show(value)}")
@@ -734,6 +750,9 @@ def _parse_world(value: Any) -> WorldConfig:
         agent_timeout=_positive(
             table.get("agent_timeout", default.agent_timeout), "world.agent_timeout", " s"
         ),
+        proximity_range=_non_negative(
+            table.get("proximity_range", default.proximity_range), "world.proximity_range", " m"
+        ),
     )
 
 
@@ -758,6 +777,10 @@ def _parse_cbf(value: Any) -> tuple[bool, CbfParams]:
             kwargs[key] = _integer(raw, name, 0)
         elif key == "speed_polygon_sides":
             kwargs[key] = _integer(raw, name, 3)
+        elif key == "max_proximity":
+            kwargs[key] = _integer(raw, name, 0)
+        elif key == "relaxation":
+            kwargs[key] = _choice(raw, name, RELAXATIONS)
         elif key == "H":
             H = _vector(raw, name, 3, "the diagonal [h_vx, h_vy, h_omega]")
             if not all(h > 0.0 for h in H):

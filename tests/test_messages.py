@@ -59,13 +59,15 @@ def unpack(data: bytes) -> Any:
 
 # ------------------------------------------------------------------------------------------- examples
 
-DET = Detections(12, 0.24, (1.5, -2.0, 0.3), ((3, 1.2, 0.3), (9, 2.0, -0.8)))
+DET = Detections(
+    12, 0.24, (1.5, -2.0, 0.3), ((3, 1.2, 0.3), (9, 2.0, -0.8)), ((4, -0.6, 0.2), (9, 2.0, -0.8))
+)
 CMD = Command(
     12,
     0.24,
     (0.1, -0.02, 0.3),
     (0.1, 0.0, 0.0),
-    QpReport("optimal", 35.5, (3, 9), ((3, 0.5, 1.5, 2.2), (9, 0.1, 2.0, 4.0))),
+    QpReport("relaxed", 35.5, (3, 9), ((3, 0.5, 1.5, 2.2), (9, 0.1, 2.0, 4.0)), (4,), 0.25, 0.01),
 )
 WS = WorldState(
     12,
@@ -135,13 +137,16 @@ def check_valid(kind: str, out: Any) -> None:
     if kind == "detections":
         assert isinstance(out.pose, tuple) and len(out.pose) == 3 and all(map(is_float, out.pose))
         assert isinstance(out.neighbors, tuple) and len(out.neighbors) <= MAX_ITEMS
-        for n in out.neighbors:
+        for n in out.neighbors + out.proximity:
             assert len(n) == 3 and is_int(n[0]) and is_float(n[1]) and is_float(n[2])
     elif kind == "cmd":
         for vec in (out.u, out.u_des):
             assert isinstance(vec, tuple) and len(vec) == 3 and all(map(is_float, vec))
         assert out.qp.status in QP_STATUSES and is_float(out.qp.solve_us)
         assert all(is_int(j) for j in out.qp.used) and len(out.qp.used) <= MAX_ITEMS
+        assert all(is_int(j) for j in out.qp.proximity) and len(out.qp.proximity) <= MAX_ITEMS
+        assert is_float(out.qp.slack_fov) and is_float(out.qp.slack_distance)
+        assert out.qp.slack_fov >= 0.0 and out.qp.slack_distance >= 0.0
         for row in out.qp.h:
             assert len(row) == 4 and is_int(row[0]) and all(map(is_float, row[1:]))
     else:
@@ -202,6 +207,31 @@ def test_round_trip_edge_values():
     assert decode_world_state(encode_world_state(ws)) == ws
 
 
+def test_messages_without_the_proximity_fields_decode():
+    """Recordings from before the proximity sensor: detections without ``proximity``, commands without
+    ``qp.proximity`` / ``qp.slack`` decode as nothing sensed, nothing loosened (both cmd decoders)."""
+    det = unpack(encode_detections(DET))
+    del det["proximity"]
+    out = decode_detections(pack(det))
+    assert out.proximity == () and out.neighbors == DET.neighbors
+    cmd = unpack(encode_cmd(CMD))
+    del cmd["qp"]["proximity"], cmd["qp"]["slack"]
+    for decoder in (messages._fast_cmd, messages._checked_cmd_from_map):
+        got = decoder(unpack(pack(cmd)))
+        assert got is not None
+        assert got.qp.proximity == () and got.qp.slack_fov == 0.0 and got.qp.slack_distance == 0.0
+        assert got.qp.used == CMD.qp.used and got.u == CMD.u
+    assert decode_cmd(pack(cmd)).qp.proximity == ()
+
+
+def test_new_fields_on_the_wire():
+    """The proximity and slack fields are spelled as DESIGN.md says."""
+    det = unpack(encode_detections(DET))
+    assert det["proximity"] == [[4, -0.6, 0.2], [9, 2.0, -0.8]]
+    qp = unpack(encode_cmd(CMD))["qp"]
+    assert qp["proximity"] == [4] and qp["slack"] == {"fov": 0.25, "distance": 0.01}
+
+
 def test_decoded_types_are_canonical():
     out = decode_detections(
         encode_detections(Detections(1, 1, (1, 2, 3), ((4, 5, 6),)))
@@ -233,13 +263,18 @@ detections_st = st.builds(
     stamp_t,
     st.tuples(finite, finite, finite),
     st.lists(st.tuples(ids, finite, finite), max_size=20).map(tuple),
+    st.lists(st.tuples(ids, finite, finite), max_size=20).map(tuple),
 )
+slack = st.floats(min_value=0.0, allow_nan=False, allow_infinity=False)
 qp_st = st.builds(
     QpReport,
     st.sampled_from(QP_STATUSES),
     finite,
     st.lists(ids, max_size=8).map(tuple),
     st.lists(st.tuples(ids, finite, finite, finite), max_size=8).map(tuple),
+    st.lists(ids, max_size=8).map(tuple),
+    slack,
+    slack,
 )
 cmd_st = st.builds(
     Command, ids, stamp_t, st.tuples(finite, finite, finite), st.tuples(finite, finite, finite), qp_st
@@ -328,6 +363,14 @@ DEFECTS = [
     ("detections", ("neighbors", 0, 1), NAN, "neighbors[0][1]"),
     ("detections", ("neighbors", 1, 2), INF, "neighbors[1][2]"),
     ("detections", ("neighbors", 1, 2), True, "neighbors[1][2]"),
+    ("detections", ("proximity",), None, "proximity"),
+    ("detections", ("proximity",), 3, "proximity"),
+    ("detections", ("proximity",), [[1, 0.0, 0.0]] * (MAX_ITEMS + 1), "proximity"),
+    ("detections", ("proximity", 0), [4, 1.2], "proximity[0]"),
+    ("detections", ("proximity", 0, 0), -4, "proximity[0][0]"),
+    ("detections", ("proximity", 0, 0), 4.0, "proximity[0][0]"),
+    ("detections", ("proximity", 0, 1), NAN, "proximity[0][1]"),
+    ("detections", ("proximity", 1, 2), "x", "proximity[1][2]"),
     # cmd
     *[("cmd", (k,), None, k) for k in ("tick", "t", "u", "u_des", "qp")],
     ("cmd", ("tick",), -3, "tick"),
@@ -359,6 +402,16 @@ DEFECTS = [
     ("cmd", ("qp", "h", 0, 1), NAN, "qp.h[0][1]"),
     ("cmd", ("qp", "h", 1, 3), -INF, "qp.h[1][3]"),
     ("cmd", ("qp", "h", 1, 2), False, "qp.h[1][2]"),
+    ("cmd", ("qp", "proximity"), None, "qp.proximity"),
+    ("cmd", ("qp", "proximity"), 4, "qp.proximity"),
+    ("cmd", ("qp", "proximity", 0), -4, "qp.proximity[0]"),
+    ("cmd", ("qp", "proximity", 0), 4.5, "qp.proximity[0]"),
+    ("cmd", ("qp", "slack"), [0.0, 0.0], "qp.slack"),
+    ("cmd", ("qp", "slack"), None, "qp.slack"),
+    ("cmd", ("qp", "slack", "fov"), NAN, "qp.slack.fov"),
+    ("cmd", ("qp", "slack", "fov"), -0.5, "qp.slack.fov"),
+    ("cmd", ("qp", "slack", "distance"), "0", "qp.slack.distance"),
+    ("cmd", ("qp", "slack", "distance"), INF, "qp.slack.distance"),
     # world_state
     *[("world_state", (k,), None, k) for k in ("tick", "t", "poses", "edges")],
     ("world_state", ("tick",), -1, "tick"),
@@ -402,6 +455,8 @@ MISSING = [
     ("cmd", ("qp", "solve_us"), "qp.solve_us"),
     ("cmd", ("qp", "used"), "qp.used"),
     ("cmd", ("qp", "h"), "qp.h"),
+    ("cmd", ("qp", "slack", "fov"), "qp.slack.fov"),
+    ("cmd", ("qp", "slack", "distance"), "qp.slack.distance"),
     ("world_state", ("tick",), "tick"),
     ("world_state", ("t",), "t"),
     ("world_state", ("poses",), "poses"),
@@ -789,3 +844,14 @@ def _written_by_encoder(wire: dict) -> bool:
         return unpack(encode_cmd(messages._checked_cmd_from_map(wire))) == wire
     except DecodeError:
         return False
+
+
+def test_every_schema_node_has_a_type():
+    """Foxglove and other JSON Schema readers build their views from ``type``: every node states one."""
+    for kind, schema in SCHEMAS.items():
+        for sub in schema_nodes(schema):
+            assert "type" in sub, (kind, sub)
+    qp = SCHEMAS["cmd"]["properties"]["qp"]["properties"]
+    assert qp["proximity"]["items"]["type"] == "integer"
+    assert set(qp["slack"]["properties"]) == {"fov", "distance"}
+    assert SCHEMAS["detections"]["properties"]["proximity"]["type"] == "array"

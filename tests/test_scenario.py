@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import copy
 import math
+import subprocess
+import sys
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
@@ -289,6 +291,10 @@ CASES: list[tuple[str, Callable[[dict[str, Any]], None], str]] = [
     ("detection_range", _set("world.detection_range", 0.0), "world.detection_range"),
     ("stale_after", _set("world.stale_after", -1.0), "world.stale_after"),
     ("agent_timeout", _set("world.agent_timeout", 0), "world.agent_timeout"),
+    ("proximity_range negative", _set("world.proximity_range", -0.5), "world.proximity_range"),
+    ("proximity_range string", _set("world.proximity_range", "1 m"), "world.proximity_range"),
+    ("proximity_range inf", _set("world.proximity_range", INF), "world.proximity_range"),
+    ("proximity_range bool", _set("world.proximity_range", True), "world.proximity_range"),
     # cbf
     ("beta 0", _set("cbf.beta_deg", 0.0), "cbf.beta_deg"),
     ("beta 180", _set("cbf.beta_deg", 180), "cbf.beta_deg"),
@@ -302,6 +308,11 @@ CASES: list[tuple[str, Callable[[dict[str, Any]], None], str]] = [
     ("speed_polygon_sides", _set("cbf.speed_polygon_sides", 2), "cbf.speed_polygon_sides"),
     ("H two numbers", _set("cbf.H", [1.0, 1.0]), "cbf.H"),
     ("H non-positive", _set("cbf.H", [1.0, 0.0, 0.05]), "cbf.H"),
+    ("max_proximity negative", _set("cbf.max_proximity", -1), "cbf.max_proximity"),
+    ("max_proximity float", _set("cbf.max_proximity", 2.0), "cbf.max_proximity"),
+    ("max_proximity bool", _set("cbf.max_proximity", True), "cbf.max_proximity"),
+    ("relaxation unknown", _set("cbf.relaxation", "lexicographic"), "cbf.relaxation"),
+    ("relaxation not a string", _set("cbf.relaxation", 1), "cbf.relaxation"),
     # task
     ("task kind", _set("task.kind", "dance"), "task.kind"),
     ("k_prop negative", _set("task.k_prop", -0.5), "task.k_prop"),
@@ -371,3 +382,47 @@ def test_boundary_values_accepted() -> None:
     data["duration"] = 0.1  # == dt
     sc = scenario_from_map(data)
     assert sc.ticks == 1
+
+
+def test_proximity_and_relaxation_defaults_and_round_trip() -> None:
+    sc = scenario_from_map(base_map())
+    assert sc.world.proximity_range == 0.0
+    assert sc.cbf.max_proximity == 5 and sc.cbf.relaxation == "safety-first"
+    data = base_map()
+    data["world"]["proximity_range"] = 1
+    data["cbf"]["max_proximity"] = 0
+    data["cbf"]["relaxation"] = "uniform"
+    sc = scenario_from_map(data)
+    assert sc.world.proximity_range == 1.0 and type(sc.world.proximity_range) is float
+    assert sc.cbf.max_proximity == 0 and sc.cbf.relaxation == "uniform"
+    again = scenario_from_toml(sc.to_toml(), "round trip")
+    assert again == sc
+    assert again.to_map()["world"]["proximity_range"] == 1.0
+    assert again.to_map()["cbf"]["relaxation"] == "uniform"
+
+
+@pytest.mark.parametrize("name", ["paper-coverage", "paper-validation"])
+def test_paper_scenarios_have_no_proximity_sensor(name: str) -> None:
+    assert load_scenario(name).world.proximity_range == 0.0
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("[world]\nproximity_range = -1.0\n", "world.proximity_range"),
+        ('[cbf]\nrelaxation = "soft"\n', "cbf.relaxation"),
+        ("[cbf]\nmax_proximity = 1.5\n", "cbf.max_proximity"),
+    ],
+)
+def test_bad_new_fields_exit_2_naming_the_field(tmp_path: Path, text: str, field: str) -> None:
+    """Through the real command line: one line naming the field, exit code 2, no traceback."""
+    path = tmp_path / "bad.toml"
+    path.write_text(text + "[[drones]]\nid = 0\npose = [1, 1, 0]\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarm_runtime.cli", "run", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert field in proc.stderr and "Traceback" not in proc.stderr

@@ -87,3 +87,68 @@ def test_step_is_the_exact_integration_and_hovers_without_a_command():
     held = model.poses[ids[0]]
     model.step({ids[0]: (math.inf, 0.0, 0.0)})
     assert model.poses[ids[0]] == held
+
+
+def _numpy_proximity(model: WorldModel, i: int, reach: float) -> list[tuple[int, float, float]]:
+    """Independent geometry: world offsets rotated by the rotation matrix R(theta)^T, distances by
+    numpy's norm (not the model's arithmetic)."""
+    ids = np.array(sorted(j for j in model.ids if j != i))
+    if reach <= 0.0 or not len(ids):
+        return []
+    P = np.array([model.poses[j][:2] for j in ids])
+    xi, yi, th = model.poses[i]
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    body = (P - np.array([xi, yi])) @ R  # rows: R^T (p_j - p_i)
+    dist = np.linalg.norm(P - np.array([xi, yi]), axis=1)
+    keep = (dist <= reach) & (dist > 0.0)
+    return [(int(j), float(x), float(y)) for j, (x, y) in zip(ids[keep], body[keep], strict=True)]
+
+
+def test_proximity_against_independent_geometry():
+    rng = np.random.default_rng(11)
+    sensed = 0
+    for _ in range(200):
+        model = _model(int(rng.integers(1, 15)), rng)
+        model.proximity_range = float(rng.choice([0.5, 1.0, 2.5]))
+        for i in model.ids:
+            got = model.proximity(i)
+            want = _numpy_proximity(model, i, model.proximity_range)
+            assert [j for j, _, _ in got] == [j for j, _, _ in want]  # sorted by id, same drones
+            for (_, x, y), (_, wx, wy) in zip(got, want, strict=True):
+                assert abs(x - wx) <= 1e-12 and abs(y - wy) <= 1e-12
+                assert math.hypot(x, y) <= model.proximity_range + 1e-12  # any direction, within range
+            sensed += len(got)
+        assert model.all_proximity() == {i: model.proximity(i) for i in model.ids}
+    assert sensed > 300
+
+
+def test_proximity_senses_all_round_and_only_within_range():
+    model = _model(1, np.random.default_rng(0))
+    model.proximity_range = 1.0
+    model.ids = (0, 1, 2, 3, 4, 5)
+    model.poses = {
+        0: (5.0, 3.0, math.pi / 2),  # facing +y
+        1: (5.0, 2.2, 0.0),  # 0.8 m behind: not in the FOV, sensed
+        2: (5.9, 3.0, 0.0),  # 0.9 m to its right
+        3: (5.0, 4.0, 0.0),  # exactly on the range, ahead
+        4: (6.01, 3.0, 0.0),  # just beyond
+        5: (5.0, 3.0, 1.0),  # coincident: no bearing, not sensed
+    }
+    got = model.proximity(0)
+    assert [j for j, _, _ in got] == [1, 2, 3]
+    (_, x1, y1), (_, x2, y2), (_, x3, y3) = got
+    assert (x1, y1) == pytest.approx((-0.8, 0.0), abs=1e-12)  # behind: body x < 0
+    assert (x2, y2) == pytest.approx((0.0, -0.9), abs=1e-12)  # right: body y < 0
+    assert (x3, y3) == pytest.approx((1.0, 0.0), abs=1e-12)
+    assert [j for j, _, _ in model.detections(0)] == [3]  # the camera sees only the one ahead
+
+
+def test_no_proximity_sensor_senses_nothing():
+    """proximity_range = 0 (the paper and every built-in paper scenario): nothing, whatever the poses."""
+    for name in ("paper-coverage", "paper-validation", "ring-12"):
+        model = WorldModel(load_scenario(name))
+        assert model.proximity_range == 0.0
+        assert all(v == [] for v in model.all_proximity().values())
+    model = _model(10, np.random.default_rng(1), spread=1.0)
+    model.proximity_range = 0.0
+    assert all(model.proximity(i) == [] for i in model.ids)

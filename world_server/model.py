@@ -13,12 +13,13 @@ HOVER: Command3 = (0.0, 0.0, 0.0)
 
 
 class WorldModel:
-    """Ground-truth poses of every drone of a scenario, and what each drone's camera sees.
+    """Ground-truth poses of every drone of a scenario, what each drone's camera sees, and what its
+    all-round proximity sensor senses.
 
     Parameters
     ----------
     scenario : Scenario
-        Drone ids and initial poses, FOV angle, detection range, dt.
+        Drone ids and initial poses, FOV angle, detection range, proximity range, dt.
     """
 
     def __init__(self, scenario: Scenario) -> None:
@@ -26,6 +27,7 @@ class WorldModel:
         self.poses: dict[int, frames.Pose] = {d.id: tuple(float(v) for v in d.pose) for d in scenario.drones}  # type: ignore[misc]
         self.beta_rad = math.radians(scenario.cbf.beta_deg)
         self.detection_range = scenario.world.detection_range
+        self.proximity_range = scenario.world.proximity_range
         self.dt = scenario.dt
 
     def detections(self, drone_id: int) -> list[tuple[int, float, float]]:
@@ -55,6 +57,34 @@ class WorldModel:
     def all_detections(self) -> dict[int, list[tuple[int, float, float]]]:
         """:meth:`detections` of every drone."""
         return {i: self.detections(i) for i in self.ids}
+
+    def proximity(self, drone_id: int) -> list[tuple[int, float, float]]:
+        """Drones the all-round proximity sensor of ``drone_id`` senses: ``(j, x, y)`` in its body frame,
+        sorted by id.
+
+        j is sensed iff its distance is at most ``proximity_range``, in any direction (the boundary counts
+        as inside; a drone at the very same point has no bearing and is not sensed, as in
+        :meth:`detections`). With ``proximity_range = 0`` (no sensor, the paper) nothing is sensed.
+        """
+        reach = self.proximity_range
+        if reach <= 0.0:
+            return []
+        x, y, theta = self.poses[drone_id]
+        c, s = math.cos(theta), math.sin(theta)
+        sensed = []
+        for j, (xj, yj, _) in self.poses.items():
+            if j == drone_id:
+                continue
+            dx, dy = xj - x, yj - y
+            dist = math.hypot(dx, dy)
+            if 0.0 < dist <= reach:
+                sensed.append((j, c * dx + s * dy, -s * dx + c * dy))
+        sensed.sort()
+        return sensed
+
+    def all_proximity(self) -> dict[int, list[tuple[int, float, float]]]:
+        """:meth:`proximity` of every drone."""
+        return {i: self.proximity(i) for i in self.ids}
 
     @staticmethod
     def edges(detections: Mapping[int, list[tuple[int, float, float]]]) -> list[tuple[int, int]]:

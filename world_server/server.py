@@ -260,8 +260,9 @@ class WorldServer:
 
     def _publish_detections(self, tick: int, t: float, det_pubs: dict) -> dict[int, list]:
         seen = self.model.all_detections()
+        near = self.model.all_proximity()
         for i in self.ids:
-            msg = Detections(tick, t, self.model.poses[i], tuple(seen[i]))
+            msg = Detections(tick, t, self.model.poses[i], tuple(seen[i]), tuple(near[i]))
             det_pubs[i].put(messages.encode_detections(msg))
         return seen
 

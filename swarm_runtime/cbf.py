@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from itertools import combinations
 
 import numpy as np
@@ -163,6 +163,18 @@ def constraint_rhs(h: tuple, grad_norms: tuple, params: CbfParams) -> tuple:
     return (w1 - a1, w2 - a2, w3 - a3)
 
 
+def distance_row(x: float, y: float, params: CbfParams) -> tuple[tuple[float, float, float], float]:
+    """Eqs. (3), (5) and (8)-(11) for the distance barrier h3 alone: ``(row, rhs)`` with ``row . u >= rhs``.
+
+    The row of a drone sensed by the proximity sensor that is not in the QP as a FOV neighbour: the third
+    row of eq. (10), ``(-2x, -2y, 0)``, and ``-gamma_S h3 + v_max ||grad h3||`` (the same worst-case term
+    and gain as a FOV neighbour's distance row).
+    """
+    t = params.half_fov_tan
+    h = fov_barrier(x, y, t, params.safe_distance)
+    return constraint_matrix(x, y, t)[2], constraint_rhs(h, barrier_gradient_norms(x, y, t), params)[2]
+
+
 def fov_margin(h: tuple, grad_norms: tuple):
     """A neighbour's margin: ``min_k h_k / ||grad h_k||``, its distance to the nearest border of the safe set."""
     (h1, h2, h3), (g1, g2, g3) = h, grad_norms
@@ -224,22 +236,31 @@ class CbfResult:
     u : (vx, vy, omega)
         The safe body-frame command; always finite.
     status : str
-        ``optimal`` (hard QP solved), ``unconstrained`` (no neighbour entered), ``relaxed`` (hard QP
-        infeasible: the least uniformly loosened QP was solved), ``hold`` (the solver failed: u = 0).
+        ``optimal`` (hard QP solved), ``unconstrained`` (no row entered), ``relaxed`` (hard QP
+        infeasible: the loosened QP of ``CbfParams.relaxation`` was solved), ``hold`` (the solver failed:
+        u = 0).
     used : tuple of int
-        Ids of the neighbours that entered the QP, lowest margin first.
+        Ids of the FOV neighbours that entered the QP with their three rows, lowest margin first.
     h : tuple of (id, h1, h2, h3)
         Eq. (3) values of the used neighbours.
     solve_us : float
         Wall time of the whole call, microseconds.
     max_slack : float
-        How much every CBF row was loosened (0 unless ``relaxed``).
+        ``max(slack_fov, slack_distance)`` (0 unless ``relaxed``).
     solver : str
         Which step found ``u`` (see :class:`FovCbf`): ``hot-start`` (the last call's active set still
         certifies), ``speed-limits`` (u* held to the speed limits alone already satisfies every CBF row),
         ``osqp`` (OSQP's iterate, made exact by the certified polish), ``active-set`` (the
         exact dual active-set method: OSQP's iterate did not certify, or the hard QP is infeasible);
         ``none`` for ``hold``.
+    proximity : tuple of int
+        Ids of the sensed drones that entered with the distance row only (not among ``used``), lowest h3
+        first.
+    slack_fov : float
+        How much the FOV rows (h1, h2 of the used neighbours) were loosened (0 unless ``relaxed``).
+    slack_distance : float
+        How much the distance rows (h3 of the used neighbours and every proximity row) were loosened.
+        With ``relaxation = "uniform"`` both slacks are the one uniform loosening.
     """
 
     u: tuple[float, float, float]
@@ -249,6 +270,9 @@ class CbfResult:
     solve_us: float
     max_slack: float = 0.0
     solver: str = "osqp"
+    proximity: tuple[int, ...] = ()
+    slack_fov: float = 0.0
+    slack_distance: float = 0.0
 
     @property
     def found(self) -> bool:
@@ -280,16 +304,14 @@ RELAX_MARGIN = 1e-6
 class _PersistentQp:
     """One OSQP instance with FovCbf's fixed sparsity pattern, updated in place whenever it runs (warm start).
 
-    Rows: ``3 max_neighbors`` CBF rows (``A_c u >= b``; unused slots are all-zero rows with no bound),
+    Rows: ``3 max_neighbors + max_proximity`` CBF rows (``A_c u >= b``: the FOV neighbours' three rows,
+    then the proximity rows; unused slots are all-zero rows with no bound),
     the speed polygon's sides (``n . v <= offset``) and the yaw-rate row (``|omega| <= omega_max``).
     Only the CBF part of A and of the lower bounds, and q, change from call to call.
     """
 
-    def __init__(
-        self, P_diag: np.ndarray, max_neighbors: int, normals: np.ndarray, offset: float, omega_max: float
-    ):
+    def __init__(self, P_diag: np.ndarray, m_cbf: int, normals: np.ndarray, offset: float, omega_max: float):
         osqp, sp = _import_osqp()
-        m_cbf = 3 * max_neighbors
         sides = normals.shape[0]
         self.m_cbf, self.m = m_cbf, m_cbf + sides + 1
         A = np.zeros((self.m, 3))
@@ -360,11 +382,17 @@ class _PersistentQp:
 class _Qp:
     """One call's hard QP in the active-set solver's form."""
 
-    used: list[int]  # neighbour ids in the QP, rows 3i..3i+2 are neighbour used[i]'s
+    used: list[int]  # FOV neighbour ids in the QP, rows 3i..3i+2 are neighbour used[i]'s
     k: int  # number of CBF rows
     q4: tuple[float, float, float, float]
     rows: list[tuple[float, float, float, float]]  # CBF rows, then the speed limits
     g: list[float]
+    prox: list[int] = field(default_factory=list)  # proximity ids, row k_fov + i is prox[i]'s distance row
+    k_fov: int = 0  # 3 len(used): the FOV neighbours' rows come first
+
+    def is_distance(self, i: int) -> bool:
+        """Whether CBF row i is a distance row (a FOV neighbour's h3 or a proximity row)."""
+        return i >= self.k_fov or i % 3 == 2
 
 
 @dataclass
@@ -374,7 +402,23 @@ class _Lp:
     rows: list[tuple[float, float, float, float]]
     g: list[float]
     d_inv: tuple[float, float, float, float]
+    index: list[int]  # the QP row of each LP row; -1 for the last row, delta >= 0
 
+    def of_qp_rows(self, qp_rows) -> list[int]:
+        """The LP rows of those QP rows the LP holds (in order)."""
+        where = {r: i for i, r in enumerate(self.index) if r >= 0}
+        return [where[r] for r in qp_rows if r in where]
+
+    def qp_rows(self, lp_rows) -> list[int]:
+        """The QP rows of LP rows (the delta row left out)."""
+        return [self.index[i] for i in lp_rows if self.index[i] >= 0]
+
+
+#: Safety-first's second LP holds the distance rows at delta_d plus the first of these (relative to the
+#: row's scale ``1 + |g|``, capped at RELAX_MARGIN / 2) with which it solves: held at exactly delta_d
+#: they leave a single point, on which round-off decides feasibility. delta_f can be hundreds of times as
+#: sensitive to the hold as the rows are (large LP multipliers), so the least hold that works is taken.
+_HOLD_MARGINS = (1e-12, 1e-10, 1e-8)
 
 #: A least loosening this small cannot tell an infeasible hard QP from a feasible one (row tolerance).
 _INFEASIBLE_DELTA = 1e-9
@@ -419,7 +463,8 @@ class FovCbf:
         # The cost (u - u*)' H (u - u*) is 1/2 u' (2H) u - (2 H u*)' u + const.
         self._d_inv = (0.5 / H[0], 0.5 / H[1], 0.5 / H[2], 1.0)
         normals, offset = speed_polygon(p.v_max, p.speed_polygon_sides)
-        self._qp = _PersistentQp(2.0 * np.array(H), p.max_neighbors, normals, offset, p.omega_max)
+        m_cbf = 3 * p.max_neighbors + p.max_proximity
+        self._qp = _PersistentQp(2.0 * np.array(H), m_cbf, normals, offset, p.omega_max)
         # The speed limits as rows G u >= g (4-tuples: the active-set solver's form; the 4th entry is the
         # loosening delta of the relaxation LP, which they do not take).
         self._limit_rows = [(-float(nx), -float(ny), 0.0, 0.0) for nx, ny in normals]
@@ -463,15 +508,50 @@ class FovCbf:
         scored.sort(key=lambda s: (s[0], s[1]))
         return scored[: self.params.max_neighbors]
 
-    def solve(self, neighbors: Sequence[tuple[int, float, float]], u_des: Sequence[float]) -> CbfResult:
+    def select_proximity(
+        self, proximity: Sequence[tuple[int, float, float]], used: Sequence[int] = ()
+    ) -> list[tuple[float, int, float, float]]:
+        """The at most ``max_proximity`` sensed drones that get a distance row: those not in ``used`` (the
+        FOV neighbours already in the QP), lowest h3 (closest) first, ties broken by id.
+
+        Returns
+        -------
+        list of (h3, id, x, y)
+
+        Raises
+        ------
+        ValueError
+            If a sensed drone is not ``(id, x, y)`` with finite coordinates.
+        """
+        D2 = self.params.safe_distance * self.params.safe_distance
+        taken = set(used)
+        scored = []
+        for item in proximity:
+            j, x, y = int(item[0]), float(item[1]), float(item[2])
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ValueError(f"sensed drone {j} has a non-finite position")
+            if j not in taken:
+                scored.append((x * x + y * y - D2, j, x, y))
+        scored.sort(key=lambda s: (s[0], s[1]))
+        return scored[: self.params.max_proximity]
+
+    def solve(
+        self,
+        neighbors: Sequence[tuple[int, float, float]],
+        u_des: Sequence[float],
+        proximity: Sequence[tuple[int, float, float]] = (),
+    ) -> CbfResult:
         """Filter the desired command ``u_des`` through the FOV CBF QP (eq. 11).
 
         Parameters
         ----------
         neighbors : sequence of (id, x, y)
-            Detected neighbours in the body frame, m.
+            Detected neighbours (the camera's FOV sector) in the body frame, m.
         u_des : (vx, vy, omega)
             The task controller's body-frame command u*.
+        proximity : sequence of (id, x, y), optional
+            Drones sensed by the all-round proximity sensor, body frame, m. Those that did not enter as FOV
+            neighbours get the distance row alone (:meth:`select_proximity`).
 
         Returns
         -------
@@ -484,9 +564,9 @@ class FovCbf:
             u_star = [float(v) for v in u_des]
             chosen = self._select(neighbors)
         except (ValueError, TypeError, IndexError):
-            return self._hold(start, (), ())
+            return self._hold(start)
         if len(u_star) != 3 or not all(math.isfinite(v) for v in u_star):
-            return self._hold(start, (), ())
+            return self._hold(start)
         t = self._tan_half
         cbf_rows, cbf_g, used, h_report = [], [], [], []
         for _, j, x, y, h, norms in chosen:
@@ -494,6 +574,18 @@ class FovCbf:
             cbf_g += constraint_rhs(h, norms, p)
             used.append(j)
             h_report.append((j, *h))
+        k_fov = len(cbf_rows)
+        prox: list[int] = []
+        if proximity:
+            try:
+                sensed = self.select_proximity(proximity, used)
+            except (ValueError, TypeError, IndexError):
+                return self._hold(start)
+            for _, j, x, y in sensed:
+                row, rhs = distance_row(x, y, p)
+                cbf_rows.append(row)
+                cbf_g.append(rhs)
+                prox.append(j)
         H = p.H
         q = [-2.0 * H[0] * u_star[0], -2.0 * H[1] * u_star[1], -2.0 * H[2] * u_star[2]]
         k = len(cbf_rows)
@@ -504,35 +596,37 @@ class FovCbf:
             # One-sided rows G u >= g (4-tuples, the active-set solver's form): CBF rows, speed limits.
             rows=[(a, b, c, 0.0) for a, b, c in cbf_rows] + self._limit_rows,
             g=cbf_g + self._limit_g,
+            prox=prox,
+            k_fov=k_fov,
         )
         status = "optimal" if k else "unconstrained"
 
         if self._last_relaxed is not None:
             relaxed = self._relaxed_hot_start(qp)
             if relaxed is not None:
-                return self._result(relaxed[0], "relaxed", used, h_report, start, relaxed[1], "hot-start")
+                return self._result(relaxed[0], "relaxed", qp, h_report, start, "hot-start", relaxed[1:])
         answer = self._exact_shortcut(qp)  # steps 0 and 0b
         if answer is None:  # steps 1-2
             answer = self._osqp_polished(qp, q, cbf_rows, cbf_g)
         if answer is not None:
             x, active, nu, solver = answer
             self._remember(qp, active, x, nu, solver)
-            return self._result(x, status, used, h_report, start, solver=solver)
+            return self._result(x, status, qp, h_report, start, solver)
 
         # 3: the exact dual active-set method.
         exact = active_set.solve_prepared(self._d_inv, qp.q4, qp.rows, qp.g, self._norms(qp), n=3)
         if exact.x is not None:
             self._remember(qp, exact.active, exact.x, exact.multipliers, "active-set")
-            return self._result(exact.x, status, used, h_report, start, solver="active-set")
+            return self._result(exact.x, status, qp, h_report, start, "active-set")
         self._last_active, self._warm = None, None
         if not k:  # the speed limits alone are never infeasible: only a solver failure gets here
-            return self._hold(start, used, h_report)
-        # Infeasible, or (never seen) the method stopped on round-off: the LP of step 4 decides.
+            return self._hold(start, qp, h_report)
+        # Infeasible, or (never seen) the method stopped on round-off: the LPs of step 4 decide.
         proof = [*exact.active, exact.blocking] if exact.blocking is not None else []
         relaxed = self._relaxed(qp, proof)
         if relaxed is None:
-            return self._hold(start, used, h_report)
-        return self._result(relaxed[0], "relaxed", used, h_report, start, relaxed[1], "active-set")
+            return self._hold(start, qp, h_report)
+        return self._result(relaxed[0], "relaxed", qp, h_report, start, "active-set", relaxed[1:])
 
     def _norms(self, qp: _Qp) -> list[float]:
         return [active_set.row_norm(r, self._d_inv) for r in qp.rows[: qp.k]] + self._limit_norms
@@ -541,7 +635,7 @@ class FovCbf:
         """Steps 0 and 0b: the last active set, then u* held to the speed limits; (x, active, nu, solver)
         when one of them certifies, else None."""
         if self._last_active is not None:
-            guess = self._rows_of(self._last_active, qp.used, qp.k)
+            guess = self._rows_of(self._last_active, qp)
             certified = active_set.certify_prepared(self._d_inv, qp.q4, qp.rows, qp.g, guess)
             if certified is not None:
                 return certified[0], guess, certified[1], "hot-start"
@@ -558,7 +652,7 @@ class FovCbf:
     def _osqp_polished(self, qp: _Qp, q: list[float], cbf_rows: list, cbf_g: list[float]):
         """Steps 1-2: OSQP's iterate, made exact by the certified polish; (x, active, nu, "osqp") or None."""
         if self._warm is not None:
-            self._warm_start_osqp(qp.used)
+            self._warm_start_osqp(qp)
         y = self._qp.solve(q, cbf_rows, cbf_g)
         k, m_cbf, sides = qp.k, self._qp.m_cbf, self._sides
         mult = [-v for v in y[:k]] + y[m_cbf : m_cbf + sides] + [-y[-1], y[-1]]
@@ -566,24 +660,90 @@ class FovCbf:
         certified = active_set.certify_prepared(self._d_inv, qp.q4, qp.rows, qp.g, guess)
         return None if certified is None else (certified[0], guess, certified[1], "osqp")
 
-    def _relaxed(self, qp: _Qp, proof: list[int]) -> tuple[tuple[float, ...], float] | None:
-        """Step 4, the lexicographic relaxation of an infeasible hard QP: (x, delta), or None. ``proof``:
-        the rows step 3 found no point satisfies together; the least loosening is usually decided by
-        exactly those, so they are tried as the LP's active set first."""
-        lp = self._relaxation_lp(qp)
-        found = self._certified_lp(lp, proof) if proof else None
+    # Step 4. Each stage is an LP in (vx, vy, omega, delta) with rows of three sorts: loosened by delta
+    # ("soft"), loosened by a fixed amount found by an earlier stage ("held"), and left out.
+    #   uniform:      one LP, every CBF row soft                     -> delta_f = delta_d = delta
+    #   safety-first: LP 1, distance rows soft, FOV rows left out    -> delta_d
+    #                 LP 2, FOV rows soft, distance rows held at delta_d  -> delta_f
+    # The speed limits are in every LP, never loosened.
+
+    def _stages(self) -> int:
+        return 1 if self.params.relaxation == "uniform" else 2
+
+    def _stage_lp(self, qp: _Qp, stage: int, delta_d: float = 0.0, hold: float = 0.0) -> _Lp:
+        """The LP of ``stage`` (0 or 1, see above): ``min delta`` over (u, delta), rows ``G u + s delta >= g``,
+        in the active-set solver's form."""
+        uniform = self.params.relaxation == "uniform"
+        rows, g, index = [], [], []
+        for i in range(qp.k):
+            a, b, c, _ = qp.rows[i]
+            if uniform:
+                rows.append((a, b, c, 1.0))
+                g.append(qp.g[i])
+            elif qp.is_distance(i):
+                if stage == 0:
+                    rows.append((a, b, c, 1.0))
+                    g.append(qp.g[i])
+                else:
+                    rows.append((a, b, c, 0.0))
+                    g.append(qp.g[i] - delta_d - min(hold * (1.0 + abs(qp.g[i])), 0.5 * RELAX_MARGIN))
+            elif stage == 1:
+                rows.append((a, b, c, 1.0))
+                g.append(qp.g[i])
+            else:
+                continue
+            index.append(i)
+        rows += self._limit_rows
+        g += self._limit_g
+        index += range(qp.k, len(qp.rows))
+        rows.append((0.0, 0.0, 0.0, 1.0))
+        g.append(0.0)
+        index.append(-1)
+        # The regulariser's metric: H on u, 1 on delta (any positive one would do: the answer is certified).
+        H = self.params.H
+        return _Lp(rows, g, (1.0 / H[0], 1.0 / H[1], 1.0 / H[2], 1.0), index)
+
+    def _lp_optimum(self, lp: _Lp, guess: list[int]) -> tuple[float, list[int]] | None:
+        """``(delta, active LP rows)`` of a stage LP: ``guess`` certified if it can be, else solved."""
+        found = self._certified_lp(lp, guess) if guess else None
         if found is None:
             norms = [active_set.row_norm(r, lp.d_inv) for r in lp.rows]
             res = active_set.solve_lp_prepared((0.0, 0.0, 0.0, 1.0), lp.d_inv, lp.rows, lp.g, norms)
             if res.x is None or res.active is None:
                 return None
             found = (res.x[3], list(res.active))
-        delta = max(found[0], 0.0)
-        lp_active_rows = found[1]
-        loosened = self._loosened(qp, delta)
-        # The loosened feasible set is a sliver around the LP's optimal vertex, so the QP's active set is
-        # almost always among the rows tight there (less the delta row): try those before the method.
-        lp_active = [i for i in lp_active_rows if i != len(lp.rows) - 1]
+        return max(found[0], 0.0), found[1]
+
+    def _relaxed(self, qp: _Qp, proof: list[int]) -> tuple[tuple[float, ...], float, float] | None:
+        """Step 4, the relaxation of an infeasible hard QP: (x, delta_f, delta_d), or None. ``proof``: the
+        rows step 3 found no point satisfies together; the least loosening is usually decided by exactly
+        those, so they are tried as the first LP's active set first (when that LP holds them all)."""
+        lp = self._stage_lp(qp, 0)
+        guess = lp.of_qp_rows(proof)
+        found = self._lp_optimum(lp, guess if len(guess) == len(proof) else [])
+        if found is None:
+            return None
+        lp_names = [self._lp_names(qp, lp, found[1])]
+        delta_d = delta_f = found[0]
+        hold = 0.0
+        if self._stages() == 2:
+            for hold in _HOLD_MARGINS:
+                lp = self._stage_lp(qp, 1, delta_d, hold)
+                # LP 1's optimum, with delta_f = 0 on top, is feasible in LP 2 and usually its optimum
+                # too when the FOV rows need nothing more: try LP 1's rows (with delta_f >= 0) first.
+                found = self._lp_optimum(
+                    lp, lp.of_qp_rows(self._lp_qp_rows(qp, lp_names[0])) + [len(lp.rows) - 1]
+                )
+                if found is not None:
+                    break
+            else:
+                return None
+            delta_f = found[0]
+            lp_names.append(self._lp_names(qp, lp, found[1]))
+        loosened = self._loosened(qp, delta_f, delta_d)
+        # The loosened feasible set is a sliver around the last LP's optimal vertex, so the QP's active set
+        # is almost always among the rows tight there (less the delta row): try those before the method.
+        lp_active = lp.qp_rows(found[1])
         guesses = [lp_active] if len(lp_active) <= 3 else [list(c) for c in combinations(lp_active, 3)]
         x = None
         for guess in guesses:
@@ -592,18 +752,18 @@ class FovCbf:
                 x, active = certified[0], guess
                 break
         else:
-            found = active_set.solve_prepared(self._d_inv, qp.q4, qp.rows, loosened, self._norms(qp), n=3)
-            x, active = found.x, list(found.active)
+            solved = active_set.solve_prepared(self._d_inv, qp.q4, qp.rows, loosened, self._norms(qp), n=3)
+            x, active = solved.x, list(solved.active)
         if x is None:
             return None
-        self._last_relaxed = (self._names(qp, lp_active_rows), self._names(qp, active))
-        return x, delta
+        self._last_relaxed = (tuple(lp_names), self._names(qp, active), hold)
+        return x, delta_f, delta_d
 
     @staticmethod
     def _certified_lp(lp: _Lp, guess: list[int]) -> tuple[float, list[int]] | None:
-        """``(delta, guess)`` when ``guess`` is an optimal active set of the relaxation LP: the regularised
-        LP's KKT conditions hold on it (so the point is the regularised optimum) and LP duality certifies the
-        point optimal for the LP itself. Else None."""
+        """``(delta, guess)`` when ``guess`` is an optimal active set of the LP: the regularised LP's KKT
+        conditions hold on it (so the point is the regularised optimum) and LP duality certifies the point
+        optimal for the LP itself. Else None."""
         eps = active_set.LP_REGULARISATIONS[0]
         certified = active_set.certify_prepared(lp.d_inv, (0.0, 0.0, 0.0, 1.0 / eps), lp.rows, lp.g, guess)
         if certified is None or not active_set.certifies_lp_optimum(
@@ -612,59 +772,81 @@ class FovCbf:
             return None
         return certified[0][3], guess
 
-    def _relaxed_hot_start(self, qp: _Qp) -> tuple[tuple[float, ...], float] | None:
-        """Step 4 from the last call's answer, when that was relaxed too: the LP's tight rows of then,
+    def _relaxed_hot_start(self, qp: _Qp) -> tuple[tuple[float, ...], float, float] | None:
+        """Step 4 from the last call's answer, when that was relaxed too: each LP's tight rows of then,
         certified again (the regularised LP's KKT conditions and LP duality), prove that the hard QP is
-        still infeasible and give delta; then the loosened QP's active set of then is certified again.
-        None when either fails (the full steps then run)."""
-        lp_names, qp_names = self._last_relaxed
+        still infeasible and give the loosenings; then the loosened QP's active set of then is certified
+        again. None when any of them fails (the full steps then run)."""
+        lp_names, qp_names, hold = self._last_relaxed
         self._last_relaxed = None
-        lp = self._relaxation_lp(qp)
-        found = self._certified_lp(lp, self._rows_of(lp_names, qp.used, qp.k))
-        if found is None:
+        if len(lp_names) != self._stages():
             return None
-        delta = found[0]
-        if delta <= _INFEASIBLE_DELTA:  # feasible, or too close to tell: the full steps decide
+        deltas = []
+        for stage, names in enumerate(lp_names):
+            lp = self._stage_lp(qp, stage, deltas[0] if deltas else 0.0, hold)
+            found = self._certified_lp(lp, self._lp_rows_of(qp, lp, names))
+            if found is None:
+                return None
+            deltas.append(max(found[0], 0.0))
+        if max(deltas) <= _INFEASIBLE_DELTA:  # feasible, or too close to tell: the full steps decide
             return None
-        loosened = self._loosened(qp, delta)
-        qp_guess = self._rows_of(qp_names, qp.used, qp.k)
-        again = active_set.certify_prepared(self._d_inv, qp.q4, qp.rows, loosened, qp_guess)
+        delta_d, delta_f = deltas[0], deltas[-1]
+        loosened = self._loosened(qp, delta_f, delta_d)
+        again = active_set.certify_prepared(
+            self._d_inv, qp.q4, qp.rows, loosened, self._rows_of(qp_names, qp)
+        )
         if again is None:
             return None
-        self._last_relaxed = (lp_names, qp_names)
-        return again[0], delta
+        self._last_relaxed = (lp_names, qp_names, hold)
+        return again[0], delta_f, delta_d
 
-    def _relaxation_lp(self, qp: _Qp) -> _Lp:
-        """``min delta`` s.t. ``A_c u + delta >= b`` (every CBF row loosened by delta), the speed limits and
-        ``delta >= 0``, in the active-set solver's form (variables vx, vy, omega, delta)."""
-        k = qp.k
-        rows = [(a, b, c, 1.0) for a, b, c, _ in qp.rows[:k]] + qp.rows[k:] + [(0.0, 0.0, 0.0, 1.0)]
-        # The regulariser's metric: H on u, 1 on delta (any positive one would do: the answer is certified).
-        H = self.params.H
-        d_inv = (1.0 / H[0], 1.0 / H[1], 1.0 / H[2], 1.0)
-        return _Lp(rows, list(qp.g) + [0.0], d_inv)
-
-    def _loosened(self, qp: _Qp, delta: float) -> list[float]:
-        return [v - delta - RELAX_MARGIN for v in qp.g[: qp.k]] + self._limit_g
+    def _loosened(self, qp: _Qp, delta_f: float, delta_d: float) -> list[float]:
+        """The CBF rows' right-hand sides loosened by ``delta + RELAX_MARGIN`` of their sort."""
+        if delta_f == delta_d:
+            return [v - delta_d - RELAX_MARGIN for v in qp.g[: qp.k]] + self._limit_g
+        fov, dist = delta_f + RELAX_MARGIN, delta_d + RELAX_MARGIN
+        return [v - (dist if qp.is_distance(i) else fov) for i, v in enumerate(qp.g[: qp.k])] + self._limit_g
 
     # An active set is kept by row names, so that it carries over whatever the neighbours' order:
-    # (neighbour id, 0-2) for a CBF row, (None, index) for the other rows in their order (polygon
-    # sides, omega >= -omega_max, omega <= omega_max, and in the relaxation LP delta >= 0).
+    # (neighbour id, 0-2) for a CBF row (a proximity row is its drone's row 2, h3), (None, index) for the
+    # other rows in their order (polygon sides, omega >= -omega_max, omega <= omega_max); in a relaxation
+    # LP, (None, -1) is delta >= 0.
 
     @staticmethod
     def _names(qp: _Qp, active) -> tuple[tuple[int | None, int], ...]:
-        return tuple((qp.used[i // 3], i % 3) if i < qp.k else (None, i - qp.k) for i in active)
+        k, k_fov, used = qp.k, qp.k_fov, qp.used
+        return tuple(
+            (used[i // 3], i % 3) if i < k_fov else (qp.prox[i - k_fov], 2) if i < k else (None, i - k)
+            for i in active
+        )
 
     @staticmethod
-    def _rows_of(names, used: list[int], k: int) -> list[int]:
+    def _rows_of(names, qp: _Qp) -> list[int]:
         """This call's row indices of the named rows that still exist."""
         out = []
+        used, k = qp.used, qp.k
         for j, r in names:
             if j is None:
                 out.append(k + r)
             elif j in used:
                 out.append(3 * used.index(j) + r)
+            elif r == 2 and j in qp.prox:
+                out.append(qp.k_fov + qp.prox.index(j))
         return out
+
+    def _lp_names(self, qp: _Qp, lp: _Lp, active) -> tuple[tuple[int | None, int], ...]:
+        return tuple((None, -1) if lp.index[i] < 0 else self._names(qp, (lp.index[i],))[0] for i in active)
+
+    def _lp_qp_rows(self, qp: _Qp, names) -> list[int]:
+        """The QP rows of LP row names (the delta row left out)."""
+        return self._rows_of([n for n in names if n != (None, -1)], qp)
+
+    def _lp_rows_of(self, qp: _Qp, lp: _Lp, names) -> list[int]:
+        """This call's LP row indices of the named LP rows that still exist."""
+        rows = lp.of_qp_rows(self._lp_qp_rows(qp, names))
+        if (None, -1) in names:
+            rows.append(len(lp.rows) - 1)
+        return rows
 
     def _remember(self, qp: _Qp, active, x, nu, solver: str) -> None:
         """Keep the active set for the next hot start and, unless OSQP found the answer, the answer as
@@ -673,34 +855,47 @@ class FovCbf:
         self._last_active, self._last_relaxed = names, None
         self._warm = None if solver == "osqp" else (x, names, tuple(nu))
 
-    def _warm_start_osqp(self, used: list[int]) -> None:
+    def _warm_start_osqp(self, qp: _Qp) -> None:
         """Start ADMM from the last exact answer: its x, and its multipliers in OSQP's convention (y < 0 on
         an active lower bound: CBF rows, omega >= -omega_max; y > 0 on an active upper bound: polygon
         sides, omega <= omega_max), on this call's rows."""
         x, names, nu = self._warm
-        qp = self._qp
-        y = [0.0] * qp.m
-        for (j, r), v in zip(names, nu, strict=True):
+        osqp_qp = self._qp
+        y = [0.0] * osqp_qp.m
+        for name, v in zip(names, nu, strict=True):
+            j, r = name
             if j is not None:
-                if j in used:
-                    y[3 * used.index(j) + r] = -v
+                rows = self._rows_of((name,), qp)
+                if rows:
+                    y[rows[0]] = -v
             elif r < self._sides:
-                y[qp.m_cbf + r] = v
+                y[osqp_qp.m_cbf + r] = v
             else:
                 y[-1] = -v if r == self._sides else v
-        qp.warm_start(list(x[:3]), y)
+        osqp_qp.warm_start(list(x[:3]), y)
         self._warm = None
 
-    def _result(
-        self, x, status, used, h_report, start, max_slack: float = 0.0, solver: str = "osqp"
-    ) -> CbfResult:
+    def _result(self, x, status, qp: _Qp, h_report, start, solver: str, slack=(0.0, 0.0)) -> CbfResult:
         u = (float(x[0]), float(x[1]), float(x[2]))
         elapsed = (time.perf_counter_ns() - start) / 1000.0
-        return CbfResult(u, status, tuple(used), tuple(h_report), elapsed, max_slack, solver)
+        slack_fov, slack_distance = float(slack[0]), float(slack[1])
+        return CbfResult(
+            u,
+            status,
+            tuple(qp.used),
+            tuple(h_report),
+            elapsed,
+            max(slack_fov, slack_distance),
+            solver,
+            tuple(qp.prox),
+            slack_fov,
+            slack_distance,
+        )
 
-    def _hold(self, start, used, h_report) -> CbfResult:
+    def _hold(self, start, qp: _Qp | None = None, h_report=()) -> CbfResult:
         elapsed = (time.perf_counter_ns() - start) / 1000.0
-        return CbfResult((0.0, 0.0, 0.0), "hold", tuple(used), tuple(h_report), elapsed, 0.0, "none")
+        used, prox = (tuple(qp.used), tuple(qp.prox)) if qp is not None else ((), ())
+        return CbfResult((0.0, 0.0, 0.0), "hold", used, tuple(h_report), elapsed, 0.0, "none", prox)
 
 
 _OSQP_INF = 1e30

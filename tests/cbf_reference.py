@@ -9,7 +9,8 @@ three active rows, Caratheodory's theorem for cones still gives a linearly indep
 three of them that carries the KKT conditions, so the enumeration is complete.) No candidate means the
 hard QP is infeasible.
 
-Everything here is plain numpy and vectorised over the candidate active sets.
+Everything here is plain numpy and vectorised over the candidate active sets. The relaxations' least
+loosenings are LPs, solved here with scipy's HiGHS (an independent LP solver).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ class RefParams:
     max_neighbors: int = 5
     H: tuple[float, float, float] = (1.0, 1.0, 0.05)
     sides: int = 8
+    max_proximity: int = 5
 
     @property
     def t(self) -> float:
@@ -202,3 +204,107 @@ def max_violation(u: Sequence[float], neighbors, p: RefParams, speed_only: bool 
     keep = norms > 0
     viol = (b[keep] - G[keep] @ np.asarray(u, dtype=float)) / norms[keep]
     return float(max(0.0, viol.max()))
+
+
+# ----------------------------------------------------------------- proximity rows and the two relaxations
+
+
+def select_proximity(
+    proximity: Sequence[tuple[int, float, float]], used_ids: Sequence[int], p: RefParams
+) -> list[tuple[int, float, float]]:
+    """DESIGN.md "Distance rows for every sensed drone": the sensed drones not among the FOV neighbours
+    in the QP, closest (lowest h3) first, ties by id, at most ``max_proximity``."""
+    rest = [n for n in proximity if n[0] not in set(used_ids)]
+    ranked = sorted(rest, key=lambda n: (n[1] ** 2 + n[2] ** 2 - p.safe_distance**2, n[0]))
+    return ranked[: p.max_proximity]
+
+
+@dataclass(frozen=True)
+class ContractRows:
+    """Every row ``G u >= b`` of the hard QP, with its sort: ``fov`` (h1, h2), ``distance`` (h3 of a FOV
+    neighbour or of a sensed drone), ``limit`` (speed polygon, yaw rate)."""
+
+    G: np.ndarray
+    b: np.ndarray
+    kind: np.ndarray
+    used: list[int]
+    proximity: list[int]
+
+
+def contract_rows(neighbors, proximity, p: RefParams) -> ContractRows:
+    """The whole hard QP: the selected FOV neighbours' three rows, the proximity rows, the limits."""
+    sel = select(neighbors, p)
+    used = [n[0] for n in sel]
+    extra = select_proximity(proximity, used, p)
+    Gs, bs, kinds = [], [], []
+    for _, x, y in sel:
+        G, b = cbf_rows(x, y, p)
+        Gs.append(G)
+        bs.append(b)
+        kinds += ["fov", "fov", "distance"]
+    for _, x, y in extra:
+        G, b = cbf_rows(x, y, p)
+        Gs.append(G[2:3])
+        bs.append(b[2:3])
+        kinds.append("distance")
+    G, b = limit_rows(p)
+    Gs.append(G)
+    bs.append(b)
+    kinds += ["limit"] * len(b)
+    return ContractRows(np.vstack(Gs), np.concatenate(bs), np.array(kinds), used, [n[0] for n in extra])
+
+
+def least_loosening(G: np.ndarray, b: np.ndarray, soft: np.ndarray, hard: np.ndarray) -> float:
+    """``min delta >= 0`` such that ``G[soft] u + delta >= b[soft]`` and ``G[hard] u >= b[hard]``
+    (rows in neither are left out), by HiGHS; inf when no delta will do."""
+    from scipy.optimize import linprog
+
+    keep = soft | hard
+    A = np.hstack([G[keep], soft[keep, None].astype(float)])
+    res = linprog(
+        [0.0, 0.0, 0.0, 1.0],
+        A_ub=-A,
+        b_ub=-b[keep],
+        bounds=[(None, None)] * 3 + [(0.0, None)],
+        method="highs",
+    )
+    return float(res.x[3]) if res.status == 0 else math.inf
+
+
+@dataclass(frozen=True)
+class ContractAnswer:
+    """The reference answer: ``u`` (None if even the relaxation fails), status, both slacks, the ids."""
+
+    u: np.ndarray | None
+    status: str
+    slack_fov: float
+    slack_distance: float
+    used: list[int]
+    proximity: list[int]
+
+
+def reference_contract(
+    neighbors, proximity, u_des, p: RefParams, relaxation: str = "safety-first", margin: float = 1e-6
+) -> ContractAnswer:
+    """The exact answer of the whole contract (DESIGN.md "The QP, precisely" and the relaxation paragraph).
+
+    Hard QP feasible: its optimum. Else ``uniform``: the least loosening delta of every CBF row that the
+    speed limits allow; ``safety-first``: the least loosening delta_d of the distance rows alone with the
+    limits, then with those held at delta_d the least delta_f of the FOV rows. Then the exact QP with each
+    row loosened by its delta + ``margin``.
+    """
+    rows = contract_rows(neighbors, proximity, p)
+    G, b, kind = rows.G, rows.b, rows.kind
+    u, feasible = solve_qp(G, b, p.H, u_des)
+    if feasible:
+        status = "optimal" if len(rows.used) + len(rows.proximity) else "unconstrained"
+        return ContractAnswer(u, status, 0.0, 0.0, rows.used, rows.proximity)
+    fov, dist, lim = kind == "fov", kind == "distance", kind == "limit"
+    if relaxation == "uniform":
+        delta_f = delta_d = least_loosening(G, b, fov | dist, lim)
+    else:
+        delta_d = least_loosening(G, b, dist, lim)
+        delta_f = least_loosening(G, b - delta_d * dist, fov, dist | lim)
+    loose = b - (delta_f + margin) * fov - (delta_d + margin) * dist
+    u, feasible = solve_qp(G, loose, p.H, u_des)
+    return ContractAnswer(u if feasible else None, "relaxed", delta_f, delta_d, rows.used, rows.proximity)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from collections import Counter
@@ -21,6 +22,7 @@ from swarm_runtime.cbf import (
     class_k,
     constraint_matrix,
     constraint_rhs,
+    distance_row,
     fov_barrier,
     fov_margin,
     neighbor_rows,
@@ -47,6 +49,7 @@ def _ref_params(p: CbfParams) -> ref.RefParams:
         max_neighbors=p.max_neighbors,
         H=tuple(p.H),
         sides=p.speed_polygon_sides,
+        max_proximity=p.max_proximity,
     )
 
 
@@ -271,12 +274,23 @@ def test_solve_matches_exact_reference():
     worst_err = 0.0
     for p in PARAM_SETS:
         solver = FovCbf(p)  # one persistent instance per parameter set: warm starts as on a drone
+        uniform_solver = FovCbf(dataclasses.replace(p, relaxation="uniform"))
         rp = _ref_params(p)
         for _ in range(140):
             n = int(rng.integers(0, 9))
             nb = _random_neighbors(rng, n)
             u_des = _random_u_des(rng, p)
             res = solver.solve(nb, u_des)
+            uniform = uniform_solver.solve(nb, u_des)
+            assert uniform.u == res.u or res.status == "relaxed"  # the relaxations differ only when relaxed
+            if res.status == "relaxed":  # safety-first, the default: the contract's answer
+                want = ref.reference_contract(nb, [], u_des, rp, "safety-first")
+                assert want.status == "relaxed" and want.u is not None
+                assert res.slack_distance == pytest.approx(want.slack_distance, abs=1e-6)
+                assert res.slack_fov == pytest.approx(want.slack_fov, abs=1e-6)
+                assert res.max_slack == max(res.slack_fov, res.slack_distance)
+                assert np.max(np.abs(np.array(res.u) - want.u)) <= 1e-5, (p, nb, u_des.tolist(), res, want)
+            res = uniform
             u_ref, feasible, used_ref = ref.reference_solve(nb, u_des, rp)
             n_problems += 1
             u = np.array(res.u)
@@ -764,12 +778,13 @@ def test_safe_command_passes_through_the_speed_limits_step():
     assert res.u[0] < 0.1 - 1e-3
 
 
-def test_relaxed_hot_start_matches_the_full_relaxation():
+@pytest.mark.parametrize("relaxation", ["uniform", "safety-first"])
+def test_relaxed_hot_start_matches_the_full_relaxation(relaxation):
     """Two neighbours near opposite FOV borders, 1 m away: the worst case asks for more than the speed
-    limits allow, tick after tick. From the second tick on, the last LP optimum and loosened active set,
+    limits allow, tick after tick. From the second tick on, the last LPs' optima and loosened active set,
     certified again, answer (solver "hot-start", status "relaxed"); every answer equals a fresh instance's
     full relaxation, and is the documented relaxation by an independent LP."""
-    p = CbfParams()
+    p = CbfParams(relaxation=relaxation)
     rp = _ref_params(p)
     solver = FovCbf(p)
     bearing = math.radians(49.0)
@@ -787,10 +802,18 @@ def test_relaxed_hot_start_matches_the_full_relaxation():
         found_by[res.solver] += 1
         assert res.u == pytest.approx(fresh.u, abs=1e-9)
         assert res.max_slack == pytest.approx(fresh.max_slack, abs=1e-9)
+        assert (res.slack_fov, res.slack_distance) == pytest.approx((fresh.slack_fov, fresh.slack_distance))
         if tick % 10 == 0:
-            delta_ref, u_relaxed = _lexicographic_relaxation(nb, np.array(u_des), rp)
-            assert res.max_slack == pytest.approx(delta_ref, abs=1e-6)
-            assert np.max(np.abs(np.array(res.u) - u_relaxed)) <= 1e-5
+            want = ref.reference_contract(nb, [], np.array(u_des), rp, relaxation)
+            assert res.slack_fov == pytest.approx(want.slack_fov, abs=1e-6)
+            assert res.slack_distance == pytest.approx(want.slack_distance, abs=1e-6)
+            assert np.max(np.abs(np.array(res.u) - want.u)) <= 1e-5
+            if relaxation == "uniform":
+                delta_ref, u_relaxed = _lexicographic_relaxation(nb, np.array(u_des), rp)
+                assert res.max_slack == pytest.approx(delta_ref, abs=1e-6)
+                assert np.max(np.abs(np.array(res.u) - u_relaxed)) <= 1e-5
+            else:  # the distance rows alone are feasible with the speed limits: only the FOV rows give
+                assert res.slack_distance == 0.0 and res.slack_fov > 0.0
     assert found_by["hot-start"] >= 50, found_by
 
 

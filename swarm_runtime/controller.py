@@ -31,7 +31,11 @@ class DroneController:
         """Compute the command for one detections message (always finite)."""
         u_des = desired_input(self.task, det.pose, det.neighbors, self.bounds)
         # Without the CBF the drone still obeys its own speed limits: the QP with no neighbour rows.
-        neighbors = det.neighbors if self.cbf_enabled else ()
-        res = self.cbf.solve(neighbors, u_des)
-        report = QpReport(res.status, res.solve_us, res.used, res.h)
+        if self.cbf_enabled:
+            res = self.cbf.solve(det.neighbors, u_des, det.proximity)
+        else:
+            res = self.cbf.solve((), u_des)
+        report = QpReport(
+            res.status, res.solve_us, res.used, res.h, res.proximity, res.slack_fov, res.slack_distance
+        )
         return Command(det.tick, det.t, res.u, u_des, report)

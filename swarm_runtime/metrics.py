@@ -17,7 +17,14 @@ from .scenario import Scenario, scenario_from_toml
 
 @dataclass
 class RunMetrics:
-    """What a run did, from its recording. Distances in m, times in s unless named otherwise."""
+    """What a run did, from its recording. Distances in m, times in s unless named otherwise.
+
+    A pair of drones is *guarded* when a distance row kept them apart: an initial detection edge joins
+    them (the paper's guarantee), or one of them had the other in its QP as a proximity row at some tick
+    (``qp.proximity``). ``ticks_relaxed`` counts the ticks at which at least one drone's QP was relaxed;
+    ``max_slack_distance`` / ``max_slack_fov`` are the largest loosenings of the distance and the FOV
+    rows over the run (``qp.slack``; 0 for recordings made before the field existed).
+    """
 
     scenario: str
     run: str | None
@@ -47,6 +54,11 @@ class RunMetrics:
     truncated: bool = False
     tick_wait_us_p50: float | None = None
     tick_wait_us_p99: float | None = None
+    guarded_pairs: int = 0
+    proximity_guarded_pairs: int = 0
+    ticks_relaxed: int = 0
+    max_slack_distance: float = 0.0
+    max_slack_fov: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able map (edges as [i, j] lists, drone keys as strings)."""
@@ -77,7 +89,21 @@ def compute(rec: Recording, scenario: Scenario | None = None) -> RunMetrics:
     D = scenario.cbf.safe_distance
     tan_half = scenario.cbf.half_fov_tan
     E0: list[tuple[int, int]] = sorted(tuple(e) for e in states[0].edges) if states else []  # type: ignore[misc]
-    guarded = {(min(i, j), max(i, j)) for i, j in E0}
+    status: Counter[str] = Counter()
+    solve = []
+    relaxed_ticks: set[int] = set()
+    by_proximity: set[tuple[int, int]] = set()
+    max_slack_distance = max_slack_fov = 0.0
+    for drone, cmds in rec.commands().items():
+        for tick, c in cmds:
+            status[c.qp.status] += 1
+            solve.append(c.qp.solve_us)
+            if c.qp.status == "relaxed":
+                relaxed_ticks.add(tick)
+            max_slack_distance = max(max_slack_distance, c.qp.slack_distance)
+            max_slack_fov = max(max_slack_fov, c.qp.slack_fov)
+            by_proximity.update((min(drone, j), max(drone, j)) for j in c.qp.proximity)
+    guarded = {(min(i, j), max(i, j)) for i, j in E0} | by_proximity
     lost: set[tuple[int, int]] = set()
     min_fov = math.inf
     min_guarded = math.inf
@@ -114,12 +140,6 @@ def compute(rec: Recording, scenario: Scenario | None = None) -> RunMetrics:
             rejected = max(rejected, extra["rejected"])
         if isinstance(extra.get("wait_us"), int | float) and extra["wait_us"] > 0:
             waits.append(float(extra["wait_us"]))
-    status: Counter[str] = Counter()
-    solve = []
-    for cmds in rec.commands().values():
-        for _, c in cmds:
-            status[c.qp.status] += 1
-            solve.append(c.qp.solve_us)
 
     def cost_at(state) -> float | None:
         if state is None or scenario.task.kind != "coverage":
@@ -167,6 +187,11 @@ def compute(rec: Recording, scenario: Scenario | None = None) -> RunMetrics:
         truncated=rec.truncated,
         tick_wait_us_p50=pct(waits, 50),
         tick_wait_us_p99=pct(waits, 99),
+        guarded_pairs=len(guarded),
+        proximity_guarded_pairs=len(by_proximity),
+        ticks_relaxed=len(relaxed_ticks),
+        max_slack_distance=float(max_slack_distance),
+        max_slack_fov=float(max_slack_fov),
     )
 
 
@@ -179,6 +204,7 @@ def summary_rows(m: RunMetrics) -> list[tuple[str, str]]:
     lost = f"{len(m.initial_edges_lost)}" + (f"  {m.initial_edges_lost[:8]}" if m.initial_edges_lost else "")
     status = ", ".join(f"{k} {v}" for k, v in sorted(m.qp_status.items())) or "-"
     hover = ", ".join(f"{k}: {v}" for k, v in m.hover_ticks.items() if v) or "none"
+    share = 100.0 * m.ticks_relaxed / m.ticks if m.ticks else 0.0
     return [
         ("scenario", f"{m.scenario}  ({m.mode}, CBF {'on' if m.cbf_enabled else 'off'})"),
         ("run", m.run or "-"),
@@ -195,7 +221,14 @@ def summary_rows(m: RunMetrics) -> list[tuple[str, str]]:
             "collisions (< D)",
             f"{m.collisions_guarded} guarded pairs, {m.collisions_unguarded} unguarded pairs",
         ),
+        (
+            "guarded pairs",
+            f"{m.guarded_pairs}  ({m.proximity_guarded_pairs} by proximity rows)",
+        ),
         ("QP status", status),
+        ("ticks relaxed", f"{m.ticks_relaxed} of {m.ticks}" + (f"  ({share:.1f} %)" if m.ticks else "")),
+        ("max distance slack", f"{m.max_slack_distance:.4g}"),
+        ("max FOV slack", f"{m.max_slack_fov:.4g}"),
         ("QP solve p50 / p99", f"{f(m.solve_us_p50, '{:.0f}')} / {f(m.solve_us_p99, '{:.0f}')} us"),
         ("coverage cost", f"{f(m.initial_coverage_cost)} -> {f(m.final_coverage_cost)}"),
         ("wall time", f(m.wall_time, "{:.2f}", " s")),

@@ -76,6 +76,7 @@ __all__ = [
     "builtin_path",
     "builtin_summary",
     "load_scenario",
+    "scenario_as_recorded",
     "scenario_from_map",
     "scenario_from_toml",
 ]
@@ -475,6 +476,45 @@ def scenario_from_toml(text: str, source: str = "<string>", *, default_name: str
         where = "" if source.startswith("<") else f" in {source}"
         raise ScenarioError("<toml>", f"invalid TOML{where}: {exc}") from None
     return scenario_from_map(data, source, default_name=default_name)
+
+
+#: What a field absent from a recorded scenario meant before the field existed (a recording made since
+#: holds every field): the relaxation of an infeasible QP was the uniform one.
+RECORDED_DEFAULTS: dict[str, dict[str, Any]] = {"cbf": {"relaxation": "uniform"}}
+
+
+def scenario_as_recorded(data: Mapping[str, Any] | str, source: str = "<recording>") -> Scenario:
+    """Validate a scenario map read back from a recording: as :func:`scenario_from_map`, except that a field
+    the recording predates takes the value it had then (:data:`RECORDED_DEFAULTS`), so that re-running
+    the controllers on an old recording (``swarm verify``) runs the controllers that made it.
+
+    Parameters
+    ----------
+    data : Mapping or str
+        The recorded scenario: its TOML text, or the config message's map.
+    source : str
+        Where it came from (for messages).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        As :func:`scenario_from_toml` / :func:`scenario_from_map`.
+    """
+    if isinstance(data, str):
+        try:
+            data = tomllib.loads(data)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError("<toml>", f"invalid TOML in {source}: {exc}") from None
+    filled = dict(data)
+    for table, defaults in RECORDED_DEFAULTS.items():
+        section = filled.get(table, {})
+        if isinstance(section, Mapping):
+            filled[table] = {**defaults, **section}
+    return scenario_from_map(filled, source)
 
 
 def load_scenario(name_or_path: str) -> Scenario:

@@ -28,7 +28,7 @@ from . import keys, messages
 from .controller import DroneController
 from .errors import DecodeError, RecordingError, ScenarioError
 from .recording import Recording
-from .scenario import Scenario, scenario_from_map, scenario_from_toml
+from .scenario import Scenario, scenario_as_recorded
 
 __all__ = ["DroneReport", "Mismatch", "VerifyReport", "cmd_verify", "scenario_of", "verify_recording"]
 
@@ -203,10 +203,10 @@ def scenario_of(rec: Recording) -> Scenario:
         If what it holds is not a valid scenario.
     """
     if rec.scenario_toml is not None:
-        return scenario_from_toml(rec.scenario_toml, source="<recording>")
+        return scenario_as_recorded(rec.scenario_toml, source="<recording>")
     config = rec.config()
     if config is not None:
-        return scenario_from_map(config, source="<recorded config>")
+        return scenario_as_recorded(config, source="<recorded config>")
     raise RecordingError(
         f"{rec.path}: the recording holds no scenario (no 'scenario' metadata, no config message)"
     )

@@ -850,3 +850,227 @@ def test_hot_start_survives_neighbours_coming_going_and_reordering():
         cbf_binds += bool(np.max(np.abs(np.array(res.u) - speed_limited)) > 1e-3)
     assert found_by["hot-start"] > 90, found_by
     assert cbf_binds >= 20  # the CBF rows, not just the speed limits, were in the carried active sets
+
+
+# ------------------------------------------------------------------------------ proximity rows, relaxations
+
+
+def _random_proximity(rng, nb, n_extra: int, reach: float = 1.5) -> list[tuple[int, float, float]]:
+    """What an all-round sensor of range ``reach`` would report: the FOV neighbours within reach, plus
+    ``n_extra`` drones in any direction (behind too), 0.35 m to reach away; sorted by id."""
+    out = [n for n in nb if math.hypot(n[1], n[2]) <= reach]
+    for k in range(n_extra):
+        b, d = rng.uniform(-math.pi, math.pi), rng.uniform(0.35, reach)
+        out.append((100 + k, float(d * math.cos(b)), float(d * math.sin(b))))
+    return sorted(out)
+
+
+def test_distance_row_against_finite_differences_all_round():
+    """A sensed drone's row is h3's: h3_dot along the true motion = row . u + grad h3 . v_j, for drones in
+    every direction (behind and beside, where the FOV rows do not exist); and its right-hand side is the
+    worst case of eqs. (8)-(9) with gamma_S, as for a FOV neighbour."""
+    rng = np.random.default_rng(12)
+    eps = 1e-4
+    for _ in range(300):
+        p = CbfParams(gamma_s=float(rng.uniform(0.5, 4.0)), v_max=float(rng.uniform(0.05, 0.4)))
+        pose = (float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)), float(rng.uniform(-math.pi, math.pi)))
+        b, d = rng.uniform(-math.pi, math.pi), rng.uniform(0.2, 2.0)
+        x, y = d * math.cos(b), d * math.sin(b)  # body frame
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        pj = np.array([pose[0] + c * x - s * y, pose[1] + s * x + c * y])
+        u = rng.normal(size=3) * np.array([0.5, 0.5, 2.0])
+        vj = rng.normal(size=2) * 0.5
+        D = p.safe_distance
+        h3p = _h_of(integrate_body_velocity(pose, u, eps), pj + eps * vj, 1.0, D)[2]
+        h3m = _h_of(integrate_body_velocity(pose, u, -eps), pj - eps * vj, 1.0, D)[2]
+        fd = (h3p - h3m) / (2 * eps)
+        xb, yb = world_to_body(pose, pj)
+        row, rhs = distance_row(xb, yb, p)
+        model = float(np.dot(row, u) + np.dot([2 * xb, 2 * yb], vector_world_to_body(pose[2], vj)))
+        assert fd == pytest.approx(model, rel=1e-6, abs=1e-7)
+        h3 = xb * xb + yb * yb - D * D
+        assert rhs == pytest.approx(
+            -p.gamma_s * h3 + p.v_max * 2.0 * math.hypot(xb, yb), rel=1e-12, abs=1e-12
+        )
+        # Exactly the third row of a FOV neighbour at that point.
+        assert row == constraint_matrix(xb, yb, p.half_fov_tan)[2]
+
+
+def test_select_proximity_lowest_h3_not_in_the_fov_set():
+    p = CbfParams(max_neighbors=2, max_proximity=2)
+    solver = FovCbf(p)
+    nb = [(1, 2.0, 0.1), (2, 0.9, 0.2), (3, 3.0, -0.5)]  # 3 has the largest margin: not used
+    prox = [(2, 0.9, 0.2), (3, 1.0, -0.2), (5, -0.7, 0.0), (6, 0.0, 0.6), (7, -1.4, 0.0), (8, 0.0, -0.6)]
+    res = solver.solve(nb, (0.0, 0.0, 0.0), prox)
+    assert res.used == (2, 1)
+    # 2 is already a FOV neighbour; of the rest, 6 and 8 tie (h3 = 0.36 - 0.25) and the id decides.
+    assert res.proximity == (6, 8)
+    assert [j for _, j, _, _ in solver.select_proximity(prox, res.used)] == [6, 8]
+    assert [j for _, j, _, _ in FovCbf(CbfParams(max_proximity=9)).select_proximity(prox, (2,))] == [
+        6,
+        8,
+        5,
+        3,
+        7,
+    ]
+    assert FovCbf(CbfParams(max_proximity=0)).solve(nb, (0.0, 0.0, 0.0), prox).proximity == ()
+    held = FovCbf(p).solve(nb, (0.0, 0.0, 0.0), [(4, float("nan"), 0.0)])
+    assert held.status == "hold" and held.u == (0.0, 0.0, 0.0)
+
+
+def test_osqp_instance_is_sized_for_the_proximity_rows():
+    for p in (CbfParams(), CbfParams(max_neighbors=3, max_proximity=7, speed_polygon_sides=6)):
+        qp = FovCbf(p)._qp
+        # OSQP's form: every CBF row, the polygon sides, one two-sided yaw-rate row (= 2 one-sided rows).
+        assert qp.m_cbf == 3 * p.max_neighbors + p.max_proximity
+        assert qp.m + 1 == 3 * p.max_neighbors + p.max_proximity + p.speed_polygon_sides + 2
+
+
+@pytest.mark.parametrize("relaxation", ["safety-first", "uniform"])
+def test_solve_with_proximity_matches_the_contract(relaxation):
+    """Random problems with FOV neighbours and sensed drones all round, through one persistent instance per
+    parameter set: the ids that entered, the exact optimum where the hard QP is feasible (never called
+    relaxed), the contract's relaxation where not (both slacks against HiGHS, u against enumeration)."""
+    rng = np.random.default_rng(40 if relaxation == "uniform" else 41)
+    counts = Counter()
+    worst = 0.0
+    for base in PARAM_SETS:
+        p = dataclasses.replace(base, relaxation=relaxation, max_proximity=int(rng.integers(1, 6)))
+        rp = _ref_params(p)
+        solver = FovCbf(p)
+        for _ in range(60):
+            nb = _random_neighbors(rng, int(rng.integers(0, 7)))
+            prox = _random_proximity(rng, nb, int(rng.integers(0, 7)))
+            u_des = _random_u_des(rng, p)
+            res = solver.solve(nb, u_des, prox)
+            want = ref.reference_contract(nb, prox, u_des, rp, relaxation)
+            assert list(res.used) == want.used and list(res.proximity) == want.proximity
+            assert res.status == want.status, (p, nb, prox, u_des.tolist(), res, want)
+            counts[res.status] += 1
+            counts["proximity rows"] += len(res.proximity)
+            assert want.u is not None
+            err = float(np.max(np.abs(np.array(res.u) - want.u)))
+            worst = max(worst, err)
+            assert err <= 1e-5, (p, nb, prox, u_des.tolist(), res, want)
+            assert res.slack_fov == pytest.approx(want.slack_fov, abs=1e-6)
+            assert res.slack_distance == pytest.approx(want.slack_distance, abs=1e-6)
+            assert res.max_slack == max(res.slack_fov, res.slack_distance)
+            if relaxation == "uniform":
+                assert res.slack_fov == res.slack_distance
+    assert counts["relaxed"] >= 30 and counts["optimal"] >= 100 and counts["proximity rows"] >= 300, counts
+    assert worst <= 1e-5
+
+
+def _two_at_the_fov_borders(d: float = 1.0) -> list[tuple[int, float, float]]:
+    b = math.radians(49.0)
+    return [(1, d * math.cos(b), d * math.sin(b)), (2, d * math.cos(b), -d * math.sin(b))]
+
+
+def test_safety_first_when_nothing_must_give():
+    """A feasible problem with sensed drones: the exact optimum, both slacks 0, in either mode."""
+    nb = [(1, 1.5, 0.2)]
+    prox = [(1, 1.5, 0.2), (4, -0.8, 0.3), (5, 0.1, -0.9)]
+    u_des = (0.1, 0.05, 0.2)
+    for relaxation in ("safety-first", "uniform"):
+        p = CbfParams(relaxation=relaxation)
+        res = FovCbf(p).solve(nb, u_des, prox)
+        want = ref.reference_contract(nb, prox, u_des, _ref_params(p), relaxation)
+        assert res.status == want.status == "optimal" and res.proximity == (4, 5)
+        assert res.slack_fov == res.slack_distance == res.max_slack == 0.0
+        assert np.max(np.abs(np.array(res.u) - want.u)) <= 1e-9
+
+
+def test_safety_first_when_only_the_fov_rows_must_give():
+    """Two neighbours near opposite FOV borders, 1 m away, and a drone sensed behind: the speed limits can
+    keep every distance, not every FOV row. Safety-first loosens only the FOV rows and keeps every distance
+    row hard; uniform loosens them all alike."""
+    nb = _two_at_the_fov_borders()
+    prox = [(7, -0.7, 0.1)]
+    u_des = (0.1, 0.0, 0.0)
+    safe = FovCbf(CbfParams()).solve(nb, u_des, prox)
+    uniform = FovCbf(CbfParams(relaxation="uniform")).solve(nb, u_des, prox)
+    assert safe.status == uniform.status == "relaxed"
+    assert safe.slack_distance == 0.0 and safe.slack_fov > 0.0
+    assert uniform.slack_distance == uniform.slack_fov > 0.0
+    rp = _ref_params(CbfParams())
+    want = ref.reference_contract(nb, prox, u_des, rp, "safety-first")
+    assert safe.slack_fov == pytest.approx(want.slack_fov, abs=1e-9)
+    assert np.max(np.abs(np.array(safe.u) - want.u)) <= 1e-6
+    # Every distance row holds at the answer (to RELAX_MARGIN), with the worst case of every drone.
+    rows = ref.contract_rows(nb, prox, rp)
+    dist = rows.kind == "distance"
+    assert np.all(rows.G[dist] @ np.array(safe.u) - rows.b[dist] >= -RELAX_MARGIN - 1e-12)
+    # Uniform allowed the distance rows to give as much as the FOV rows.
+    assert uniform.slack_distance > safe.slack_distance
+
+
+def test_safety_first_when_both_must_give():
+    """Sensed drones inside D on every side: no speed keeps every distance (delta_d > 0); with the distance
+    rows held there, the FOV rows must give too (delta_f > 0). The distance rows give least."""
+    nb = _two_at_the_fov_borders(0.9)
+    prox = sorted(
+        [(1, *nb[0][1:]), (2, *nb[1][1:])]
+        + [(10 + k, 0.45 * math.cos(a), 0.45 * math.sin(a)) for k, a in enumerate((1.2, 2.6, 3.6, 5.0))]
+    )
+    u_des = (0.0, 0.1, 0.0)
+    p = CbfParams()
+    res = FovCbf(p).solve(nb, u_des, prox)
+    uniform = FovCbf(CbfParams(relaxation="uniform")).solve(nb, u_des, prox)
+    want = ref.reference_contract(nb, prox, u_des, _ref_params(p), "safety-first")
+    assert res.status == "relaxed" and res.slack_distance > 0.0 and res.slack_fov > 0.0, res
+    assert res.slack_distance == pytest.approx(want.slack_distance, abs=1e-9)
+    assert res.slack_fov == pytest.approx(want.slack_fov, abs=1e-6)
+    assert np.max(np.abs(np.array(res.u) - want.u)) <= 1e-6
+    # The distance rows give no more than under uniform (its LP has every row of safety-first's first
+    # LP, and more); here they decide uniform's delta, and the FOV rows need less than that.
+    assert res.slack_distance <= uniform.slack_distance + 1e-12
+    assert res.slack_fov < uniform.slack_fov
+
+
+@pytest.mark.parametrize("relaxation", ["safety-first", "uniform"])
+def test_closed_loop_with_proximity_is_exact_and_hot_started(relaxation):
+    """At 50 Hz, with sensed drones drifting all round (in and out of range, into and out of the FOV set),
+    every answer equals the contract's (hard or relaxed), and the hot starts (plain and relaxed) answer
+    most ticks."""
+    p = CbfParams(relaxation=relaxation)
+    rp = _ref_params(p)
+    rng = np.random.default_rng(57)
+    dt, reach = 0.02, 1.2
+    solver = FovCbf(p)
+    found_by = Counter()
+    statuses = Counter()
+    for _ in range(3):
+        n = 6
+        pos = [
+            (d * math.cos(b), d * math.sin(b))
+            for b, d in zip(rng.uniform(-2.5, 2.5, n), rng.uniform(0.6, 1.6, n), strict=True)
+        ]
+        heads = rng.uniform(-math.pi, math.pi, n)
+        half = math.radians(p.beta_deg) / 2.0
+        goal, speed = rng.uniform(-math.pi, math.pi), 2.0 * p.v_max
+        for tick in range(120):
+            pts = [(j + 1, x, y) for j, (x, y) in enumerate(pos)]
+            nb = [q for q in pts if abs(math.atan2(q[2], q[1])) <= half]
+            prox = [q for q in pts if math.hypot(q[1], q[2]) <= reach]
+            u_des = np.array([speed * math.cos(goal), speed * math.sin(goal), 0.2])
+            res = solver.solve(nb, u_des, prox)
+            found_by[res.solver] += 1
+            statuses[res.status] += 1
+            if tick % 3 == 0:
+                want = ref.reference_contract(nb, prox, u_des, rp, relaxation)
+                assert res.status == want.status, (res, want)
+                assert np.max(np.abs(np.array(res.u) - want.u)) <= 1e-5, (nb, prox, u_des.tolist(), res, want)
+                assert res.slack_distance == pytest.approx(want.slack_distance, abs=1e-6)
+                assert res.slack_fov == pytest.approx(want.slack_fov, abs=1e-6)
+            vx, vy, om = res.u
+            c, s = math.cos(-om * dt), math.sin(-om * dt)
+            heads = heads + rng.normal(0.0, 0.2, n)
+            moved = []
+            for (x, y), a in zip(pos, heads, strict=True):
+                x, y = x + (p.v_max * math.cos(a) - vx) * dt, y + (p.v_max * math.sin(a) - vy) * dt
+                moved.append((c * x - s * y, s * x + c * y))
+            pos = moved
+            goal += rng.normal(0.0, 0.1)
+    total = sum(found_by.values())
+    assert found_by["hot-start"] > 0.4 * total, found_by
+    assert statuses["relaxed"] > 0 and statuses["optimal"] > 0, statuses

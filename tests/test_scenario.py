@@ -24,6 +24,7 @@ from swarm_runtime.scenario import (
     builtin_path,
     builtin_summary,
     load_scenario,
+    scenario_as_recorded,
     scenario_from_map,
     scenario_from_toml,
 )
@@ -426,3 +427,18 @@ def test_bad_new_fields_exit_2_naming_the_field(tmp_path: Path, text: str, field
     )
     assert proc.returncode == 2, proc.stderr
     assert field in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_recording_that_predates_the_relaxation_field_ran_uniform() -> None:
+    """``swarm verify`` re-runs a recording's controllers: one recorded before ``cbf.relaxation`` existed
+    ran the uniform relaxation; one recorded since holds the field and keeps it."""
+    old = base_map()
+    old["cbf"].pop("relaxation", None)
+    assert scenario_as_recorded(old).cbf.relaxation == "uniform"
+    assert scenario_from_map(old).cbf.relaxation == "safety-first"  # a new file gets the new default
+    new = scenario_from_map(base_map())
+    again = scenario_as_recorded(new.to_toml())
+    assert again == new and again.cbf.relaxation == "safety-first"
+    with pytest.raises(ScenarioError) as err:
+        scenario_as_recorded("dt = [", "rec.mcap")
+    assert err.value.field == "<toml>" and "rec.mcap" in err.value.reason

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import subprocess
 import sys
@@ -442,3 +443,13 @@ def test_a_recording_that_predates_the_relaxation_field_ran_uniform() -> None:
     with pytest.raises(ScenarioError) as err:
         scenario_as_recorded("dt = [", "rec.mcap")
     assert err.value.field == "<toml>" and "rec.mcap" in err.value.reason
+
+
+def test_ring_12_safe_is_ring_12_with_a_proximity_sensor() -> None:
+    safe, ring = load_scenario("ring-12-safe"), load_scenario("ring-12")
+    assert "ring-12-safe" in builtin_names()
+    assert safe.world.proximity_range == 1.0 and safe.cbf.relaxation == "safety-first"
+    assert safe.drones == ring.drones and safe.task == ring.task and safe.duration == ring.duration
+    assert dataclasses.replace(safe.world, proximity_range=0.0) == ring.world
+    assert safe.cbf == ring.cbf
+    assert scenario_from_toml(safe.to_toml()) == safe

@@ -589,15 +589,16 @@ class FovCbf:
         H = p.H
         q = [-2.0 * H[0] * u_star[0], -2.0 * H[1] * u_star[1], -2.0 * H[2] * u_star[2]]
         k = len(cbf_rows)
+        # used, k, q4, then the one-sided rows G u >= g (4-tuples, the active-set solver's form: CBF rows,
+        # speed limits) and g, prox, k_fov (positional: keywords cost a microsecond a call here).
         qp = _Qp(
-            used=used,
-            k=k,
-            q4=(q[0], q[1], q[2], 0.0),
-            # One-sided rows G u >= g (4-tuples, the active-set solver's form): CBF rows, speed limits.
-            rows=[(a, b, c, 0.0) for a, b, c in cbf_rows] + self._limit_rows,
-            g=cbf_g + self._limit_g,
-            prox=prox,
-            k_fov=k_fov,
+            used,
+            k,
+            (q[0], q[1], q[2], 0.0),
+            [(a, b, c, 0.0) for a, b, c in cbf_rows] + self._limit_rows,
+            cbf_g + self._limit_g,
+            prox,
+            k_fov,
         )
         status = "optimal" if k else "unconstrained"
 
@@ -875,27 +876,46 @@ class FovCbf:
         osqp_qp.warm_start(list(x[:3]), y)
         self._warm = None
 
-    def _result(self, x, status, qp: _Qp, h_report, start, solver: str, slack=(0.0, 0.0)) -> CbfResult:
-        u = (float(x[0]), float(x[1]), float(x[2]))
-        elapsed = (time.perf_counter_ns() - start) / 1000.0
-        slack_fov, slack_distance = float(slack[0]), float(slack[1])
-        return CbfResult(
-            u,
+    def _result(self, x, status, qp: _Qp, h_report, start, solver: str, slack=None) -> CbfResult:
+        res = object.__new__(CbfResult)  # see _fill_result
+        _fill_result(
+            res,
+            (float(x[0]), float(x[1]), float(x[2])),
             status,
             tuple(qp.used),
             tuple(h_report),
-            elapsed,
-            max(slack_fov, slack_distance),
+            (time.perf_counter_ns() - start) / 1000.0,
             solver,
-            tuple(qp.prox),
-            slack_fov,
-            slack_distance,
+            tuple(qp.prox) if qp.prox else (),
+            slack,
         )
+        return res
 
     def _hold(self, start, qp: _Qp | None = None, h_report=()) -> CbfResult:
         elapsed = (time.perf_counter_ns() - start) / 1000.0
         used, prox = (tuple(qp.used), tuple(qp.prox)) if qp is not None else ((), ())
-        return CbfResult((0.0, 0.0, 0.0), "hold", used, tuple(h_report), elapsed, 0.0, "none", prox)
+        res = object.__new__(CbfResult)
+        _fill_result(res, (0.0, 0.0, 0.0), "hold", used, tuple(h_report), elapsed, "none", prox, None)
+        return res
+
+
+def _fill_result(res: CbfResult, u, status, used, h, solve_us, solver, proximity, slack) -> None:
+    """Fill a ``CbfResult`` made with ``object.__new__``: the same object as ``CbfResult(...)`` at a third
+    of the cost (a frozen dataclass's ``__init__`` sets each of its ten fields through
+    ``object.__setattr__``; that was a microsecond of every solve). ``slack``: (delta_f, delta_d) or None."""
+    slack_fov, slack_distance = (0.0, 0.0) if slack is None else (float(slack[0]), float(slack[1]))
+    res.__dict__.update(
+        u=u,
+        status=status,
+        used=used,
+        h=h,
+        solve_us=solve_us,
+        max_slack=slack_distance if slack_distance > slack_fov else slack_fov,
+        solver=solver,
+        proximity=proximity,
+        slack_fov=slack_fov,
+        slack_distance=slack_distance,
+    )
 
 
 _OSQP_INF = 1e30

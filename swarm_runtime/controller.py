@@ -6,6 +6,8 @@ a recording can be re-checked offline tick by tick (same warm starts, same answe
 
 from __future__ import annotations
 
+import dataclasses
+
 from .cbf import FovCbf
 from .messages import Command, Detections, QpReport
 from .scenario import Scenario
@@ -25,7 +27,12 @@ class DroneController:
         self.task = scenario.drone(self.drone_id).task
         self.bounds = scenario.world.bounds
         self.cbf_enabled = scenario.cbf_enabled
-        self.cbf = FovCbf(scenario.cbf)
+        params = scenario.cbf
+        if scenario.world.proximity_range <= 0.0:
+            # No proximity sensor, so no proximity rows: the QP (and its OSQP instance, which would carry
+            # max_proximity unused rows through every ADMM iteration) is the paper's, exactly.
+            params = dataclasses.replace(params, max_proximity=0)
+        self.cbf = FovCbf(params)
 
     def step(self, det: Detections) -> Command:
         """Compute the command for one detections message (always finite)."""

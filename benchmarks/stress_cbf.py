@@ -6,11 +6,16 @@ and follows each with a few small perturbations (so the hot starts are exercised
 against the independent reference of ``tests/cbf_reference.py``: an ``optimal`` one must satisfy the KKT
 conditions (or equal the enumeration within 1e-6), a ``relaxed`` one must come from an infeasible hard QP,
 and ``hold`` must not happen. It prints counts per status and solver step, and every failure.
+
+``--contract`` soaks the whole contract instead: sensed drones all round (proximity rows) and both
+relaxations (``safety-first`` and ``uniform`` alternately), every answer compared with
+``cbf_reference.reference_contract`` (u within 1e-5, both slacks within 1e-6 of HiGHS's).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from collections import Counter
@@ -31,6 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--seconds", type=float, default=60.0, help="how long to run (default 60)")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--contract", action="store_true", help="proximity rows and both relaxations")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     deadline = time.monotonic() + args.seconds
@@ -38,6 +44,11 @@ def main(argv: list[str] | None = None) -> int:
     failures: list[tuple] = []
     while time.monotonic() < deadline:
         params = helpers.PARAM_SETS[int(rng.integers(len(helpers.PARAM_SETS)))]
+        if args.contract:
+            relaxation = ("safety-first", "uniform")[int(rng.integers(2))]
+            params = dataclasses.replace(params, relaxation=relaxation, max_proximity=int(rng.integers(0, 7)))
+            _contract_soak(rng, params, counts, failures)
+            continue
         rp = helpers._ref_params(params)
         solver = FovCbf(params)
         for _ in range(200):
@@ -59,11 +70,37 @@ def main(argv: list[str] | None = None) -> int:
                 u_des = u_des + rng.normal(0, 0.003, 3)
     total = sum(counts.values())
     print(f"{total} solves in {args.seconds:.0f} s, {len(failures)} failures")
-    for (status, step), n in sorted(counts.items()):
-        print(f"  {status:>13} by {step:<12} {n}")
+    for key, n in sorted(counts.items()):
+        print("  " + " ".join(f"{part:>13}" for part in key[:-1]) + f" by {key[-1]:<12} {n}")
     for failure in failures[:20]:
         print("FAILURE", failure)
     return 1 if failures else 0
+
+
+def _contract_soak(rng, params, counts: Counter, failures: list) -> None:
+    """200 problems with sensed drones, each followed by a few small perturbations, against the contract."""
+    rp = helpers._ref_params(params)
+    solver = FovCbf(params)
+    for _ in range(200):
+        nb = helpers._random_neighbors(rng, int(rng.integers(0, 8)))
+        prox = helpers._random_proximity(rng, nb, int(rng.integers(0, 8)))
+        u_des = helpers._random_u_des(rng, params)
+        for _ in range(int(rng.integers(1, 6))):
+            res = solver.solve(nb, u_des, prox)
+            counts[(params.relaxation, res.status, res.solver)] += 1
+            want = ref.reference_contract(nb, prox, u_des, rp, params.relaxation)
+            bad = (
+                res.status != want.status
+                or want.u is None
+                or np.max(np.abs(np.array(res.u) - want.u)) > 1e-5
+                or abs(res.slack_fov - want.slack_fov) > 1e-6
+                or abs(res.slack_distance - want.slack_distance) > 1e-6
+            )
+            if bad:
+                failures.append(("contract", params, nb, prox, u_des.tolist(), res, want))
+            nb = [(j, x + rng.normal(0, 0.003), y + rng.normal(0, 0.003)) for j, x, y in nb]
+            prox = [(j, x + rng.normal(0, 0.003), y + rng.normal(0, 0.003)) for j, x, y in prox]
+            u_des = u_des + rng.normal(0, 0.003, 3)
 
 
 if __name__ == "__main__":

@@ -428,7 +428,9 @@ class FovCbf:
     """The FOV CBF safety filter of one drone: neighbours in, the closest safe command out (eq. 11).
 
     The hard QP: ``min (u - u*)' H (u - u*)`` over u = (vx, vy, omega) subject to eq. (11) for each used
-    neighbour (3 rows each), the own speed polygon and ``|omega| <= omega_max``. How it is solved:
+    neighbour (3 rows each), the distance row alone (:func:`distance_row`) for each sensed drone that is
+    not a used neighbour (at most ``max_proximity``, lowest h3 first), the own speed polygon and
+    ``|omega| <= omega_max``. How it is solved:
 
     0. Hot start: the rows active at the last answer are held tight, exactly; if the KKT conditions hold
        (multipliers >= 0, every row satisfied), that is the exact optimum and no iteration is needed.
@@ -436,18 +438,23 @@ class FovCbf:
        Else, u* held to the speed limits alone (exactly, by the method of step 3 on those rows): if that
        satisfies every CBF row, it is the optimum, since the CBF rows only shrink the feasible set. The
        filter then passes the task's command through, as a safety filter should when it is safe.
-    1. Otherwise OSQP, set up once for ``max_neighbors`` neighbours and updated in place when it runs, runs
+    1. Otherwise OSQP, set up once for ``3 max_neighbors + max_proximity`` CBF rows and updated in place
+       when it runs, runs
        ADMM from its last iterate, or from the last exact answer when steps 0 or 3 found it (warm start).
     2. The certified polish holds the rows OSQP's multipliers mark as active tight, exactly, and keeps
        the answer only if the KKT conditions hold: then it is the exact optimum.
     3. Otherwise the exact dual active-set method (:mod:`swarm_runtime.active_set`) solves the QP, or
        proves it infeasible.
     4. Infeasible (the neighbours' worst case asks more than the own speed limits allow): the relaxation
-       is lexicographic. First the least uniform amount ``delta`` by which every CBF row must be loosened
-       for the speed-limited QP to be feasible (a 4-variable LP, certified by duality), then the same QP
-       with every CBF row loosened by ``delta + RELAX_MARGIN``. The speed limits are never relaxed;
-       ``delta`` is reported as ``max_slack``. When the last answer was relaxed too, its LP optimum and
-       loosened active set are certified again first (a relaxed hot start, like step 0).
+       is lexicographic, as ``relaxation`` says. ``"safety-first"``: first the least uniform amount
+       ``delta_d`` by which the distance rows (every h3 row) must be loosened to be feasible with the
+       speed limits, FOV rows left out (0 when they are feasible); then, those held there, the least
+       ``delta_f`` for the FOV rows (h1, h2). ``"uniform"``: one least ``delta`` for every CBF row. Each
+       is a 4-variable LP, solved as a regularised QP by the method of step 3 and certified by LP
+       duality. Then the QP with each row loosened by its delta + ``RELAX_MARGIN``. The speed limits are
+       never relaxed; the deltas are ``slack_fov`` and ``slack_distance``. When the last answer was
+       relaxed too, its LPs' optima and loosened active set are certified again first (a relaxed hot
+       start, like step 0).
 
     Parameters
     ----------

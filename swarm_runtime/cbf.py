@@ -414,10 +414,9 @@ class _Lp:
         return [self.index[i] for i in lp_rows if self.index[i] >= 0]
 
 
-#: Safety-first's second LP holds the distance rows at delta_d plus the first of these (relative to the
-#: row's scale ``1 + |g|``, capped at RELAX_MARGIN / 2) with which it solves: held at exactly delta_d
-#: they leave a single point, on which round-off decides feasibility. delta_f can be hundreds of times as
-#: sensitive to the hold as the rows are (large LP multipliers), so the least hold that works is taken.
+#: Safety-first's second LP, when delta_d = 0 (the distance rows feasible), holds the distance rows at 0
+#: plus the first of these (relative to the row's scale ``1 + |g|``, capped at RELAX_MARGIN / 2) with
+#: which it solves: exactly at the border, round-off could decide where several of them meet.
 _HOLD_MARGINS = (1e-12, 1e-10, 1e-8)
 
 #: A least loosening this small cannot tell an infeasible hard QP from a feasible one (row tolerance).
@@ -673,14 +672,18 @@ class FovCbf:
     #   uniform:      one LP, every CBF row soft                     -> delta_f = delta_d = delta
     #   safety-first: LP 1, distance rows soft, FOV rows left out    -> delta_d
     #                 LP 2, FOV rows soft, distance rows held at delta_d  -> delta_f
-    # The speed limits are in every LP, never loosened.
+    # The speed limits are in every LP, never loosened. When delta_d > 0, the distance rows and the speed
+    # polygon (rows on (vx, vy) alone) held at delta_d leave only LP 1's optimal (vx, vy): LP 2 is then
+    # posed on (omega, delta_f) with (vx, vy) fixed there. Posed with those rows instead, it would be
+    # degenerate (several rows through one point of the plane, nearly dependent), and its optimum thousands
+    # of times as sensitive to round-off as the rows.
 
     def _stages(self) -> int:
         return 1 if self.params.relaxation == "uniform" else 2
 
-    def _stage_lp(self, qp: _Qp, stage: int, delta_d: float = 0.0, hold: float = 0.0) -> _Lp:
+    def _stage_lp(self, qp: _Qp, stage: int, delta_d: float = 0.0, hold: float = 0.0, v_fixed=None) -> _Lp:
         """The LP of ``stage`` (0 or 1, see above): ``min delta`` over (u, delta), rows ``G u + s delta >= g``,
-        in the active-set solver's form."""
+        in the active-set solver's form. ``v_fixed``: LP 2 on (omega, delta_f) with (vx, vy) fixed."""
         uniform = self.params.relaxation == "uniform"
         rows, g, index = [], [], []
         for i in range(qp.k):
@@ -692,18 +695,25 @@ class FovCbf:
                 if stage == 0:
                     rows.append((a, b, c, 1.0))
                     g.append(qp.g[i])
-                else:
+                elif v_fixed is None:
                     rows.append((a, b, c, 0.0))
                     g.append(qp.g[i] - delta_d - min(hold * (1.0 + abs(qp.g[i])), 0.5 * RELAX_MARGIN))
+                else:
+                    continue
             elif stage == 1:
-                rows.append((a, b, c, 1.0))
-                g.append(qp.g[i])
+                if v_fixed is None:
+                    rows.append((a, b, c, 1.0))
+                    g.append(qp.g[i])
+                else:
+                    rows.append((0.0, 0.0, c, 1.0))
+                    g.append(qp.g[i] - a * v_fixed[0] - b * v_fixed[1])
             else:
                 continue
             index.append(i)
-        rows += self._limit_rows
-        g += self._limit_g
-        index += range(qp.k, len(qp.rows))
+        first_limit = self._sides if v_fixed is not None else 0  # the polygon holds at v_fixed
+        rows += self._limit_rows[first_limit:]
+        g += self._limit_g[first_limit:]
+        index += range(qp.k + first_limit, len(qp.rows))
         rows.append((0.0, 0.0, 0.0, 1.0))
         g.append(0.0)
         index.append(-1)
@@ -711,16 +721,32 @@ class FovCbf:
         H = self.params.H
         return _Lp(rows, g, (1.0 / H[0], 1.0 / H[1], 1.0 / H[2], 1.0), index)
 
-    def _lp_optimum(self, lp: _Lp, guess: list[int]) -> tuple[float, list[int]] | None:
-        """``(delta, active LP rows)`` of a stage LP: ``guess`` certified if it can be, else solved."""
+    def _lp_optimum(self, lp: _Lp, guess: list[int]):
+        """``(delta, active LP rows, x)`` of a stage LP: ``guess`` certified if it can be, else solved."""
         found = self._certified_lp(lp, guess) if guess else None
         if found is None:
             norms = [active_set.row_norm(r, lp.d_inv) for r in lp.rows]
             res = active_set.solve_lp_prepared((0.0, 0.0, 0.0, 1.0), lp.d_inv, lp.rows, lp.g, norms)
             if res.x is None or res.active is None:
                 return None
-            found = (res.x[3], list(res.active))
-        return max(found[0], 0.0), found[1]
+            found = (res.x[3], list(res.active), res.x)
+        return max(found[0], 0.0), found[1], found[2]
+
+    def _second_stage(self, qp: _Qp, first, guess_names):
+        """Safety-first's LP 2 after LP 1's optimum ``first`` (delta_d, active, x): ``(lp, found, hold,
+        v_fixed)`` or None. ``guess_names``: LP 2's optimal rows of the last call, or LP 1's rows now."""
+        delta_d = first[0]
+        if delta_d > _INFEASIBLE_DELTA:
+            v_fixed = (first[2][0], first[2][1])
+            lp = self._stage_lp(qp, 1, delta_d, 0.0, v_fixed)
+            found = self._lp_optimum(lp, self._lp_rows_of(qp, lp, guess_names))
+            return None if found is None else (lp, found, 0.0, v_fixed)
+        for hold in _HOLD_MARGINS:
+            lp = self._stage_lp(qp, 1, delta_d, hold)
+            found = self._lp_optimum(lp, self._lp_rows_of(qp, lp, guess_names))
+            if found is not None:
+                return lp, found, hold, None
+        return None
 
     def _relaxed(self, qp: _Qp, proof: list[int]) -> tuple[tuple[float, ...], float, float] | None:
         """Step 4, the relaxation of an infeasible hard QP: (x, delta_f, delta_d), or None. ``proof``: the
@@ -733,26 +759,22 @@ class FovCbf:
             return None
         lp_names = [self._lp_names(qp, lp, found[1])]
         delta_d = delta_f = found[0]
+        tight = lp.qp_rows(found[1])
         hold = 0.0
         if self._stages() == 2:
-            for hold in _HOLD_MARGINS:
-                lp = self._stage_lp(qp, 1, delta_d, hold)
-                # LP 1's optimum, with delta_f = 0 on top, is feasible in LP 2 and usually its optimum
-                # too when the FOV rows need nothing more: try LP 1's rows (with delta_f >= 0) first.
-                found = self._lp_optimum(
-                    lp, lp.of_qp_rows(self._lp_qp_rows(qp, lp_names[0])) + [len(lp.rows) - 1]
-                )
-                if found is not None:
-                    break
-            else:
+            # LP 1's optimum, with delta_f = 0 on top, is feasible in LP 2 and usually its optimum too when
+            # the FOV rows need nothing more: LP 1's rows (with delta_f >= 0) are tried first.
+            second = self._second_stage(qp, found, (*lp_names[0], (None, -1)))
+            if second is None:
                 return None
+            lp, found, hold = second[0], second[1], second[2]
             delta_f = found[0]
             lp_names.append(self._lp_names(qp, lp, found[1]))
+            tight = list(dict.fromkeys(tight + lp.qp_rows(found[1])))
         loosened = self._loosened(qp, delta_f, delta_d)
-        # The loosened feasible set is a sliver around the last LP's optimal vertex, so the QP's active set
-        # is almost always among the rows tight there (less the delta row): try those before the method.
-        lp_active = lp.qp_rows(found[1])
-        guesses = [lp_active] if len(lp_active) <= 3 else [list(c) for c in combinations(lp_active, 3)]
+        # The loosened feasible set is a sliver around the LPs' optimal vertex, so the QP's active set is
+        # almost always among the rows tight there (less the delta row): try those before the method.
+        guesses = [tight] if len(tight) <= 3 else [list(c) for c in combinations(tight, 3)]
         x = None
         for guess in guesses:
             certified = active_set.certify_prepared(self._d_inv, qp.q4, qp.rows, loosened, guess)
@@ -768,8 +790,8 @@ class FovCbf:
         return x, delta_f, delta_d
 
     @staticmethod
-    def _certified_lp(lp: _Lp, guess: list[int]) -> tuple[float, list[int]] | None:
-        """``(delta, guess)`` when ``guess`` is an optimal active set of the LP: the regularised LP's KKT
+    def _certified_lp(lp: _Lp, guess: list[int]):
+        """``(delta, guess, x)`` when ``guess`` is an optimal active set of the LP: the regularised LP's KKT
         conditions hold on it (so the point is the regularised optimum) and LP duality certifies the point
         optimal for the LP itself. Else None."""
         eps = active_set.LP_REGULARISATIONS[0]
@@ -778,7 +800,7 @@ class FovCbf:
             (0.0, 0.0, 0.0, 1.0), [lp.rows[i] for i in guess]
         ):
             return None
-        return certified[0][3], guess
+        return certified[0][3], guess, certified[0]
 
     def _relaxed_hot_start(self, qp: _Qp) -> tuple[tuple[float, ...], float, float] | None:
         """Step 4 from the last call's answer, when that was relaxed too: each LP's tight rows of then,
@@ -789,16 +811,26 @@ class FovCbf:
         self._last_relaxed = None
         if len(lp_names) != self._stages():
             return None
-        deltas = []
-        for stage, names in enumerate(lp_names):
-            lp = self._stage_lp(qp, stage, deltas[0] if deltas else 0.0, hold)
-            found = self._certified_lp(lp, self._lp_rows_of(qp, lp, names))
-            if found is None:
-                return None
-            deltas.append(max(found[0], 0.0))
-        if max(deltas) <= _INFEASIBLE_DELTA:  # feasible, or too close to tell: the full steps decide
+        lp = self._stage_lp(qp, 0)
+        first = self._certified_lp(lp, self._lp_rows_of(qp, lp, lp_names[0]))
+        if first is None:
             return None
-        delta_d, delta_f = deltas[0], deltas[-1]
+        delta_d = delta_f = max(first[0], 0.0)
+        if len(lp_names) == 2:
+            first = (delta_d, first[1], first[2])
+            if delta_d > _INFEASIBLE_DELTA:
+                lp = self._stage_lp(qp, 1, delta_d, 0.0, (first[2][0], first[2][1]))
+                second = self._certified_lp(lp, self._lp_rows_of(qp, lp, lp_names[1]))
+            else:  # the distance rows need nothing: LP 2 on every row, held as the last call held them
+                lp = self._stage_lp(qp, 1, delta_d, hold or _HOLD_MARGINS[0])
+                second = self._certified_lp(lp, self._lp_rows_of(qp, lp, lp_names[1]))
+            if second is None:
+                return None
+            delta_f = max(second[0], 0.0)
+        if (
+            max(delta_d, delta_f) <= _INFEASIBLE_DELTA
+        ):  # feasible, or too close to tell: the full steps decide
+            return None
         loosened = self._loosened(qp, delta_f, delta_d)
         again = active_set.certify_prepared(
             self._d_inv, qp.q4, qp.rows, loosened, self._rows_of(qp_names, qp)

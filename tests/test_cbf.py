@@ -1074,3 +1074,36 @@ def test_closed_loop_with_proximity_is_exact_and_hot_started(relaxation):
     total = sum(found_by.values())
     assert found_by["hot-start"] > 0.4 * total, found_by
     assert statuses["relaxed"] > 0 and statuses["optimal"] > 0, statuses
+
+
+def test_safety_first_second_lp_on_a_degenerate_vertex():
+    """A soak problem: delta_d > 0 pins (vx, vy) at a vertex where distance rows and a polygon side meet,
+    nearly dependent. Posed with those rows held at delta_d plus a hair, the second LP's delta_f came out
+    4e-6 below HiGHS's; posed on (omega, delta_f) at the pinned (vx, vy), it matches."""
+    p = CbfParams(
+        beta_deg=60.0, safe_distance=0.8, v_max=0.3, omega_max=0.5, gamma_f=2.0, gamma_s=1.0, max_proximity=6
+    )
+    nb = [
+        (34, 0.5336700664753484, -0.6628792656552368),
+        (11, -0.7671290520068418, -1.6918646307572058),
+        (26, 1.498448784608884, -0.7511324516363115),
+        (3, 0.6479008742877028, -0.1474121397404158),
+    ]
+    prox = [
+        (3, 0.6403640497983085, -0.14658457649829343),
+        (34, 0.5289136813090273, -0.6523143366758619),
+        (100, 0.0984088885634573, -0.7101224080667411),
+        (101, 1.0700949597148144, -0.11839354221619582),
+        (102, -0.17457482198174243, -0.507547566081941),
+        (103, -0.3749718114037313, 1.1475177980354676),
+        (104, 0.21584697504812986, 0.6275692408165324),
+        (105, 0.4449728953310999, -0.32649841041976047),
+        (106, 0.3779008863769599, -0.5728440341714163),
+    ]
+    u_des = np.array([0.05981684110710933, 0.05378332311232531, -0.13448539360113423])
+    res = FovCbf(p).solve(nb, u_des, prox)
+    want = ref.reference_contract(nb, prox, u_des, _ref_params(p), "safety-first")
+    assert res.status == want.status == "relaxed"
+    assert res.slack_distance == pytest.approx(want.slack_distance, abs=1e-9)
+    assert res.slack_fov == pytest.approx(want.slack_fov, abs=1e-8)
+    assert np.max(np.abs(np.array(res.u) - want.u)) <= 1e-6

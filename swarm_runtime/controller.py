@@ -6,6 +6,8 @@ a recording can be re-checked offline tick by tick (same warm starts, same answe
 
 from __future__ import annotations
 
+import dataclasses
+
 from .cbf import FovCbf
 from .messages import Command, Detections, QpReport
 from .scenario import Scenario
@@ -25,13 +27,22 @@ class DroneController:
         self.task = scenario.drone(self.drone_id).task
         self.bounds = scenario.world.bounds
         self.cbf_enabled = scenario.cbf_enabled
-        self.cbf = FovCbf(scenario.cbf)
+        params = scenario.cbf
+        if scenario.world.proximity_range <= 0.0:
+            # No proximity sensor, so no proximity rows: the QP (and its OSQP instance, which would carry
+            # max_proximity unused rows through every ADMM iteration) is the paper's, exactly.
+            params = dataclasses.replace(params, max_proximity=0)
+        self.cbf = FovCbf(params)
 
     def step(self, det: Detections) -> Command:
         """Compute the command for one detections message (always finite)."""
         u_des = desired_input(self.task, det.pose, det.neighbors, self.bounds)
         # Without the CBF the drone still obeys its own speed limits: the QP with no neighbour rows.
-        neighbors = det.neighbors if self.cbf_enabled else ()
-        res = self.cbf.solve(neighbors, u_des)
-        report = QpReport(res.status, res.solve_us, res.used, res.h)
+        if self.cbf_enabled:
+            res = self.cbf.solve(det.neighbors, u_des, det.proximity)
+        else:
+            res = self.cbf.solve((), u_des)
+        report = QpReport(
+            res.status, res.solve_us, res.used, res.h, res.proximity, res.slack_fov, res.slack_distance
+        )
         return Command(det.tick, det.t, res.u, u_des, report)

@@ -21,11 +21,14 @@ File format (every field but ``drones`` and, for a string, ``name`` is optional)
     detection_range = 6.0
     stale_after = 0.2
     agent_timeout = 2.0
+    proximity_range = 0.0         # m, all-round proximity sensor (>= 0); 0 = none, the paper
 
     [cbf]                         # the fields of CbfParams, plus `enabled`
     enabled = true
     beta_deg = 100.0
     ...
+    max_proximity = 5             # sensed drones that get a distance row (int >= 0)
+    relaxation = "safety-first"   # or "uniform"
 
     [task]
     kind = "coverage"             # "coverage" | "waypoint" | "hold"
@@ -57,7 +60,7 @@ from typing import Any
 
 import tomli_w
 
-from .cbf import CbfParams
+from .cbf import RELAXATIONS, CbfParams
 from .errors import ParameterError, ScenarioError
 
 __all__ = [
@@ -73,6 +76,7 @@ __all__ = [
     "builtin_path",
     "builtin_summary",
     "load_scenario",
+    "scenario_as_recorded",
     "scenario_from_map",
     "scenario_from_toml",
 ]
@@ -98,7 +102,7 @@ _MAX_FILE_BYTES = 4 * 1024 * 1024
 _GEOM_EPS = 1e-9
 
 _TOP_FIELDS = ("name", "description", "dt", "duration", "seed", "mode", "world", "cbf", "task", "drones")
-_WORLD_FIELDS = ("bounds", "detection_range", "stale_after", "agent_timeout")
+_WORLD_FIELDS = ("bounds", "detection_range", "stale_after", "agent_timeout", "proximity_range")
 _TASK_FIELDS = ("kind", "k_prop", "sensing_radius", "density", "goal")
 _DRONE_FIELDS = ("id", "pose", "task")
 _CBF_PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(CbfParams))
@@ -199,12 +203,16 @@ class WorldConfig:
         Realtime mode: a command older than this (s) is replaced by hover.
     agent_timeout : float
         Lockstep mode: an agent silent this long (s) is treated as dead and its drone hovers.
+    proximity_range : float
+        Range of the all-round proximity sensor, m (>= 0): every other drone this close, in any direction,
+        is in the detections' ``proximity``. 0 means no such sensor (the paper).
     """
 
     bounds: tuple[tuple[float, float], ...] = ((0.0, 0.0), (10.0, 0.0), (10.0, 6.0), (0.0, 6.0))
     detection_range: float = 6.0
     stale_after: float = 0.2
     agent_timeout: float = 2.0
+    proximity_range: float = 0.0
 
     def to_map(self) -> dict[str, Any]:
         """The world as a plain map.
@@ -212,13 +220,15 @@ class WorldConfig:
         Returns
         -------
         dict
-            ``{"bounds": [[x, y], ...], "detection_range", "stale_after", "agent_timeout"}``.
+            ``{"bounds": [[x, y], ...], "detection_range", "stale_after", "agent_timeout",
+            "proximity_range"}``.
         """
         return {
             "bounds": [[float(x), float(y)] for x, y in self.bounds],
             "detection_range": self.detection_range,
             "stale_after": self.stale_after,
             "agent_timeout": self.agent_timeout,
+            "proximity_range": self.proximity_range,
         }
 
 
@@ -468,6 +478,45 @@ def scenario_from_toml(text: str, source: str = "<string>", *, default_name: str
     return scenario_from_map(data, source, default_name=default_name)
 
 
+#: What a field absent from a recorded scenario meant before the field existed (a recording made since
+#: holds every field): the relaxation of an infeasible QP was the uniform one.
+RECORDED_DEFAULTS: dict[str, dict[str, Any]] = {"cbf": {"relaxation": "uniform"}}
+
+
+def scenario_as_recorded(data: Mapping[str, Any] | str, source: str = "<recording>") -> Scenario:
+    """Validate a scenario map read back from a recording: as :func:`scenario_from_map`, except that a field
+    the recording predates takes the value it had then (:data:`RECORDED_DEFAULTS`), so that re-running
+    the controllers on an old recording (``swarm verify``) runs the controllers that made it.
+
+    Parameters
+    ----------
+    data : Mapping or str
+        The recorded scenario: its TOML text, or the config message's map.
+    source : str
+        Where it came from (for messages).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        As :func:`scenario_from_toml` / :func:`scenario_from_map`.
+    """
+    if isinstance(data, str):
+        try:
+            data = tomllib.loads(data)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError("<toml>", f"invalid TOML in {source}: {exc}") from None
+    filled = dict(data)
+    for table, defaults in RECORDED_DEFAULTS.items():
+        section = filled.get(table, {})
+        if isinstance(section, Mapping):
+            filled[table] = {**defaults, **section}
+    return scenario_from_map(filled, source)
+
+
 def load_scenario(name_or_path: str) -> Scenario:
     """Load a built-in scenario by name or a scenario file by path.
 
@@ -635,6 +684,13 @@ def _positive(value: Any, field_name: str, unit: str = "") -> float:
     return out
 
 
+def _non_negative(value: Any, field_name: str, unit: str = "") -> float:
+    out = _number(value, field_name)
+    if out < 0.0:
+        raise ScenarioError(field_name, f"must be >= 0{unit}, got {_show(value)}")
+    return out
+
+
 def _integer(value: Any, field_name: str, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise ScenarioError(field_name, f"expected an integer, got {_type_name(value)} {_show(value)}")
@@ -734,6 +790,9 @@ def _parse_world(value: Any) -> WorldConfig:
         agent_timeout=_positive(
             table.get("agent_timeout", default.agent_timeout), "world.agent_timeout", " s"
         ),
+        proximity_range=_non_negative(
+            table.get("proximity_range", default.proximity_range), "world.proximity_range", " m"
+        ),
     )
 
 
@@ -758,6 +817,10 @@ def _parse_cbf(value: Any) -> tuple[bool, CbfParams]:
             kwargs[key] = _integer(raw, name, 0)
         elif key == "speed_polygon_sides":
             kwargs[key] = _integer(raw, name, 3)
+        elif key == "max_proximity":
+            kwargs[key] = _integer(raw, name, 0)
+        elif key == "relaxation":
+            kwargs[key] = _choice(raw, name, RELAXATIONS)
         elif key == "H":
             H = _vector(raw, name, 3, "the diagonal [h_vx, h_vy, h_omega]")
             if not all(h > 0.0 for h in H):

@@ -13,15 +13,14 @@ import argparse
 import logging
 import threading
 import time
-from collections import deque
 
 import msgpack
 import zenoh
 
 from . import discovery, keys
-from .errors import RecordingError, ScenarioError, SwarmError
+from .errors import ScenarioError, SwarmError
 from .process import emit_status, install_signal_handlers, setup_logging
-from .recording import RecordingWriter
+from .recording import QueuedWriter, RecordingWriter
 from .scenario import scenario_from_map
 
 log = logging.getLogger("recorder")
@@ -44,83 +43,40 @@ def sample_publish_time_ns(sample: zenoh.Sample) -> int | None:
 
 
 class Recorder:
-    """Writes samples of one run into a :class:`RecordingWriter`.
+    """Writes samples of one run into a :class:`RecordingWriter` through a :class:`QueuedWriter`.
 
-    Zenoh's callbacks only stamp each sample and queue it; a writer thread of its own does the file I/O.
-    A callback that waits on the disk stalls Zenoh's delivery to this session, and a stall of about a
-    second (seen under load on this machine) lost every sample of that second. The queue is unbounded:
-    at this rate a stall of a minute holds a few MB.
+    Zenoh's callbacks only stamp each sample and queue it; the queued writer's thread does the file I/O
+    (a callback that waits on the disk stalls Zenoh's delivery to this session).
     """
 
     def __init__(self, writer: RecordingWriter) -> None:
+        self.queue = QueuedWriter(writer, flush_every_s=FLUSH_EVERY_S, name="recorder-writer")
         self.writer = writer
-        self.lock = threading.Lock()  # the writer's: the writer thread, flush and close take it
-        self.closed = False
-        self.write_errors = 0
-        self._queue: deque[tuple[str, bytes, int, int | None]] = deque()
-        self._wake = threading.Event()
-        self._stopping = False
-        self._thread = threading.Thread(target=self._write_loop, name="recorder-writer", daemon=True)
-        self._thread.start()
+
+    @property
+    def closed(self) -> bool:
+        return self.queue.closed
+
+    @property
+    def write_errors(self) -> int:
+        return self.queue.write_errors
 
     def on_sample(self, sample: zenoh.Sample) -> None:
-        if not self.closed:
-            now = time.time_ns()
-            self._queue.append(
-                (str(sample.key_expr), sample.payload.to_bytes(), now, sample_publish_time_ns(sample))
-            )
-            self._wake.set()
+        self.queue.put(
+            str(sample.key_expr), sample.payload.to_bytes(), time.time_ns(), sample_publish_time_ns(sample)
+        )
 
     def on_liveliness(self, sample: zenoh.Sample) -> None:
-        if not self.closed:
-            now = time.time_ns()
-            alive = sample.kind == zenoh.SampleKind.PUT
-            self._queue.append((str(sample.key_expr), msgpack.packb({"alive": alive}), now, None))
-            self._wake.set()
-
-    def _write_loop(self) -> None:
-        while not self._stopping:
-            self._wake.wait()
-            self._wake.clear()
-            self._write_queued()
-
-    def _write_queued(self) -> None:
-        with self.lock:
-            while self._queue:
-                key, payload, log_time_ns, publish_time_ns = self._queue.popleft()
-                if self.writer.closed:
-                    continue
-                try:
-                    self.writer.write(key, payload, log_time_ns=log_time_ns, publish_time_ns=publish_time_ns)
-                except RecordingError as exc:  # logged, counted; the rest of the run is still recorded
-                    self.write_errors += 1
-                    if self.write_errors == 1:
-                        log.error("could not record a sample: %s", exc)
+        alive = sample.kind == zenoh.SampleKind.PUT
+        self.queue.put(str(sample.key_expr), msgpack.packb({"alive": alive}), time.time_ns(), None)
 
     def flush(self) -> None:
         """Write what is queued and close the open chunk, so a kill loses as little as possible."""
-        self._write_queued()
-        with self.lock:
-            if not self.writer.closed:
-                self.writer.flush()
+        self.queue.flush()
 
     def close(self) -> None:
         """Stop taking samples, write what is queued, and finish the file (summary, index, metadata)."""
-        if self.closed:
-            return
-        self.closed = True
-        self._stopping = True
-        self._wake.set()
-        self._thread.join(timeout=10.0)
-        self._write_queued()
-        with self.lock:
-            if self.writer.closed:
-                return
-            counts = self.writer.counts
-            self.writer.add_metadata(
-                "recorder", {"messages": str(self.writer.total), "channels": str(len(counts))}
-            )
-            self.writer.close()
+        self.queue.close(summary_name="recorder")
 
 
 def build_parser() -> argparse.ArgumentParser:

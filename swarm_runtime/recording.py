@@ -22,10 +22,12 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import tempfile
+import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,6 +53,8 @@ from mcap.writer import CompressionType, Writer
 from . import keys, messages
 from .errors import DecodeError, RecordingError
 
+_log = logging.getLogger("recording")
+
 __all__ = [
     "ATTACHMENT_MEDIA_TYPE",
     "ATTACHMENT_NAME",
@@ -61,6 +65,7 @@ __all__ = [
     "ChannelInfo",
     "RecordedMessage",
     "Recording",
+    "QueuedWriter",
     "RecordingWriter",
     "RecoverReport",
     "recover",
@@ -349,6 +354,110 @@ class RecordingWriter:
     def __repr__(self) -> str:
         state = "closed" if self._closed else "open"
         return f"RecordingWriter({str(self._path)!r}, {state}, {self._total} messages)"
+
+
+class QueuedWriter:
+    """A :class:`RecordingWriter` fed through a queue and written by a thread of its own.
+
+    Whoever has a sample (a Zenoh callback in ``swarm record``, the world's main loop in ``swarm world
+    --record``) only appends it: the file I/O and compression happen on the writer thread, so a slow
+    disk never stalls a callback or a tick (a ~1 s disk stall under load had lost a second of samples
+    when callbacks wrote directly). The writer thread also closes the open chunk at least every
+    ``flush_every_s`` so that a kill loses little. The queue is unbounded: a minute's stall holds a few MB.
+
+    Parameters
+    ----------
+    writer : RecordingWriter
+        The open recording; this object owns it from now on.
+    flush_every_s : float
+        Bound on the age of the open chunk, s.
+    name : str
+        The writer thread's name.
+    """
+
+    def __init__(
+        self, writer: RecordingWriter, flush_every_s: float = 1.0, name: str = "mcap-writer"
+    ) -> None:
+        self.writer = writer
+        self.flush_every_s = flush_every_s
+        self.closed = False
+        self.write_errors = 0
+        self.lock = threading.Lock()  # the writer's: the writer thread, flush and close take it
+        self._queue: deque[tuple[str, bytes, int, int | None]] = deque()
+        self._wake = threading.Event()
+        self._stopping = False
+        self._last_flush = time.monotonic()
+        self._thread = threading.Thread(target=self._write_loop, name=name, daemon=True)
+        self._thread.start()
+
+    def put(
+        self,
+        key: str,
+        payload: bytes,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+        wake: bool = True,
+    ) -> None:
+        """Queue one sample (``wake=False``: leave it for the next :meth:`kick`, one thread wake a batch)."""
+        if not self.closed:
+            self._queue.append((key, payload, log_time_ns, publish_time_ns))
+            if wake:
+                self._wake.set()
+
+    def kick(self) -> None:
+        """Wake the writer thread for what is queued."""
+        self._wake.set()
+
+    def _write_loop(self) -> None:
+        while not self._stopping:
+            self._wake.wait(self.flush_every_s)
+            self._wake.clear()
+            self._write_queued()
+            if time.monotonic() - self._last_flush >= self.flush_every_s:
+                self.flush()
+
+    def _write_queued(self) -> None:
+        with self.lock:
+            while self._queue:
+                key, payload, log_time_ns, publish_time_ns = self._queue.popleft()
+                if self.writer.closed:
+                    continue
+                try:
+                    self.writer.write(key, payload, log_time_ns=log_time_ns, publish_time_ns=publish_time_ns)
+                except RecordingError as exc:  # counted; the rest of the run is still recorded
+                    self.write_errors += 1
+                    if self.write_errors == 1:
+                        _log.error("could not record a sample: %s", exc)
+
+    def flush(self) -> None:
+        """Write what is queued and close the open chunk, so a kill loses as little as possible."""
+        self._write_queued()
+        with self.lock:
+            self._last_flush = time.monotonic()
+            if not self.writer.closed:
+                self.writer.flush()
+
+    def close(self, summary_name: str | None = None) -> None:
+        """Stop taking samples, write what is queued, and finish the file.
+
+        ``summary_name`` names a metadata record of what was written (``messages``, ``channels``), e.g.
+        ``"recorder"`` or ``"world"`` (which of the two wrote the file)."""
+        if self.closed:
+            return
+        self.closed = True
+        self._stopping = True
+        self._wake.set()
+        self._thread.join(timeout=10.0)
+        self._write_queued()
+        with self.lock:
+            if self.writer.closed:
+                return
+            if summary_name is not None:
+                counts = self.writer.counts
+                self.writer.add_metadata(
+                    summary_name, {"messages": str(self.writer.total), "channels": str(len(counts))}
+                )
+            self.writer.close()
 
 
 # ================================================================================================ scanning

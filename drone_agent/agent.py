@@ -1,26 +1,32 @@
 """The drone agent process: its own detections in, its own command out; nothing else crosses its wire.
 
-It subscribes only to ``swarm/<run>/drone/<id>/detections`` (and asks the world for the config once),
-runs :class:`~swarm_runtime.controller.DroneController` on the newest message, and publishes only
+Each drone's agent subscribes only to ``swarm/<run>/drone/<id>/detections`` (and asks the world for the
+config once), runs :class:`~swarm_runtime.controller.DroneController` on it, and publishes only
 ``swarm/<run>/drone/<id>/cmd``. It exits when the world's liveliness token goes away.
+
+One process may host several drones' agents (``--id 0 --id 1`` or ``--ids 0-9``, for big simulations on
+one machine): each then has its own Zenoh session, credentials, keys and controller, exactly as if it
+ran alone; only the interpreter is shared (one session shared by several drones deadlocked under the
+agents' single-worker Zenoh runtime, measured).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
 import threading
 import time
+from pathlib import Path
 
 import zenoh
 
 from swarm_runtime import discovery, keys, messages, transport
 from swarm_runtime.controller import DroneController
-from swarm_runtime.errors import DecodeError, ScenarioError, SwarmError
-from swarm_runtime.messages import Detections
+from swarm_runtime.errors import DecodeError, ScenarioError, SwarmError, TransportError
 from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
-from swarm_runtime.scenario import scenario_from_map
+from swarm_runtime.scenario import Scenario, scenario_from_map
 
 log = logging.getLogger("agent")
 
@@ -29,14 +35,30 @@ DELAY_ENV = "SWARM_TEST_AGENT_DELAY"
 
 
 class Agent:
-    """Glue between the controller and Zenoh for one drone.
+    """Glue between one drone's controller and its Zenoh session.
 
-    Zenoh's callback only decodes the detections and parks the newest one (it returns at once, so the
-    session's receive thread is never held up); :meth:`serve`, on the main thread, answers them one at a
-    time. An agent slower than the world (overloaded, or stopped and resumed) therefore answers the newest
-    detections it has, never a backlog of old ones: every command it sends is computed from the freshest
-    information it could have. Detections replaced before they were answered are counted in
-    ``superseded``. In lockstep at most one is ever outstanding, so nothing changes there.
+    How detections reach the controller depends on the clock mode, for the fewest thread hops that keep
+    the guarantees:
+
+    * ``lockstep``: the controller runs inside the subscriber's callback, on Zenoh's own receive thread
+      (``Callback(indirect=False)``: no pyo3 thread, no handoff; x1.2-1.3 measured). The world sends tick
+      k+1 only after every answer to tick k, so one message is outstanding at most and every message is
+      answered once, in order.
+    * ``realtime``: a ``RingChannel(1)`` holds only the newest detections and a thread of this drone
+      answers it. An agent slower than the world (overloaded, or stopped and resumed) thus answers the
+      newest detections there are, never a backlog of old ones (a callback would run them all in turn).
+      Detections replaced before they were answered are counted in ``superseded``.
+
+    Parameters
+    ----------
+    controller : DroneController
+        This drone's task + CBF controller (sequential state: used from one thread at a time).
+    publisher : zenoh.Publisher
+        On this drone's cmd key.
+    key : str
+        This drone's detections key (for the reject log).
+    delay : float
+        Test hook: seconds slept before each answer.
     """
 
     def __init__(
@@ -49,76 +71,187 @@ class Agent:
         self.rejects = RejectLog(log)
         self.answered = 0
         self.superseded = 0
-        self._cond = threading.Condition()
-        self._newest: Detections | None = None
+        self._last_tick = -1
 
     def on_detections(self, sample: zenoh.Sample) -> None:
-        """Decode and park as the newest detections; a bad payload is logged once per key and dropped."""
+        """Decode and answer one detections sample; a bad payload is logged once per key and dropped."""
         try:
             det = messages.decode_detections(sample.payload.to_bytes())
         except DecodeError as exc:
             self.rejects.reject(self.key, exc)
             return
-        with self._cond:
-            if self._newest is not None:
-                self.superseded += 1
-                if det.tick < self._newest.tick:
-                    return  # never trade newer detections for older ones
-            self._newest = det
-            self._cond.notify()
-
-    def take(self, timeout: float) -> Detections | None:
-        """The newest unanswered detections, waiting at most ``timeout`` s for some (None if none came)."""
-        with self._cond:
-            if self._newest is None:
-                self._cond.wait(timeout)
-            det, self._newest = self._newest, None
-            return det
-
-    def answer(self, det: Detections) -> None:
-        """Control and publish the command for ``det``."""
+        except Exception as exc:  # on Zenoh's thread: nothing may escape
+            self.rejects.reject(self.key, f"unreadable sample: {exc!r}")
+            return
+        if det.tick <= self._last_tick:
+            return  # never answer older detections after newer ones
+        if self._last_tick >= 0:
+            self.superseded += det.tick - self._last_tick - 1
+        self._last_tick = det.tick
         try:
-            cmd = self.controller.step(det)  # the warm start is sequential state: one thread only
+            cmd = self.controller.step(det)
         except Exception as exc:  # never let one bad tick kill the drone's software
             self.rejects.reject(self.key, f"controller failed: {exc!r}")
             return
         if self.delay:
             time.sleep(self.delay)
-        self.publisher.put(messages.encode_cmd(cmd))
+        try:
+            self.publisher.put(messages.encode_cmd(cmd))
+        except Exception as exc:  # the session is closing under us
+            self.rejects.reject(self.key, f"cannot publish: {exc!r}")
+            return
         self.answered += 1
 
-    def serve(self, world: discovery.WorldWatch, stop: threading.Event, poll: float = 0.2) -> None:
-        """Answer detections until the world is gone or ``stop`` is set (checked every ``poll`` s)."""
-        while not world.gone.is_set() and not stop.is_set():
-            det = self.take(poll)
-            if det is not None:
-                self.answer(det)
+    def serve_ring(self, subscriber: zenoh.Subscriber) -> None:
+        """Realtime: answer the newest detections held by ``subscriber``'s ring until it is undeclared."""
+        handler = subscriber.handler  # recv on the handler, not the subscriber: see the notes on borrows
+        while True:
+            try:
+                sample = handler.recv()
+            except zenoh.ZError:  # undeclared: this drone is shutting down
+                return
+            self.on_detections(sample)
+
+
+class DroneAgent:
+    """One drone's agent over a session of its own: declare, serve, and close.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        This drone's client session (this object closes it).
+    run : str
+        Run id.
+    drone_id : int
+        The drone.
+    scenario : Scenario
+        The run's scenario, as the world serves it.
+    delay : float
+        Test hook, see :data:`DELAY_ENV`.
+    """
+
+    def __init__(
+        self, session: zenoh.Session, run: str, drone_id: int, scenario: Scenario, delay: float = 0.0
+    ) -> None:
+        self.session = session
+        self.run = run
+        self.id = drone_id
+        self.mode = scenario.mode
+        self.publisher = transport.block_publisher(session, keys.cmd(run, drone_id))
+        self.agent = Agent(
+            DroneController(scenario, drone_id), self.publisher, keys.detections(run, drone_id), delay
+        )
+        self.world = discovery.WorldWatch(session, run)
+        self._thread: threading.Thread | None = None
+        key = keys.detections(run, drone_id)
+        if self.mode == "realtime":
+            self.subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
+            self._thread = threading.Thread(
+                target=self.agent.serve_ring, args=(self.subscriber,), name=f"drone-{drone_id}", daemon=True
+            )
+            self._thread.start()
+        else:
+            self.subscriber = session.declare_subscriber(
+                key, zenoh.handlers.Callback(self.agent.on_detections, indirect=False)
+            )
+        # The token goes up last: once the world sees it, this agent is ready to answer.
+        self.token = session.liveliness().declare_token(keys.drone_alive(run, drone_id))
+
+    def close(self) -> None:
+        """Withdraw the token, stop answering, close the session."""
+        try:
+            self.token.undeclare()
+            self.subscriber.undeclare()
+            if self._thread is not None:
+                self._thread.join(timeout=5.0)
+            self.publisher.undeclare()
+            self.world.close()
+        except zenoh.ZError as exc:
+            log.debug("drone %d: closing: %s", self.id, exc)
+        finally:
+            self.session.close()
+
+
+def parse_ids(ids: list[int] | None, ranges: list[str] | None) -> list[int]:
+    """The drone ids of ``--id I`` (repeatable) and ``--ids A-B[,C...]``, in order, without duplicates.
+
+    Raises
+    ------
+    ValueError
+        On a malformed range or when no id is given.
+    """
+    out: list[int] = list(ids or [])
+    for text in ranges or []:
+        for part in text.split(","):
+            part = part.strip()
+            if not part:
+                continue
+            lo, sep, hi = part.partition("-")
+            try:
+                a, b = int(lo), int(hi) if sep else int(lo)
+            except ValueError:
+                raise ValueError(f"--ids {text!r}: {part!r} is not an id or a range A-B") from None
+            if b < a:
+                raise ValueError(f"--ids {text!r}: empty range {part!r}")
+            out.extend(range(a, b + 1))
+    if not out:
+        raise ValueError("give at least one drone: --id I or --ids A-B")
+    return list(dict.fromkeys(out))
+
+
+def load_drone_credentials(path: str | None, ids: list[int]) -> dict[int, transport.Credentials | None]:
+    """Each drone's credentials: from ``path`` or from the environment (one drone only).
+
+    ``path`` may hold one drone's part (``{"user", "password"}``, as ``swarm credentials`` writes
+    ``drone-<id>.json``; one drone only) or several drones' (``{"drones": {"<id>": {"user",
+    "password"}}}``, as a run's ``run.json`` or the group file ``swarm run`` writes).
+
+    Raises
+    ------
+    TransportError
+        If the file cannot be read or lacks a drone.
+    """
+    if path is None:
+        env = transport.Credentials.from_env()
+        if env is not None and len(ids) > 1:
+            raise TransportError("one drone's credentials in the environment cannot serve several drones")
+        return dict.fromkeys(ids, env)
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        if not isinstance(data, dict):
+            raise ValueError("not a JSON object")
+        if "drones" not in data:
+            if len(ids) > 1:
+                raise ValueError("several drones need a 'drones' map of id -> {user, password}")
+            return {ids[0]: transport.Credentials.from_dict(data)}
+        drones = dict(data["drones"])
+        out: dict[int, transport.Credentials | None] = {}
+        for i in ids:
+            if str(i) not in drones:
+                raise ValueError(f"no credentials for drone {i}")
+            out[i] = transport.Credentials.from_dict(drones[str(i)])
+        return out
+    except (OSError, ValueError, TypeError) as exc:
+        raise TransportError(f"credentials file {path}: {exc}") from exc
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="swarm agent", description="Run one drone's agent.")
-    p.add_argument("--id", type=int, required=True, help="drone id")
+    p = argparse.ArgumentParser(prog="swarm agent", description="Run one drone's agent (or several drones').")
+    p.add_argument("--id", type=int, action="append", help="drone id (repeat for several drones)")
+    p.add_argument("--ids", action="append", help="drone ids as ranges, e.g. 0-9 or 0-4,7")
     p.add_argument("--connect", required=True, help="the world's Zenoh endpoint, e.g. tcp/10.0.0.1:7447")
     p.add_argument("--run", help="run id (default: the one run served at the endpoint)")
     p.add_argument(
-        "--credentials", help="this drone's credentials file (default: $SWARM_ZENOH_USER/PASSWORD)"
+        "--credentials",
+        help="credentials file: one drone's, or a 'drones' map for several (default: $SWARM_ZENOH_USER/PASSWORD)",
     )
     p.add_argument("--start-timeout", type=float, default=60.0, help="bound on finding the world, s")
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m drone_agent`` and ``swarm agent``."""
-    args = build_parser().parse_args(argv)
-    log_ = setup_logging(f"agent-{args.id}")
-    stop = threading.Event()
-    install_signal_handlers(stop)
-    try:
-        creds = discovery.load_credentials(args.credentials)
-        session = discovery.connect(args.connect, creds, what=f"drone {args.id}", timeout=args.start_timeout)
-    except SwarmError as exc:
-        log_.error("%s", exc)
-        return 1
+def _start_drone(args: argparse.Namespace, drone_id: int, creds: transport.Credentials | None) -> DroneAgent:
+    """Connect, find the run and its scenario, declare: one drone's agent, on a session of its own."""
+    session = discovery.connect(args.connect, creds, what=f"drone {drone_id}", timeout=args.start_timeout)
     try:
         run = (
             keys.check_run_id(args.run)
@@ -128,44 +261,66 @@ def main(argv: list[str] | None = None) -> int:
         scenario = scenario_from_map(
             discovery.fetch_config(session, run, timeout=args.start_timeout), source="config"
         )
-        if args.id not in scenario.drone_ids:
-            log_.error("run %s has no drone %d (drones: %s)", run, args.id, list(scenario.drone_ids))
-            return 2
-        controller = DroneController(scenario, args.id)
+        if drone_id not in scenario.drone_ids:
+            raise _NoSuchDroneError(f"run {run} has no drone {drone_id} (drones: {list(scenario.drone_ids)})")
         delay = float(os.environ.get(DELAY_ENV, "0") or 0)
-        publisher = transport.block_publisher(session, keys.cmd(run, args.id))
-        agent = Agent(controller, publisher, keys.detections(run, args.id), delay)
-        with (
-            discovery.WorldWatch(session, run) as world,
-            session.declare_subscriber(keys.detections(run, args.id), agent.on_detections),
-        ):
-            # The token goes up last: once the world sees it, this agent is ready to answer.
-            token = session.liveliness().declare_token(keys.drone_alive(run, args.id))
-            emit_status("ready", run=run, drone=args.id)
-            log_.info(
-                "drone %d ready in run %s (%s, cbf %s)",
-                args.id,
-                run,
-                scenario.task.kind,
-                scenario.cbf_enabled,
+        drone = DroneAgent(session, run, drone_id, scenario, delay)
+    except BaseException:
+        session.close()
+        raise
+    emit_status("ready", run=run, drone=drone_id)
+    log.info(
+        "drone %d ready in run %s (%s, %s, cbf %s)",
+        drone_id,
+        run,
+        scenario.mode,
+        scenario.task.kind,
+        scenario.cbf_enabled,
+    )
+    return drone
+
+
+class _NoSuchDroneError(SwarmError):
+    """The run has no drone of that id."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m drone_agent`` and ``swarm agent``."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        ids = parse_ids(args.id, args.ids)
+    except ValueError as exc:
+        parser.error(str(exc))
+    setup_logging(f"agent-{ids[0]}" if len(ids) == 1 else f"agents-{ids[0]}-{ids[-1]}")
+    stop = threading.Event()
+    install_signal_handlers(stop)
+    drones: list[DroneAgent] = []
+    try:
+        creds = load_drone_credentials(args.credentials, ids)
+        for i in ids:
+            drones.append(_start_drone(args, i, creds[i]))
+        while not stop.is_set() and not all(d.world.gone.is_set() for d in drones):
+            stop.wait(0.2)
+        for d in drones:
+            a = d.agent
+            log.info(
+                "drone %d: world gone: answered %d ticks, rejected %d samples (%d detections superseded)",
+                d.id,
+                a.answered,
+                a.rejects.total,
+                a.superseded,
             )
-            try:
-                agent.serve(world, stop)
-            finally:
-                token.undeclare()
-                publisher.undeclare()
-        log_.info(
-            "world gone: answered %d ticks, rejected %d samples (%d detections superseded before an answer)",
-            agent.answered,
-            agent.rejects.total,
-            agent.superseded,
-        )
         return 0
+    except _NoSuchDroneError as exc:
+        log.error("%s", exc)
+        return 2
     except ScenarioError as exc:
-        log_.error("the run's config is not a valid scenario: %s", exc)
+        log.error("the run's config is not a valid scenario: %s", exc)
         return 2
     except SwarmError as exc:
-        log_.error("%s", exc)
+        log.error("%s", exc)
         return 1
     finally:
-        session.close()
+        for d in drones:
+            d.close()

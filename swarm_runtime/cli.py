@@ -65,6 +65,16 @@ def print_metrics(metrics, as_json: bool, extra: dict[str, Any] | None = None) -
     _console(stderr=False).print(table)
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .metrics import compute
     from .orchestrator import run_scenario
@@ -116,7 +126,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     try:
-        outcome = run_scenario(scenario, out, progress)
+        outcome = run_scenario(
+            scenario, out, progress, recorder=args.recorder, drones_per_process=args.drones_per_process
+        )
     finally:
         if bar is not None:
             bar.stop()
@@ -295,6 +307,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-cbf", action="store_true", help="run without the CBF (the paper's Fig. 9)")
     r.add_argument("--seed", type=int, help="override the seed")
     r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    r.add_argument(
+        "--recorder",
+        choices=("world", "process"),
+        default="world",
+        help="who writes the recording: the world itself (default) or a separate `swarm record` process",
+    )
+    r.add_argument(
+        "--drones-per-process",
+        type=_positive_int,
+        default=1,
+        metavar="K",
+        help="host K drones' agents per process, each with its own session (default 1)",
+    )
     r.set_defaults(func=cmd_run)
 
     for name, helptext, func in (

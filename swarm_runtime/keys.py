@@ -76,6 +76,15 @@ def cmd_all(run: str) -> str:
     return f"{PREFIX}/{run}/drone/*/cmd"
 
 
+def world_wake(run: str) -> str:
+    """``swarm/<run>/drone/wake/cmd``: matches :func:`cmd_all` but no drone's key (ids are integers).
+
+    The world puts on it session-locally (the sample never leaves its process) to wake its main loop
+    from a wait on commands: for a deadline, or when an agent comes or goes.
+    """
+    return f"{PREFIX}/{run}/drone/wake/cmd"
+
+
 def drone_alive(run: str, drone_id: int) -> str:
     """Liveliness token of agent ``<id>``."""
     return f"{drone_root(run, drone_id)}/alive"

@@ -1,15 +1,19 @@
-"""``swarm run``: one world, one recorder and N agents as child processes, then the summary.
+"""``swarm run``: one world (which records, by default), the agents, and optionally a separate recorder,
+as child processes; then the summary.
 
 Children are fresh interpreters (never forked from a Zenoh process), each in its own session so a
-terminal's Ctrl-C reaches only us and we stop them in order: the world first (agents and recorder leave
-when its token goes, the recorder finishing its file), then anything still up, by PID. Each child is
-also told to die with us (``PR_SET_PDEATHSIG``), so not even a SIGKILLed orchestrator leaves orphans.
+terminal's Ctrl-C reaches only us and we stop them in order: the world first (it finishes its recording
+before announcing the end; agents and a separate recorder leave when its token goes), then anything still
+up, by PID. Each child is also told to die with us (``PR_SET_PDEATHSIG``), so not even a SIGKILLed
+orchestrator leaves orphans. Agents run one per process (``drones_per_process=1``, as a swarm is
+deployed) or K drones a process (each drone with its own session and credentials).
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import json
 import os
 import queue
 import signal
@@ -69,6 +73,16 @@ class RunError(SwarmError):
     """A child failed to start or died (``args[1]``, when present, is the :class:`Child`)."""
 
 
+#: Who writes the recording: the world itself (default) or a separate ``swarm record`` process.
+RECORDERS = ("world", "process")
+
+
+def agent_groups(drone_ids: list[int] | tuple[int, ...], per_process: int) -> list[list[int]]:
+    """The drone ids of each agent process: consecutive runs of ``per_process`` ids."""
+    ids = list(drone_ids)
+    return [ids[k : k + per_process] for k in range(0, len(ids), per_process)]
+
+
 class Orchestrator:
     """Start and supervise the processes of one run.
 
@@ -82,7 +96,22 @@ class Orchestrator:
         Called with each world status event (``tick``, ``done``...).
     """
 
-    def __init__(self, scenario: Scenario, out: Path, progress=None, start_timeout: float = 60.0) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        out: Path,
+        progress=None,
+        start_timeout: float = 60.0,
+        *,
+        recorder: str = "world",
+        drones_per_process: int = 1,
+    ) -> None:
+        if recorder not in RECORDERS:
+            raise ValueError(f"recorder must be one of {RECORDERS}, got {recorder!r}")
+        if drones_per_process < 1:
+            raise ValueError(f"drones_per_process must be >= 1, got {drones_per_process}")
+        self.recorder = recorder
+        self.drones_per_process = drones_per_process
         self.scenario = scenario
         self.out = Path(out)
         self.progress = progress
@@ -128,58 +157,47 @@ class Orchestrator:
         self._events.put({"event": "eof", "child": child.name})
 
     def start(self) -> None:
-        """Start world, recorder and agents; return once the world is listening."""
+        """Start the world, then the recorder (if separate) and the agents; return once all are spawned."""
         sc = self.scenario
         creds = transport.RunCredentials.generate(self.run, sc.drone_ids)
-        cred_file = creds.to_file(self.tmp / "credentials.json")
-        scenario_file = self.tmp / "scenario.toml"
-        scenario_file.write_text(sc.to_toml(), encoding="utf-8")
-        endpoint = transport.free_tcp_endpoint()
-        self.endpoint = endpoint
-        world = self._spawn(
-            "world",
-            [
-                "-m",
-                "world_server",
-                str(scenario_file),
-                "--listen",
-                endpoint,
-                "--run",
-                self.run,
-                "--credentials",
-                str(cred_file),
-                "--wait-recorder",
-                "--start-timeout",
-                str(self.start_timeout),
-            ],
-            {},
-            capture_stdout=True,
-        )
-        self.world = world
-        threading.Thread(target=self._read_status, args=(world,), daemon=True).start()
-        self._wait_event("listening", timeout=30.0)
+        self.creds = creds
+        self.cred_file = creds.to_file(self.tmp / "credentials.json")
+        self.scenario_file = self.tmp / "scenario.toml"
+        self.scenario_file.write_text(sc.to_toml(), encoding="utf-8")
+        self.endpoint = transport.free_tcp_endpoint()
         self.out.parent.mkdir(parents=True, exist_ok=True)
-        self._spawn(
-            "recorder",
-            [
-                "-m",
-                "swarm_runtime.recorder",
-                "--connect",
-                endpoint,
-                "--run",
-                self.run,
-                "--out",
-                str(self.out),
-            ],
-            # One Zenoh worker thread, as for agents (10-30 % less recorder CPU measured); never for the world.
-            {**creds.recorder.to_env(), **transport.AGENT_RUNTIME_ENV},
-        )
-        for i in sc.drone_ids:
-            self._spawn(
-                f"agent-{i}",
-                ["-m", "drone_agent", "--id", str(i), "--connect", endpoint, "--run", self.run],
-                {**creds.drone(i).to_env(), **transport.AGENT_RUNTIME_ENV},
-            )
+        self._start_world()
+        self._wait_event("listening", timeout=30.0)
+        if self.recorder == "process":
+            self._start_recorder()
+        self._start_agents()
+
+    def _start_world(self) -> None:
+        record = ["--record", str(self.out)] if self.recorder == "world" else ["--wait-recorder"]
+        argv = ["-m", "world_server", str(self.scenario_file), "--listen", self.endpoint, "--run", self.run]
+        argv += ["--credentials", str(self.cred_file), *record, "--start-timeout", str(self.start_timeout)]
+        self.world = self._spawn("world", argv, {}, capture_stdout=True)
+        threading.Thread(target=self._read_status, args=(self.world,), daemon=True).start()
+
+    def _start_recorder(self) -> None:
+        argv = ["-m", "swarm_runtime.recorder", "--connect", self.endpoint, "--run", self.run]
+        # One Zenoh worker thread, as for agents (10-30 % less recorder CPU measured); never for the world.
+        env = {**self.creds.recorder.to_env(), **transport.AGENT_RUNTIME_ENV}
+        self._spawn("recorder", [*argv, "--out", str(self.out)], env)
+
+    def _start_agents(self) -> None:
+        for group in agent_groups(self.scenario.drone_ids, self.drones_per_process):
+            argv = ["-m", "drone_agent", "--connect", self.endpoint, "--run", self.run]
+            if len(group) == 1:
+                name, env = f"agent-{group[0]}", self.creds.drone(group[0]).to_env()
+                argv += ["--id", str(group[0])]
+            else:
+                # Several drones' credentials: a private file of this group's only (never the command line).
+                name, env = f"agents-{group[0]}-{group[-1]}", {}
+                data = {"run": self.run, "drones": {str(i): self.creds.drone(i).to_dict() for i in group}}
+                path = transport.write_private(self.tmp / f"{name}.json", json.dumps(data) + "\n")
+                argv += ["--ids", ",".join(map(str, group)), "--credentials", str(path)]
+            self._spawn(name, argv, {**env, **transport.AGENT_RUNTIME_ENV})
 
     def _wait_event(self, name: str, timeout: float) -> dict:
         deadline = time.monotonic() + timeout
@@ -270,9 +288,22 @@ class Orchestrator:
         self._tmp.cleanup()
 
 
-def run_scenario(scenario: Scenario, out: Path, progress=None, start_timeout: float = 60.0) -> RunOutcome:
-    """Run a scenario end to end; always leaves every child stopped and the recording finished."""
-    orch = Orchestrator(scenario, out, progress, start_timeout)
+def run_scenario(
+    scenario: Scenario,
+    out: Path,
+    progress=None,
+    start_timeout: float = 60.0,
+    *,
+    recorder: str = "world",
+    drones_per_process: int = 1,
+) -> RunOutcome:
+    """Run a scenario end to end; always leaves every child stopped and the recording finished.
+
+    ``recorder`` is ``"world"`` (the world writes the file) or ``"process"`` (a separate ``swarm
+    record``); ``drones_per_process`` hosts that many drones' agents per process."""
+    orch = Orchestrator(
+        scenario, out, progress, start_timeout, recorder=recorder, drones_per_process=drones_per_process
+    )
     t0 = time.monotonic()
     failed_child = None
     tail = ""

@@ -6,23 +6,35 @@ Each tick k it publishes every drone's detections (from the true poses), collect
 the wall clock and holds the latest command (zero-order hold), replaced by hover once older than
 ``stale_after``. A command's age is counted from the moment the world published the detections it
 answers, not from its arrival: a late answer to old detections is as stale as those detections.
+
+Commands are taken on the main thread from a ``FifoChannel`` (no callback thread, no handoff: the tick
+loop itself blocks in Zenoh's channel). A wait is bounded by a session-local wake-up sample on the same
+channel, put by a watchdog thread at the deadline and by the liveliness callback when an agent comes or
+goes. With ``--record FILE`` the world writes every payload it publishes and every sample it receives to
+MCAP through a :class:`~swarm_runtime.recording.QueuedWriter` (its thread writes while agents compute) and
+finishes the file before it announces the end.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
+import msgpack
 import zenoh
 
 from swarm_runtime import keys, messages, transport
-from swarm_runtime.errors import DecodeError, ScenarioError, SwarmError, TransportError
+from swarm_runtime.errors import DecodeError, RecordingError, ScenarioError, SwarmError, TransportError
 from swarm_runtime.messages import Detections, WorldState
 from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
+from swarm_runtime.recorder import sample_publish_time_ns
+from swarm_runtime.recording import QueuedWriter, RecordingWriter
 from swarm_runtime.scenario import Scenario, load_scenario
 
 from .model import HOVER, Command3, WorldModel
@@ -33,6 +45,10 @@ log = logging.getLogger("world")
 LINGER_S = 0.2
 #: Bound on the wait for agents and recorder to leave after the token is withdrawn, s.
 LEAVE_TIMEOUT_S = 5.0
+#: How often the watchdog looks at the main loop's deadline, s (the slack of agent_timeout).
+WATCHDOG_S = 0.05
+#: Depth of the command channel; the main loop drains it every tick (a full one would block Zenoh).
+CMD_QUEUE = 1 << 14
 
 #: Exit codes.
 EXIT_OK, EXIT_USAGE, EXIT_STARTUP, EXIT_ERROR = 0, 2, 3, 1
@@ -77,6 +93,8 @@ class WorldServer:
         Wait for the recorder's liveliness token before tick 0.
     start_timeout : float
         Bound on the wait for agents (and recorder), s.
+    record : path, optional
+        Write the run to this MCAP file (DESIGN.md's layout), finished before the end is announced.
     """
 
     def __init__(
@@ -88,6 +106,7 @@ class WorldServer:
         wait_recorder: bool = False,
         start_timeout: float = 60.0,
         progress_every: float = 0.25,
+        record: str | Path | None = None,
     ) -> None:
         self.scenario = scenario
         self.run = run
@@ -103,8 +122,9 @@ class WorldServer:
             agent_timeouts=dict.fromkeys(self.ids, 0),
         )
         self.rejects = RejectLog(log)
+        # Guards what the liveliness callback shares with the main loop (_alive, _unresponsive, ...).
         self._cond = threading.Condition()
-        self._latest = {i: _Latest() for i in self.ids}
+        self._latest = {i: _Latest() for i in self.ids}  # main thread only
         self._alive: set[int] = set()
         self._recorder_alive = False
         # Drones whose agent missed a lockstep deadline: not waited for until they answer again.
@@ -116,37 +136,80 @@ class WorldServer:
         self._current_tick = 0
         # time.monotonic() at which each tick's detections went out (index = tick).
         self._tick_sent: list[float] = []
+        self._wake_key = keys.world_wake(run)
+        self._membership_changed = False
+        # The main loop's deadline while it blocks on commands (None: not waiting); read by the watchdog.
+        self._deadline: float | None = None
+        self._cmd_rx: zenoh.handlers.Handler | None = None
+        self._rec: QueuedWriter | None = None
+        if record is not None:
+            self._rec = QueuedWriter(
+                RecordingWriter(record, scenario_toml=scenario.to_toml()), name="world-recording"
+            )
 
     # ------------------------------------------------------------------------------------ callbacks
 
-    def _on_cmd(self, sample: zenoh.Sample) -> None:
+    def _record(
+        self, key: str, payload: bytes, publish_time_ns: int | None = None, wake: bool = False
+    ) -> None:
+        if self._rec is not None:
+            self._rec.put(key, payload, time.time_ns(), publish_time_ns, wake=wake)
+
+    def _handle_cmd(self, sample: zenoh.Sample) -> int | None:
+        """Record, check and apply one command sample (main thread); return the drone it updated."""
         key = str(sample.key_expr)
+        if key == self._wake_key:
+            return None
+        payload = sample.payload.to_bytes()
+        self._record(key, payload, sample_publish_time_ns(sample))
         try:
             _, kind, drone_id = keys.parse(key)
             if kind != "cmd" or drone_id not in self._latest:
                 raise DecodeError("cmd", f"no drone {drone_id} in this run")
-            cmd = messages.decode_cmd(sample.payload.to_bytes())
+            cmd = messages.decode_cmd(payload)
         except (DecodeError, ValueError) as exc:
             self.rejects.reject(key, exc)
-            return
+            return None
         vx, vy, omega = cmd.u
         if math.hypot(vx, vy) > self._speed_limit or abs(omega) > self._omega_limit:
             # A drone cannot fly faster than its limits, and the CBF's worst case assumes none does:
             # a command beyond them (a compromised or broken agent) is not applied.
             self.rejects.reject(key, f"u = {cmd.u} exceeds the speed limits v_max / omega_max")
-            return
-        with self._cond:
-            if cmd.tick > self._current_tick:
-                self.rejects.reject(key, f"tick {cmd.tick} is ahead of the world's tick {self._current_tick}")
-                return
-            latest = self._latest[drone_id]
-            if cmd.tick < latest.tick:
-                return  # an old answer overtaken by a newer one
-            now = time.monotonic()
-            issued = self._tick_sent[cmd.tick] if cmd.tick < len(self._tick_sent) else now
-            latest.tick, latest.u, latest.received, latest.issued = cmd.tick, cmd.u, now, issued
-            self._unresponsive.discard(drone_id)
-            self._cond.notify_all()
+            return None
+        if cmd.tick > self._current_tick:
+            self.rejects.reject(key, f"tick {cmd.tick} is ahead of the world's tick {self._current_tick}")
+            return None
+        latest = self._latest[drone_id]
+        if cmd.tick < latest.tick:
+            return None  # an old answer overtaken by a newer one
+        now = time.monotonic()
+        issued = self._tick_sent[cmd.tick] if cmd.tick < len(self._tick_sent) else now
+        latest.tick, latest.u, latest.received, latest.issued = cmd.tick, cmd.u, now, issued
+        if drone_id in self._unresponsive:
+            with self._cond:
+                self._unresponsive.discard(drone_id)
+        return drone_id
+
+    def _drain_cmds(self) -> None:
+        """Handle every command already queued, without waiting."""
+        rx = self._cmd_rx
+        assert rx is not None
+        while (sample := rx.try_recv()) is not None:
+            self._handle_cmd(sample)
+
+    def _wake(self) -> None:
+        """Wake the main loop from its wait on commands (a sample that never leaves this process)."""
+        with contextlib.suppress(zenoh.ZError):  # the session is closing: nobody waits any more
+            self.session.put(self._wake_key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+    def _watchdog(self, stop: threading.Event) -> None:
+        """Wake the main loop once its deadline has passed (it blocks in a recv that has no timeout)."""
+        fired_for: float | None = None
+        while not stop.wait(WATCHDOG_S):
+            deadline = self._deadline
+            if deadline is not None and deadline != fired_for and time.monotonic() >= deadline:
+                fired_for = deadline
+                self._wake()
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -155,6 +218,7 @@ class WorldServer:
         except ValueError:
             return
         up = sample.kind == zenoh.SampleKind.PUT
+        self._record(key, msgpack.packb({"alive": up}), sample_publish_time_ns(sample), wake=True)
         with self._cond:
             if kind == "drone/alive" and drone_id in self._latest:
                 if up:
@@ -166,7 +230,10 @@ class WorldServer:
             elif kind == "recorder/alive":
                 self._recorder_alive = up
                 log.info("recorder %s", "is alive" if up else "is gone")
+            self._membership_changed = True
             self._cond.notify_all()
+        if self._deadline is not None:
+            self._wake()
 
     def _on_config_query(self, query: zenoh.Query) -> None:
         query.reply(keys.config(self.run), self._config_payload)
@@ -177,37 +244,61 @@ class WorldServer:
         """Declare everything, wait for the agents, run every tick; return an exit code."""
         s = self.session
         run = self.run
+        stop_watchdog = threading.Event()
+        watchdog = threading.Thread(
+            target=self._watchdog, args=(stop_watchdog,), name="world-watchdog", daemon=True
+        )
         with (
             s.declare_queryable(keys.config(run), self._on_config_query),
-            s.declare_subscriber(keys.cmd_all(run), self._on_cmd),
+            s.declare_subscriber(keys.cmd_all(run), zenoh.handlers.FifoChannel(CMD_QUEUE)) as cmd_sub,
             s.liveliness().declare_subscriber(keys.drone_alive_all(run), self._on_liveliness, history=True),
             s.liveliness().declare_subscriber(keys.recorder_alive(run), self._on_liveliness, history=True),
         ):
+            self._cmd_rx = cmd_sub.handler  # recv on the handler, not the subscriber (pyo3 borrows)
             config_pub = transport.block_publisher(s, keys.config(run))
             state_pub = transport.block_publisher(s, keys.world_state(run))
             det_pubs = {i: transport.block_publisher(s, keys.detections(run, i)) for i in self.ids}
             token = s.liveliness().declare_token(keys.world_alive(run))
+            self._record(keys.world_alive(run), msgpack.packb({"alive": True}), wake=True)
+            watchdog.start()
             emit_status("listening", run=run, drones=list(self.ids), ticks=self.scenario.ticks)
+            reason = None
             try:
                 if not self._wait_for_start():
                     return EXIT_STARTUP
                 config_pub.put(self._config_payload)
+                self._record(keys.config(run), self._config_payload, wake=True)
                 emit_status("started", run=run)
                 self._run_ticks(state_pub, det_pubs)
-                emit_status("done", reason="duration", **self._summary())
+                reason = "duration"
                 return EXIT_OK
             except SystemExit:
-                emit_status("done", reason="interrupted", **self._summary())
+                reason = "interrupted"
                 raise
             finally:
+                # The recording is finished before the end is announced: whoever waits for "done" (or for
+                # the token to go) may read it at once.
+                self._close_recording()
+                if reason is not None:
+                    emit_status("done", reason=reason, **self._summary())
+                stop_watchdog.set()
                 # Let the last samples reach everyone before announcing the end, then keep routing
                 # until agents and recorder have left (bounded): closing the router at once could
-                # cut data still in flight to the recorder.
+                # cut data still in flight to a recorder.
                 time.sleep(LINGER_S)
                 token.undeclare()
                 self._wait_for_clients_to_leave(LEAVE_TIMEOUT_S)
                 for pub in (config_pub, state_pub, *det_pubs.values()):
                     pub.undeclare()
+
+    def _close_recording(self) -> None:
+        if self._rec is None or self._rec.closed:
+            return
+        try:
+            self._rec.close(summary_name="world")
+            log.info("recorded %d messages to %s", self._rec.writer.total, self._rec.writer.path)
+        except RecordingError as exc:
+            log.error("could not finish the recording: %s", exc)
 
     def _wait_for_clients_to_leave(self, timeout: float) -> None:
         deadline = time.monotonic() + timeout
@@ -260,9 +351,13 @@ class WorldServer:
 
     def _publish_detections(self, tick: int, t: float, det_pubs: dict) -> dict[int, list]:
         seen = self.model.all_detections()
+        run = self.run
         for i in self.ids:
-            msg = Detections(tick, t, self.model.poses[i], tuple(seen[i]))
-            det_pubs[i].put(messages.encode_detections(msg))
+            payload = messages.encode_detections(Detections(tick, t, self.model.poses[i], tuple(seen[i])))
+            det_pubs[i].put(payload)
+            self._record(keys.detections(run, i), payload)
+        if self._rec is not None:
+            self._rec.kick()  # one writer wake a tick: it writes while the agents compute
         return seen
 
     def _publish_state(
@@ -275,7 +370,9 @@ class WorldServer:
             tuple(WorldModel.edges(seen)),
             {"hover": hover, "rejected": self.rejects.total, "wait_us": wait_us},
         )
-        state_pub.put(messages.encode_world_state(state))
+        payload = messages.encode_world_state(state)
+        state_pub.put(payload)
+        self._record(keys.world_state(self.run), payload)
 
     def _progress(self, tick: int, t: float, wall0: float, last: list[float]) -> None:
         now = time.monotonic()
@@ -299,9 +396,8 @@ class WorldServer:
         last = [0.0]
         for tick in range(self.scenario.ticks):
             t = tick * dt
-            with self._cond:
-                self._current_tick = tick
-                self._tick_sent.append(time.monotonic())
+            self._current_tick = tick
+            self._tick_sent.append(time.monotonic())
             sent = time.perf_counter()
             seen = self._publish_detections(tick, t, det_pubs)
             commands = collect(tick, wall0)
@@ -318,29 +414,47 @@ class WorldServer:
         """Wait for tick ``tick``'s command of every live, responsive agent (bounded by agent_timeout)."""
         timeout = self.scenario.world.agent_timeout
         deadline = time.monotonic() + timeout
+        rx = self._cmd_rx
+        assert rx is not None
         with self._cond:
-            while self._pending(tick) and (left := deadline - time.monotonic()) > 0:
-                self._cond.wait(timeout=left)
+            pending = set(self._pending(tick))
+            self._membership_changed = False
+        while pending:
+            if time.monotonic() >= deadline:
+                break
+            self._deadline = deadline
+            try:
+                sample = rx.recv()  # Zenoh's channel, GIL released; a wake-up bounds it
+            finally:
+                self._deadline = None
+            drone = self._handle_cmd(sample)
+            if drone is not None:
+                pending.discard(drone)
+            if self._membership_changed or drone is None:
+                with self._cond:
+                    pending = set(self._pending(tick))
+                    self._membership_changed = False
+        with self._cond:
             for i in self._pending(tick):
                 log.warning("agent %d silent for %.1f s at tick %d: its drone hovers", i, timeout, tick)
                 self._unresponsive.add(i)
                 self.stats.agent_timeouts[i] += 1
-            return {i: self._latest[i].u for i in self.ids if self._latest[i].tick == tick}
+        return {i: self._latest[i].u for i in self.ids if self._latest[i].tick == tick}
 
     def _collect_realtime(self, tick: int, wall0: float) -> dict[int, Command3]:
-        """Sleep to the end of the tick's period (no busy wait), then take each drone's latest command
-        unless the detections it answers are older than stale_after (then it hovers)."""
+        """Sleep to the end of the tick's period (no busy wait), take the commands that came, then each
+        drone's latest command unless the detections it answers are older than stale_after (then hover)."""
         stale_after = self.scenario.world.stale_after
         time.sleep(max(0.0, wall0 + (tick + 1) * self.scenario.dt - time.monotonic()))
+        self._drain_cmds()
         now = time.monotonic()
         commands: dict[int, Command3] = {}
-        with self._cond:
-            for i in self.ids:
-                latest = self._latest[i]
-                if latest.tick < tick:
-                    self.stats.late_ticks[i] += 1
-                if latest.issued >= 0 and now - latest.issued <= stale_after:
-                    commands[i] = latest.u
+        for i in self.ids:
+            latest = self._latest[i]
+            if latest.tick < tick:
+                self.stats.late_ticks[i] += 1
+            if latest.issued >= 0 and now - latest.issued <= stale_after:
+                commands[i] = latest.u
         return commands
 
 
@@ -350,6 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--listen", required=True, help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447")
     p.add_argument("--run", help="run id (default: <scenario>-<time>)")
     p.add_argument("--wait-recorder", action="store_true", help="wait for a recorder before tick 0")
+    p.add_argument("--record", metavar="FILE", help="write the run to this MCAP file (the world records)")
     p.add_argument("--duration", type=float, help="override the scenario's duration, s")
     p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the clock mode")
     p.add_argument("--no-cbf", action="store_true", help="run the task controllers without the CBF")
@@ -405,9 +520,17 @@ def main(argv: list[str] | None = None) -> int:
             scenario.ticks,
         )
         server = WorldServer(
-            scenario, run, session, wait_recorder=args.wait_recorder, start_timeout=args.start_timeout
+            scenario,
+            run,
+            session,
+            wait_recorder=args.wait_recorder,
+            start_timeout=args.start_timeout,
+            record=args.record,
         )
         return server.serve()
+    except RecordingError as exc:
+        log.error("%s", exc)
+        return EXIT_USAGE
     except TransportError as exc:
         log.error("%s", exc)
         return EXIT_ERROR

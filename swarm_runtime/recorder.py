@@ -76,7 +76,7 @@ class Recorder:
 
     def close(self) -> None:
         """Stop taking samples, write what is queued, and finish the file (summary, index, metadata)."""
-        self.queue.close(summary_name="recorder")
+        self.queue.close(written_by="swarm record")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -60,6 +60,7 @@ __all__ = [
     "ATTACHMENT_NAME",
     "MESSAGE_ENCODING",
     "PROFILE",
+    "RECORDER_METADATA",
     "SCENARIO_METADATA",
     "SCHEMA_ENCODING",
     "ChannelInfo",
@@ -71,6 +72,8 @@ __all__ = [
     "recover",
 ]
 
+#: Metadata record written at close: messages, channels, and who wrote the file ("world" / "swarm record").
+RECORDER_METADATA = "recorder"
 #: MCAP header profile of a swarm recording.
 PROFILE = "swarm"
 #: Message encoding of every channel.
@@ -437,11 +440,11 @@ class QueuedWriter:
             if not self.writer.closed:
                 self.writer.flush()
 
-    def close(self, summary_name: str | None = None) -> None:
+    def close(self, written_by: str | None = None) -> None:
         """Stop taking samples, write what is queued, and finish the file.
 
-        ``summary_name`` names a metadata record of what was written (``messages``, ``channels``), e.g.
-        ``"recorder"`` or ``"world"`` (which of the two wrote the file)."""
+        With ``written_by`` (``"world"`` or ``"swarm record"``), a metadata record ``recorder`` says what
+        was written (``messages``, ``channels``) and by whom (``by``)."""
         if self.closed:
             return
         self.closed = True
@@ -452,10 +455,11 @@ class QueuedWriter:
         with self.lock:
             if self.writer.closed:
                 return
-            if summary_name is not None:
-                counts = self.writer.counts
-                self.writer.add_metadata(
-                    summary_name, {"messages": str(self.writer.total), "channels": str(len(counts))}
+            if written_by is not None:
+                w = self.writer
+                w.add_metadata(
+                    RECORDER_METADATA,
+                    {"messages": str(w.total), "channels": str(len(w.counts)), "by": written_by},
                 )
             self.writer.close()
 

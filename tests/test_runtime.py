@@ -296,8 +296,24 @@ def test_lockstep_is_lossless(which: str, request: pytest.FixtureRequest) -> Non
 
 @pytest.mark.timeout(240)
 def test_lockstep_is_deterministic(coverage_run: RunResult, runs_dir: Path) -> None:
-    again = swarm_run(runs_dir, "coverage-again", "paper-coverage", "--duration", str(COVERAGE_DURATION))
+    # The second run is recorded by a separate recorder process: the same seed gives the same run, and
+    # the in-world recording holds the same messages as the process recorder's.
+    again = swarm_run(
+        runs_dir,
+        "coverage-again",
+        "paper-coverage",
+        "--duration",
+        str(COVERAGE_DURATION),
+        "--recorder",
+        "process",
+    )
     a, b = coverage_run, again
+    assert a.rec.metadata["recorder"]["by"] == "world" and b.rec.metadata["recorder"]["by"] == "swarm record"
+    data_topics = [t for t in a.rec.topics if not t.endswith("/alive")]
+    generic = {t.replace(a.rec.run_id, "<run>"): n for t, n in a.rec.counts.items() if t in data_topics}
+    assert generic == {
+        t.replace(b.rec.run_id, "<run>"): n for t, n in b.rec.counts.items() if not t.endswith("/alive")
+    }, "messages per channel differ between the in-world and the process recording"
     assert a.rc == 0, a.log
     assert b.rc == 0, b.log
     assert a.rec.run_id != b.rec.run_id, "two runs, two run ids"
@@ -384,7 +400,13 @@ def test_by_hand_start_finishes_by_itself_with_the_swarm_run_layout(
     assert rec.run_id == run, "the recorder found the run by itself"
     assert scenario_from_toml(rec.scenario_toml).duration == BY_HAND_DURATION
     assert_lossless(rec, ticks, scenario.drone_ids)
-    assert layout(rec) == layout(validation_run.rec)
+    # The same layout as `swarm run`'s in-world recording, plus the recorder's own liveliness channel
+    # (the world records its own token and the agents'; it has no recorder to record).
+    by_hand, in_world = layout(rec), layout(validation_run.rec)
+    rec_alive = ("swarm/<run>/recorder/alive", "msgpack", "", "")
+    assert rec_alive in by_hand["channels"] and rec_alive not in in_world["channels"]
+    by_hand["channels"].remove(rec_alive)
+    assert by_hand == in_world
 
 
 # ------------------------------------------------------------------------------------ access control

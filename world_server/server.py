@@ -295,7 +295,7 @@ class WorldServer:
         if self._rec is None or self._rec.closed:
             return
         try:
-            self._rec.close(summary_name="world")
+            self._rec.close(written_by="world")
             log.info("recorded %d messages to %s", self._rec.writer.total, self._rec.writer.path)
         except RecordingError as exc:
             log.error("could not finish the recording: %s", exc)

@@ -602,7 +602,8 @@ def test_sigint_mid_run_leaves_no_child_and_a_finished_recording(tmp_path: Path)
         kids = children_of(run.pid)
         ps.adopt(kids)  # whatever happens, they are stopped by PID at the end
         names = {k.pid: cmdline(k.pid) for k in kids}
-        assert len(kids) == 2 + len(scenario.drones), f"children of swarm run: {names}"
+        # The world (which records) and one agent per drone.
+        assert len(kids) == 1 + len(scenario.drones), f"children of swarm run: {names}"
         run.popen.send_signal(signal.SIGINT)
         rc = run.wait(60)
         left = {k.pid: names[k.pid] for k in kids if is_running(k)}
@@ -626,7 +627,7 @@ def test_sigint_mid_run_leaves_no_child_and_a_finished_recording(tmp_path: Path)
 @pytest.mark.slow
 def test_sigkill_of_swarm_run_leaves_no_orphan(tmp_path: Path) -> None:
     """Even a SIGKILLed orchestrator (no handler runs) leaves no child: each has PR_SET_PDEATHSIG, and
-    the recorder, told to stop, still finishes its file."""
+    the world, which records and is told to stop, still finishes its file."""
     out = tmp_path / "killed.mcap"
     with ProcessSet(tmp_path / "logs") as ps:
         run = ps.spawn("swarm-run", [*CLI, "run", "paper-coverage", "--duration", "600", "--out", str(out)])
@@ -634,7 +635,7 @@ def test_sigkill_of_swarm_run_leaves_no_orphan(tmp_path: Path) -> None:
         kids = children_of(run.pid)
         ps.adopt(kids)
         names = {k.pid: cmdline(k.pid) for k in kids}
-        assert len(kids) == 5, names
+        assert len(kids) == 4, names  # the world (recording) and three agents
         run.popen.send_signal(signal.SIGKILL)
         run.wait(10)
         wait_for(lambda: not any(is_running(k) for k in kids), 15.0, "the children to exit")

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
+
 def _children(pid: int) -> set[int]:
     out: set[int] = set()
     try:
@@ -194,5 +195,3 @@ def system_busy(samples: list[tuple[float, int, int]], t0: float, t1: float) -> 
     if None in busy or None in total or total[1] == total[0]:
         return None
     return (busy[1] - busy[0]) / (total[1] - total[0])
-
-

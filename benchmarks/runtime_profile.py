@@ -542,5 +542,3 @@ def print_profile(res: dict) -> None:
             if small:
                 us = f"{small / tp.total * period:7.0f} us/tick" if period else ""
                 print(f"      {100 * small / tp.total:5.1f}%  {us}  (categories under 0.5% each)")
-
-

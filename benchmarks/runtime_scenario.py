@@ -8,14 +8,16 @@ import random
 DT = 0.02
 GRID_SPACING = 1.5  # m between grid neighbours (>= 1 m, > safe_distance)
 
-def make_scenario(n: int, ticks: int, dt: float = DT, seed: int = 0, spacing: float = GRID_SPACING):
+
+def scenario_data(
+    n: int, ticks: int, dt: float = DT, seed: int = 0, spacing: float = GRID_SPACING, mode: str = "lockstep"
+) -> dict:
     """A coverage scenario of ``n`` drones on a centred grid, random headings, in a room scaled with ``n``.
 
     The room is a square of side ``max(6, 2 * spacing * cols)`` m (``cols = ceil(sqrt(n))``): the grid takes
-    its middle half, so coverage has room to spread. Returns a validated ``Scenario``.
+    its middle half, so coverage has room to spread. Only fields every version of the scenario format
+    knows are set (the rest take their defaults), so the same file runs on the baseline's code too.
     """
-    from swarm_runtime.scenario import scenario_from_map
-
     rng = random.Random(1000 * seed + n)
     cols = math.ceil(math.sqrt(n))
     rows = math.ceil(n / cols)
@@ -35,7 +37,7 @@ def make_scenario(n: int, ticks: int, dt: float = DT, seed: int = 0, spacing: fl
         "dt": dt,
         "duration": round(ticks * dt, 9),
         "seed": seed,
-        "mode": "lockstep",
+        "mode": mode,
         "world": {
             "bounds": [[0.0, 0.0], [side, 0.0], [side, side], [0.0, side]],
             "detection_range": 6.0,
@@ -45,6 +47,18 @@ def make_scenario(n: int, ticks: int, dt: float = DT, seed: int = 0, spacing: fl
         "task": {"kind": "coverage", "k_prop": 0.5, "sensing_radius": 3.0, "density": {"kind": "uniform"}},
         "drones": drones,
     }
-    return scenario_from_map(data, source="<bench>")
+    return data
 
 
+def make_scenario(n: int, ticks: int, dt: float = DT, seed: int = 0, spacing: float = GRID_SPACING):
+    """:func:`scenario_data` as a validated ``Scenario`` of this tree."""
+    from swarm_runtime.scenario import scenario_from_map
+
+    return scenario_from_map(scenario_data(n, ticks, dt, seed, spacing), source="<bench>")
+
+
+def scenario_toml(n: int, ticks: int, mode: str = "lockstep") -> str:
+    """:func:`scenario_data` as TOML text."""
+    import tomli_w
+
+    return tomli_w.dumps(scenario_data(n, ticks, mode=mode))

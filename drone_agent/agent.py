@@ -43,7 +43,9 @@ class Agent:
     * ``lockstep``: the controller runs inside the subscriber's callback, on Zenoh's own receive thread
       (``Callback(indirect=False)``: no pyo3 thread, no handoff; x1.2-1.3 measured). The world sends tick
       k+1 only after every answer to tick k, so one message is outstanding at most and every message is
-      answered once, in order.
+      answered once, in order. After a stall (the process stopped, the machine overloaded) samples wait in
+      order behind the callback: those older than ``agent_timeout`` are skipped (see :meth:`_outdated`),
+      the world having gone on without this drone.
     * ``realtime``: a ``RingChannel(1)`` holds only the newest detections and a thread of this drone
       answers it. An agent slower than the world (overloaded, or stopped and resumed) thus answers the
       newest detections there are, never a backlog of old ones (a callback would run them all in turn).
@@ -72,9 +74,34 @@ class Agent:
         self.answered = 0
         self.superseded = 0
         self._last_tick = -1
+        #: Lockstep: skip detections older than this (s), see :meth:`_outdated`; None: never.
+        self.answer_within: float | None = None
+        self._min_lag: float | None = None
+
+    def _outdated(self, sample: zenoh.Sample) -> bool:
+        """Lockstep: was this sample published longer than ``agent_timeout`` ago (a backlog after a stall)?
+
+        The world waits at most ``agent_timeout`` for an answer, then goes on without this drone and sends
+        the next tick's detections at once: an answer to an older message is waited for by nobody, and a
+        newer message is on its way. Age = receipt time minus the router's timestamp, less the smallest
+        such difference seen so far (which absorbs a constant clock offset between hosts).
+        """
+        ts = sample.timestamp
+        if ts is None or self.answer_within is None:
+            return False
+        try:
+            lag = time.time() - ts.get_time().timestamp()
+        except Exception:  # an unreadable timestamp is no reason to drop the sample
+            return False
+        if self._min_lag is None or lag < self._min_lag:
+            self._min_lag = lag
+        return lag - self._min_lag > self.answer_within
 
     def on_detections(self, sample: zenoh.Sample) -> None:
         """Decode and answer one detections sample; a bad payload is logged once per key and dropped."""
+        if self._outdated(sample):
+            self.superseded += 1
+            return
         try:
             det = messages.decode_detections(sample.payload.to_bytes())
         except DecodeError as exc:
@@ -85,8 +112,6 @@ class Agent:
             return
         if det.tick <= self._last_tick:
             return  # never answer older detections after newer ones
-        if self._last_tick >= 0:
-            self.superseded += det.tick - self._last_tick - 1
         self._last_tick = det.tick
         try:
             cmd = self.controller.step(det)
@@ -110,7 +135,10 @@ class Agent:
                 sample = handler.recv()
             except zenoh.ZError:  # undeclared: this drone is shutting down
                 return
+            before = self._last_tick
             self.on_detections(sample)
+            if before >= 0 and self._last_tick > before + 1:
+                self.superseded += self._last_tick - before - 1  # replaced in the ring before an answer
 
 
 class DroneAgent:
@@ -151,6 +179,7 @@ class DroneAgent:
             )
             self._thread.start()
         else:
+            self.agent.answer_within = scenario.world.agent_timeout
             self.subscriber = session.declare_subscriber(
                 key, zenoh.handlers.Callback(self.agent.on_detections, indirect=False)
             )

@@ -845,7 +845,7 @@ def test_signal_on_swarm_run_stops_every_child_and_finishes_the_recording(tmp_pa
         ps.adopt(kids)
         family = kids + [d for k in kids for d in descendants_of(k.pid)]
         names = {k.pid: cmdline(k.pid) for k in kids}
-        assert len(kids) == 2 + len(IDS), f"children of swarm run: {names}"
+        assert len(kids) == 1 + len(IDS), f"children of swarm run (the world records): {names}"
         t0 = time.monotonic()
         run.popen.send_signal(sig)
         rc = run.wait(60)

@@ -351,9 +351,11 @@ class WorldServer:
 
     def _publish_detections(self, tick: int, t: float, det_pubs: dict) -> dict[int, list]:
         seen = self.model.all_detections()
+        near = self.model.all_proximity()
         run = self.run
         for i in self.ids:
-            payload = messages.encode_detections(Detections(tick, t, self.model.poses[i], tuple(seen[i])))
+            msg = Detections(tick, t, self.model.poses[i], tuple(seen[i]), tuple(near[i]))
+            payload = messages.encode_detections(msg)
             det_pubs[i].put(payload)
             self._record(keys.detections(run, i), payload)
         if self._rec is not None:

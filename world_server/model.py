@@ -5,11 +5,19 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+import numpy as np
+
 from swarm_runtime import frames
 from swarm_runtime.scenario import Scenario
 
 Command3 = tuple[float, float, float]
 HOVER: Command3 = (0.0, 0.0, 0.0)
+#: From this many drones on, :meth:`WorldModel.all_detections` and :meth:`WorldModel.all_proximity` run
+#: vectorised (numpy, N^2 pairs at once); below, the scalar loop is faster.
+VECTOR_MIN_N = 16
+#: Relative band around a range or angle boundary inside which the vectorised path defers a pair to the
+#: scalar definition (numpy's arctan2 / sqrt may differ from math's in the last bits; the band is far wider).
+_BAND = 1e-9
 
 
 class WorldModel:
@@ -55,8 +63,69 @@ class WorldModel:
         return seen
 
     def all_detections(self) -> dict[int, list[tuple[int, float, float]]]:
-        """:meth:`detections` of every drone."""
-        return {i: self.detections(i) for i in self.ids}
+        """:meth:`detections` of every drone (vectorised from :data:`VECTOR_MIN_N` drones on, same result)."""
+        if len(self.poses) < VECTOR_MIN_N:
+            return {i: self.detections(i) for i in self.ids}
+        return self._sensed_vectorised(fov=True)
+
+    def _body_offsets(self) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every pair's world offset ``dx, dy`` (row i, column j: ``x_j - x_i``) and body-frame offset
+        ``bx, by``, with exactly the scalar arithmetic (same operations, same order, math.cos / math.sin)."""
+        ids = list(self.poses)
+        pose = np.array([self.poses[j] for j in ids], dtype=float)
+        x, y = pose[:, 0], pose[:, 1]
+        c = np.array([math.cos(th) for th in pose[:, 2].tolist()])[:, None]
+        s = np.array([math.sin(th) for th in pose[:, 2].tolist()])[:, None]
+        dx = x[None, :] - x[:, None]
+        dy = y[None, :] - y[:, None]
+        return ids, dx, dy, c * dx + s * dy, -s * dx + c * dy
+
+    def _sensed_vectorised(self, fov: bool) -> dict[int, list[tuple[int, float, float]]]:
+        """FOV detections (``fov``) or proximity of every drone, deciding pairs in numpy and deferring those
+        within :data:`_BAND` of a boundary to the scalar test, so the result is the scalar one exactly."""
+        ids, dx, dy, bx, by = self._body_offsets()
+        if fov:
+            reach = self.detection_range
+            d2 = bx * bx + by * by
+            ang = np.abs(np.arctan2(by, bx))
+            half = self.beta_rad / 2.0
+            sure = (ang < half * (1 - _BAND)) & (d2 < reach * reach * (1 - _BAND))
+            out = (ang > half * (1 + _BAND) + _BAND) | (d2 > reach * reach * (1 + _BAND))
+        else:
+            reach = self.proximity_range
+            d2 = dx * dx + dy * dy
+            sure = d2 < reach * reach * (1 - _BAND)
+            out = d2 > reach * reach * (1 + _BAND)
+        tiny = d2 < 1e-200  # coincident (or nearly): the scalar test decides
+        sure &= ~tiny
+        np.fill_diagonal(sure, False)
+        maybe = ~sure & ~out
+        np.fill_diagonal(maybe, False)
+        bxl, byl = bx.tolist(), by.tolist()
+        rows: list[list[tuple[int, float, float]]] = [[] for _ in ids]
+        for r, k in zip(*(a.tolist() for a in np.nonzero(sure)), strict=True):
+            rows[r].append((ids[k], bxl[r][k], byl[r][k]))
+        for r, k in zip(*(a.tolist() for a in np.nonzero(maybe)), strict=True):
+            if self._sees_scalar(fov, dx[r, k].item(), dy[r, k].item(), bxl[r][k], byl[r][k]):
+                rows[r].append((ids[k], bxl[r][k], byl[r][k]))
+        index = {j: k for k, j in enumerate(ids)}
+        result: dict[int, list[tuple[int, float, float]]] = {}
+        for i in self.ids:
+            row = rows[index[i]]
+            row.sort()
+            result[i] = row
+        return result
+
+    def _sees_scalar(self, fov: bool, dx: float, dy: float, bx: float, by: float) -> bool:
+        """The scalar tests of :meth:`detections` / :meth:`proximity` for one pair."""
+        if fov:
+            dist = math.hypot(bx, by)
+            return (
+                not (dist > self.detection_range or dist == 0.0)
+                and abs(math.atan2(by, bx)) <= self.beta_rad / 2.0
+            )
+        dist = math.hypot(dx, dy)
+        return 0.0 < dist <= self.proximity_range
 
     def proximity(self, drone_id: int) -> list[tuple[int, float, float]]:
         """Drones the all-round proximity sensor of ``drone_id`` senses: ``(j, x, y)`` in its body frame,
@@ -83,8 +152,12 @@ class WorldModel:
         return sensed
 
     def all_proximity(self) -> dict[int, list[tuple[int, float, float]]]:
-        """:meth:`proximity` of every drone."""
-        return {i: self.proximity(i) for i in self.ids}
+        """:meth:`proximity` of every drone (vectorised from :data:`VECTOR_MIN_N` drones on, same result)."""
+        if self.proximity_range <= 0.0:
+            return {i: [] for i in self.ids}
+        if len(self.poses) < VECTOR_MIN_N:
+            return {i: self.proximity(i) for i in self.ids}
+        return self._sensed_vectorised(fov=False)
 
     @staticmethod
     def edges(detections: Mapping[int, list[tuple[int, float, float]]]) -> list[tuple[int, int]]:

@@ -1,0 +1,67 @@
+"""The world's vectorised detections and proximity (many drones) equal the scalar definition bit for bit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarm_runtime.scenario import load_scenario
+from world_server.model import VECTOR_MIN_N, WorldModel
+
+
+def _model(n: int, rng, spread: float, proximity: float = 1.5) -> WorldModel:
+    model = WorldModel(load_scenario("ring-12"))
+    ids = [int(j) for j in rng.permutation(3 * n)[:n]]  # ids not in order: rows must still be sorted
+    model.ids = tuple(ids)
+    model.proximity_range = proximity
+    model.poses = {
+        j: (
+            float(rng.uniform(0, spread)),
+            float(rng.uniform(0, spread)),
+            float(rng.uniform(-math.pi, math.pi)),
+        )
+        for j in ids
+    }
+    return model
+
+
+@pytest.mark.parametrize("n", [VECTOR_MIN_N, 30, 80])
+def test_vectorised_equals_scalar_on_random_swarms(n: int) -> None:
+    rng = np.random.default_rng(n)
+    seen = sensed = 0
+    for _ in range(20):
+        model = _model(n, rng, spread=float(rng.uniform(2.0, 12.0)))
+        det = model.all_detections()
+        near = model.all_proximity()
+        assert det == {i: model.detections(i) for i in model.ids}  # == on floats: bit for bit
+        assert near == {i: model.proximity(i) for i in model.ids}
+        seen += sum(map(len, det.values()))
+        sensed += sum(map(len, near.values()))
+    assert seen > 20 * n and sensed > 0
+
+
+def test_vectorised_boundaries_are_the_scalar_ones() -> None:
+    """Drones exactly on the range, on the FOV edges, coincident, just outside: the boundary band goes to
+    the scalar test, so each is classified as :meth:`WorldModel.detections` does."""
+    model = _model(VECTOR_MIN_N, np.random.default_rng(1), spread=1.0)
+    half, reach = model.beta_rad / 2.0, model.detection_range
+    poses = {
+        0: (0.0, 0.0, 0.0),
+        1: (reach * math.cos(half), reach * math.sin(half), 0.0),  # on both boundaries
+        2: (math.cos(half), -math.sin(half), 0.0),  # on the lower FOV edge
+        3: (0.0, 0.0, 1.0),  # coincident
+        4: (reach, 0.0, 0.0),  # exactly on the range
+        5: (reach * (1 + 1e-15), 0.0, 0.0),  # just beyond
+        6: (model.proximity_range, 0.0, 2.0),  # proximity boundary
+        7: (0.0, -model.proximity_range, 0.0),
+    }
+    # Far-away fillers keep the count at the vectorised threshold.
+    poses.update({100 + k: (1000.0 + 10 * k, 1000.0, 0.0) for k in range(VECTOR_MIN_N - len(poses))})
+    model.poses = poses
+    model.ids = tuple(poses)
+    assert len(model.poses) >= VECTOR_MIN_N
+    assert model.all_detections() == {i: model.detections(i) for i in model.ids}
+    assert model.all_proximity() == {i: model.proximity(i) for i in model.ids}
+    assert [j for j, _, _ in model.all_detections()[0]] == [j for j, _, _ in model.detections(0)]

@@ -55,8 +55,8 @@ REPO = Path(__file__).resolve().parent.parent
 DEFAULT_BASELINE = "3e147bf"
 DEFAULT_NS = (3, 12, 30)
 QUICK_NS = (3, 12)
-DEFAULT_TICKS = 1500
-QUICK_TICKS = 500
+DEFAULT_TICKS = 2000
+QUICK_TICKS = 1000
 #: Lockstep targets, ticks/s (issue 10), by (N, configuration).
 TARGETS = {(3, "new"): 800.0, (12, "new"): 220.0, (30, "new"): 70.0, (30, "new K=10"): 110.0}
 
@@ -308,14 +308,7 @@ def print_report(results: list[RunResult], args: argparse.Namespace) -> None:
     con.print(t)
     # Ratios against the same repeat's old run.
     by = {(r.n, r.config, r.rep): r for r in lock}
-    rt = Table(
-        "N",
-        "config",
-        "ticks/s new/old median [min, max]",
-        "CPU us/tick (all processes) new/old",
-        title="Ratios against the same repeat's baseline",
-        title_justify="left",
-    )
+    print("Ratios against the same repeat's old run (median [min, max] over repeats):")
     for (n, cfg), rs in groups.items():
         if cfg == OLD.name:
             continue
@@ -328,8 +321,10 @@ def print_report(results: list[RunResult], args: argparse.Namespace) -> None:
                 b = sum(v for k, v in old.cpu_us_per_tick.items() if k != "agent process (mean)")
                 if a and b:
                     cpu.append(a / b)
-        rt.add_row(str(n), cfg, spread(ratios, "x{:.2f}"), spread(cpu, "x{:.2f}"))
-    con.print(rt)
+        print(
+            f"  N={n:<3d} {cfg:9s} ticks/s new/old {spread(ratios, '{:.2f}')};"
+            f"  CPU per tick, all processes, new/old {spread(cpu, '{:.2f}')}"
+        )
     for r in results:
         if r.mode == "realtime":
             print(

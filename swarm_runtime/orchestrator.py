@@ -197,7 +197,10 @@ class Orchestrator:
                 data = {"run": self.run, "drones": {str(i): self.creds.drone(i).to_dict() for i in group}}
                 path = transport.write_private(self.tmp / f"{name}.json", json.dumps(data) + "\n")
                 argv += ["--ids", ",".join(map(str, group)), "--credentials", str(path)]
-            self._spawn(name, argv, {**env, **transport.AGENT_RUNTIME_ENV})
+            # Not transport.AGENT_RUNTIME_ENV: with the controller running in Zenoh's callback, its
+            # single-worker handover runtime made one lockstep tick in ten wait ~4 ms (p90 4.0 vs 1.1 ms
+            # at N=3, measured); Zenoh's default runtime gave x1.28 ticks/s over the previous agents.
+            self._spawn(name, argv, env)
 
     def _wait_event(self, name: str, timeout: float) -> dict:
         deadline = time.monotonic() + timeout

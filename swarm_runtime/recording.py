@@ -376,10 +376,23 @@ class QueuedWriter:
         Bound on the age of the open chunk, s.
     name : str
         The writer thread's name.
+    threaded : bool
+        Write from a thread of its own (default), or only in :meth:`write_pending`.
+
+    Notes
+    -----
+    With ``threaded=False`` there is no thread: the owner calls :meth:`write_pending` at a moment it would
+    otherwise wait (the world does, between publishing a tick's detections and blocking for the answers).
+    That avoids a second Python thread contending for the GIL with a latency-bound loop (measured: the
+    world's writer thread, woken each tick, held the main loop up as the commands came in).
     """
 
     def __init__(
-        self, writer: RecordingWriter, flush_every_s: float = 1.0, name: str = "mcap-writer"
+        self,
+        writer: RecordingWriter,
+        flush_every_s: float = 1.0,
+        name: str = "mcap-writer",
+        threaded: bool = True,
     ) -> None:
         self.writer = writer
         self.flush_every_s = flush_every_s
@@ -390,8 +403,10 @@ class QueuedWriter:
         self._wake = threading.Event()
         self._stopping = False
         self._last_flush = time.monotonic()
-        self._thread = threading.Thread(target=self._write_loop, name=name, daemon=True)
-        self._thread.start()
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._thread = threading.Thread(target=self._write_loop, name=name, daemon=True)
+            self._thread.start()
 
     def put(
         self,
@@ -411,13 +426,17 @@ class QueuedWriter:
         """Wake the writer thread for what is queued."""
         self._wake.set()
 
+    def write_pending(self) -> None:
+        """Write what is queued on the caller's thread, and close the open chunk when it is due."""
+        self._write_queued()
+        if time.monotonic() - self._last_flush >= self.flush_every_s:
+            self.flush()
+
     def _write_loop(self) -> None:
         while not self._stopping:
             self._wake.wait(self.flush_every_s)
             self._wake.clear()
-            self._write_queued()
-            if time.monotonic() - self._last_flush >= self.flush_every_s:
-                self.flush()
+            self.write_pending()
 
     def _write_queued(self) -> None:
         with self.lock:
@@ -450,7 +469,8 @@ class QueuedWriter:
         self.closed = True
         self._stopping = True
         self._wake.set()
-        self._thread.join(timeout=10.0)
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
         self._write_queued()
         with self.lock:
             if self.writer.closed:

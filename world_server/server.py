@@ -144,7 +144,7 @@ class WorldServer:
         self._rec: QueuedWriter | None = None
         if record is not None:
             self._rec = QueuedWriter(
-                RecordingWriter(record, scenario_toml=scenario.to_toml()), name="world-recording"
+                RecordingWriter(record, scenario_toml=scenario.to_toml()), threaded=False
             )
 
     # ------------------------------------------------------------------------------------ callbacks
@@ -359,7 +359,7 @@ class WorldServer:
             det_pubs[i].put(payload)
             self._record(keys.detections(run, i), payload)
         if self._rec is not None:
-            self._rec.kick()  # one writer wake a tick: it writes while the agents compute
+            self._rec.write_pending()  # on this thread, while the agents compute: no GIL contention
         return seen
 
     def _publish_state(

@@ -11,8 +11,9 @@ Commands are taken on the main thread from a ``FifoChannel`` (no callback thread
 loop itself blocks in Zenoh's channel). A wait is bounded by a session-local wake-up sample on the same
 channel, put by a watchdog thread at the deadline and by the liveliness callback when an agent comes or
 goes. With ``--record FILE`` the world writes every payload it publishes and every sample it receives to
-MCAP through a :class:`~swarm_runtime.recording.QueuedWriter` (its thread writes while agents compute) and
-finishes the file before it announces the end.
+MCAP through a :class:`~swarm_runtime.recording.QueuedWriter` without a thread: the main loop writes what is
+queued right after publishing a tick's detections, while the agents compute (a writer thread contending for
+the GIL held the loop up as commands came in), and finishes the file before it announces the end.
 """
 
 from __future__ import annotations

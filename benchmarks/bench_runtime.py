@@ -34,6 +34,7 @@ import argparse
 import contextlib
 import json
 import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -186,9 +187,11 @@ def run_one(
         sampler.start()
         try:
             out, _ = proc.communicate(timeout=max(300.0, ticks / 10.0))
-        except subprocess.TimeoutExpired:
-            proc.send_signal(2)
+        except (subprocess.TimeoutExpired, KeyboardInterrupt) as exc:
+            proc.send_signal(signal.SIGINT)  # swarm run stops its children in order
             out, _ = proc.communicate(timeout=60.0)
+            if isinstance(exc, KeyboardInterrupt):
+                raise
             res.error = "timed out"
         finally:
             sampler.stop()

@@ -32,6 +32,9 @@ log = logging.getLogger("agent")
 
 #: Test hook: seconds to sleep before each answer (a slow agent, for fault tests).
 DELAY_ENV = "SWARM_TEST_AGENT_DELAY"
+#: Lockstep: a detections sample older than this on arrival waited behind the callback (a stall): it is
+#: parked so that the queue drains, and only the newest parked one is answered. Normal lags are < 1 ms.
+LATE_S = 0.05
 
 
 class Agent:
@@ -41,15 +44,17 @@ class Agent:
     the guarantees:
 
     * ``lockstep``: the controller runs inside the subscriber's callback, on Zenoh's own receive thread
-      (``Callback(indirect=False)``: no pyo3 thread, no handoff; x1.2-1.3 measured). The world sends tick
-      k+1 only after every answer to tick k, so one message is outstanding at most and every message is
-      answered once, in order. After a stall (the process stopped, the machine overloaded) samples wait in
-      order behind the callback: those older than ``agent_timeout`` are skipped (see :meth:`_outdated`),
-      the world having gone on without this drone.
+      (``Callback(indirect=False)``: no pyo3 thread, no handoff; x1.28 ticks/s at N=3 measured). The world
+      sends tick k+1 only after every answer to tick k, so one message is outstanding and each is answered
+      once, in order. A sample that arrives late (published more than ``LATE_S`` ago: the process was
+      stopped, or the machine overloaded, and samples queued behind the callback) is only parked, so the
+      queue drains at once; a thread of this drone answers the newest parked one (:meth:`serve_parked`).
+      After a stall the agent thus answers the newest detections, not the backlog.
     * ``realtime``: a ``RingChannel(1)`` holds only the newest detections and a thread of this drone
-      answers it. An agent slower than the world (overloaded, or stopped and resumed) thus answers the
-      newest detections there are, never a backlog of old ones (a callback would run them all in turn).
-      Detections replaced before they were answered are counted in ``superseded``.
+      answers it (:meth:`serve_ring`): a slow agent answers the newest detections there are, never a
+      backlog of old ones.
+
+    Detections replaced before they were answered are counted in ``superseded``.
 
     Parameters
     ----------
@@ -74,34 +79,61 @@ class Agent:
         self.answered = 0
         self.superseded = 0
         self._last_tick = -1
-        #: Lockstep: skip detections older than this (s), see :meth:`_outdated`; None: never.
-        self.answer_within: float | None = None
+        self._lock = threading.Lock()  # the controller's: callback and drone thread take turns
+        #: Lockstep: park samples older than this (s) for :meth:`serve_parked`; None: answer all at once.
+        self.late_s: float | None = None
         self._min_lag: float | None = None
+        self._parked: zenoh.Sample | None = None
+        self._park_cond = threading.Condition()
+        self._closing = False
 
-    def _outdated(self, sample: zenoh.Sample) -> bool:
-        """Lockstep: was this sample published longer than ``agent_timeout`` ago (a backlog after a stall)?
+    def _late(self, sample: zenoh.Sample) -> bool:
+        """Was this sample published more than ``late_s`` ago (it waited behind the callback)?
 
-        The world waits at most ``agent_timeout`` for an answer, then goes on without this drone and sends
-        the next tick's detections at once: an answer to an older message is waited for by nobody, and a
-        newer message is on its way. Age = receipt time minus the router's timestamp, less the smallest
-        such difference seen so far (which absorbs a constant clock offset between hosts).
+        Age = receipt time minus the router's timestamp, less the smallest such difference seen so far
+        (which absorbs a constant clock offset between hosts).
         """
         ts = sample.timestamp
-        if ts is None or self.answer_within is None:
+        if ts is None or self.late_s is None:
             return False
         try:
             lag = time.time() - ts.get_time().timestamp()
-        except Exception:  # an unreadable timestamp is no reason to drop the sample
+        except Exception:  # an unreadable timestamp is no reason to delay the sample
             return False
         if self._min_lag is None or lag < self._min_lag:
             self._min_lag = lag
-        return lag - self._min_lag > self.answer_within
+        return lag - self._min_lag > self.late_s
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        """Lockstep callback: answer a fresh sample at once, park a late one for the drone thread."""
+        if not self._late(sample):
+            self.on_detections(sample)
+            return
+        with self._park_cond:
+            if self._parked is not None:
+                self.superseded += 1
+            self._parked = sample
+            self._park_cond.notify()
+
+    def serve_parked(self) -> None:
+        """Lockstep: answer the newest parked sample whenever there is one, until :meth:`stop`."""
+        while True:
+            with self._park_cond:
+                while self._parked is None and not self._closing:
+                    self._park_cond.wait()
+                if self._closing:
+                    return
+                sample, self._parked = self._parked, None
+            self.on_detections(sample)
+
+    def stop(self) -> None:
+        """End :meth:`serve_parked`."""
+        with self._park_cond:
+            self._closing = True
+            self._park_cond.notify_all()
 
     def on_detections(self, sample: zenoh.Sample) -> None:
         """Decode and answer one detections sample; a bad payload is logged once per key and dropped."""
-        if self._outdated(sample):
-            self.superseded += 1
-            return
         try:
             det = messages.decode_detections(sample.payload.to_bytes())
         except DecodeError as exc:
@@ -110,22 +142,24 @@ class Agent:
         except Exception as exc:  # on Zenoh's thread: nothing may escape
             self.rejects.reject(self.key, f"unreadable sample: {exc!r}")
             return
-        if det.tick <= self._last_tick:
-            return  # never answer older detections after newer ones
-        self._last_tick = det.tick
-        try:
-            cmd = self.controller.step(det)
-        except Exception as exc:  # never let one bad tick kill the drone's software
-            self.rejects.reject(self.key, f"controller failed: {exc!r}")
-            return
-        if self.delay:
-            time.sleep(self.delay)
-        try:
-            self.publisher.put(messages.encode_cmd(cmd))
-        except Exception as exc:  # the session is closing under us
-            self.rejects.reject(self.key, f"cannot publish: {exc!r}")
-            return
-        self.answered += 1
+        with self._lock:
+            if det.tick <= self._last_tick:
+                self.superseded += 1
+                return  # never answer older detections after newer ones
+            self._last_tick = det.tick
+            try:
+                cmd = self.controller.step(det)
+            except Exception as exc:  # never let one bad tick kill the drone's software
+                self.rejects.reject(self.key, f"controller failed: {exc!r}")
+                return
+            if self.delay:
+                time.sleep(self.delay)
+            try:
+                self.publisher.put(messages.encode_cmd(cmd))
+            except Exception as exc:  # the session is closing under us
+                self.rejects.reject(self.key, f"cannot publish: {exc!r}")
+                return
+            self.answered += 1
 
     def serve_ring(self, subscriber: zenoh.Subscriber) -> None:
         """Realtime: answer the newest detections held by ``subscriber``'s ring until it is undeclared."""
@@ -179,9 +213,13 @@ class DroneAgent:
             )
             self._thread.start()
         else:
-            self.agent.answer_within = scenario.world.agent_timeout
+            self.agent.late_s = LATE_S
+            self._thread = threading.Thread(
+                target=self.agent.serve_parked, name=f"drone-{drone_id}", daemon=True
+            )
+            self._thread.start()
             self.subscriber = session.declare_subscriber(
-                key, zenoh.handlers.Callback(self.agent.on_detections, indirect=False)
+                key, zenoh.handlers.Callback(self.agent.on_sample, indirect=False)
             )
         # The token goes up last: once the world sees it, this agent is ready to answer.
         self.token = session.liveliness().declare_token(keys.drone_alive(run, drone_id))
@@ -191,6 +229,7 @@ class DroneAgent:
         try:
             self.token.undeclare()
             self.subscriber.undeclare()
+            self.agent.stop()
             if self._thread is not None:
                 self._thread.join(timeout=5.0)
             self.publisher.undeclare()

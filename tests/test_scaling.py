@@ -124,8 +124,10 @@ def test_killing_one_group_process_hovers_exactly_its_drones(tmp_path: Path) -> 
     hovers = [(s.tick, sorted(s.extra.get("hover", []))) for s in rec.world_states()]
     first = next(k for k, h in hovers if h)
     assert first >= 100, f"a drone hovered before the kill (tick {first})"
-    assert all(h == victim for k, h in hovers if k > first + 1), "after the kill exactly 4-7 hover"
-    assert all(h in ([], victim) for _, h in hovers)
+    # At the tick of the kill some of the group may have answered already; from the next one on,
+    # exactly the group's drones hover, and nobody else ever does.
+    assert all(h == victim for k, h in hovers if k > first), f"after the kill: {hovers[first : first + 5]}"
+    assert all(set(h) <= set(victim) for _, h in hovers)
     # The survivors answered every tick; the victims none after they were killed.
     cmds = per_tick_counts(rec, "cmd")
     for i in sc.drone_ids:

@@ -105,7 +105,8 @@ def procs(tmp_path: Path) -> Iterator[Procs]:
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("rec")
-    return record_run(tmp, "paper-validation", 2, "--json", timeout=60)
+    # 5 s of sim: at > 1,000 lockstep ticks/s a 2 s run spans < 0.1 s, too short to time a replay against.
+    return record_run(tmp, "paper-validation", 5, "--json", timeout=60)
 
 
 def _per_key(path: Path) -> dict[str, list[bytes]]:

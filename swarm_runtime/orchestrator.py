@@ -73,6 +73,8 @@ class RunError(SwarmError):
     """A child failed to start or died (``args[1]``, when present, is the :class:`Child`)."""
 
 
+#: Agents get the handover runtime when there are more than this many agent processes per core.
+HANDOVER_PER_CORE = 4
 #: Who writes the recording: the world itself (default) or a separate ``swarm record`` process.
 RECORDERS = ("world", "process")
 
@@ -186,7 +188,14 @@ class Orchestrator:
         self._spawn("recorder", [*argv, "--out", str(self.out)], env)
 
     def _start_agents(self) -> None:
-        for group in agent_groups(self.scenario.drone_ids, self.drones_per_process):
+        groups = agent_groups(self.scenario.drone_ids, self.drones_per_process)
+        # Zenoh's single-worker handover runtime (fewer threads a process) pays where agent processes
+        # outnumber the cores many times over (N=12 on 2 cores: x1.15 ticks/s, 8 % less agent CPU); with
+        # few processes it gave callback agents a ~4 ms p90 tail (N=3: p90 4.0 vs 1.1 ms). Measured.
+        runtime = (
+            transport.AGENT_RUNTIME_ENV if len(groups) > HANDOVER_PER_CORE * (os.cpu_count() or 1) else {}
+        )
+        for group in groups:
             argv = ["-m", "drone_agent", "--connect", self.endpoint, "--run", self.run]
             if len(group) == 1:
                 name, env = f"agent-{group[0]}", self.creds.drone(group[0]).to_env()
@@ -197,10 +206,7 @@ class Orchestrator:
                 data = {"run": self.run, "drones": {str(i): self.creds.drone(i).to_dict() for i in group}}
                 path = transport.write_private(self.tmp / f"{name}.json", json.dumps(data) + "\n")
                 argv += ["--ids", ",".join(map(str, group)), "--credentials", str(path)]
-            # Not transport.AGENT_RUNTIME_ENV: with the controller running in Zenoh's callback, its
-            # single-worker handover runtime made one lockstep tick in ten wait ~4 ms (p90 4.0 vs 1.1 ms
-            # at N=3, measured); Zenoh's default runtime gave x1.28 ticks/s over the previous agents.
-            self._spawn(name, argv, env)
+            self._spawn(name, argv, {**env, **runtime})
 
     def _wait_event(self, name: str, timeout: float) -> dict:
         deadline = time.monotonic() + timeout

@@ -68,6 +68,16 @@ def print_metrics(
     _console(stderr=False).print(table)
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .metrics import compute
     from .orchestrator import run_scenario
@@ -120,7 +130,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
     try:
         view = (args.view_port if args.view_port is not None else 8765) if args.view else None
-        outcome = run_scenario(scenario, out, progress, view_port=view)
+        outcome = run_scenario(
+            scenario,
+            out,
+            progress,
+            recorder=args.recorder,
+            drones_per_process=args.drones_per_process,
+            view_port=view,
+        )
     finally:
         if bar is not None:
             bar.stop()
@@ -362,6 +379,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--view", action="store_true", help="also serve the run live to Foxglove (swarm view)")
     r.add_argument(
         "--view-port", type=int, default=None, metavar="P", help="the viewer's WebSocket port (default 8765)"
+    )
+    r.add_argument(
+        "--recorder",
+        choices=("world", "process"),
+        default="world",
+        help="who writes the recording: the world itself (default) or a separate `swarm record` process",
+    )
+    r.add_argument(
+        "--drones-per-process",
+        type=_positive_int,
+        default=1,
+        metavar="K",
+        help="host K drones' agents per process, each with its own session (default 1)",
     )
     r.set_defaults(func=cmd_run)
 

@@ -22,10 +22,12 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import tempfile
+import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,21 +53,27 @@ from mcap.writer import CompressionType, Writer
 from . import keys, messages
 from .errors import DecodeError, RecordingError
 
+_log = logging.getLogger("recording")
+
 __all__ = [
     "ATTACHMENT_MEDIA_TYPE",
     "ATTACHMENT_NAME",
     "MESSAGE_ENCODING",
     "PROFILE",
+    "RECORDER_METADATA",
     "SCENARIO_METADATA",
     "SCHEMA_ENCODING",
     "ChannelInfo",
     "RecordedMessage",
     "Recording",
+    "QueuedWriter",
     "RecordingWriter",
     "RecoverReport",
     "recover",
 ]
 
+#: Metadata record written at close: messages, channels, and who wrote the file ("world" / "swarm record").
+RECORDER_METADATA = "recorder"
 #: MCAP header profile of a swarm recording.
 PROFILE = "swarm"
 #: Message encoding of every channel.
@@ -349,6 +357,131 @@ class RecordingWriter:
     def __repr__(self) -> str:
         state = "closed" if self._closed else "open"
         return f"RecordingWriter({str(self._path)!r}, {state}, {self._total} messages)"
+
+
+class QueuedWriter:
+    """A :class:`RecordingWriter` fed through a queue and written by a thread of its own.
+
+    Whoever has a sample (a Zenoh callback in ``swarm record``, the world's main loop in ``swarm world
+    --record``) only appends it: the file I/O and compression happen on the writer thread, so a slow
+    disk never stalls a callback or a tick (a ~1 s disk stall under load had lost a second of samples
+    when callbacks wrote directly). The writer thread also closes the open chunk at least every
+    ``flush_every_s`` so that a kill loses little. The queue is unbounded: a minute's stall holds a few MB.
+
+    Parameters
+    ----------
+    writer : RecordingWriter
+        The open recording; this object owns it from now on.
+    flush_every_s : float
+        Bound on the age of the open chunk, s.
+    name : str
+        The writer thread's name.
+    threaded : bool
+        Write from a thread of its own (default), or only in :meth:`write_pending`.
+
+    Notes
+    -----
+    With ``threaded=False`` there is no thread: the owner calls :meth:`write_pending` at a moment it would
+    otherwise wait (the world does, between publishing a tick's detections and blocking for the answers).
+    That avoids a second Python thread contending for the GIL with a latency-bound loop (measured: the
+    world's writer thread, woken each tick, held the main loop up as the commands came in).
+    """
+
+    def __init__(
+        self,
+        writer: RecordingWriter,
+        flush_every_s: float = 1.0,
+        name: str = "mcap-writer",
+        threaded: bool = True,
+    ) -> None:
+        self.writer = writer
+        self.flush_every_s = flush_every_s
+        self.closed = False
+        self.write_errors = 0
+        self.lock = threading.Lock()  # the writer's: the writer thread, flush and close take it
+        self._queue: deque[tuple[str, bytes, int, int | None]] = deque()
+        self._wake = threading.Event()
+        self._stopping = False
+        self._last_flush = time.monotonic()
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._thread = threading.Thread(target=self._write_loop, name=name, daemon=True)
+            self._thread.start()
+
+    def put(
+        self,
+        key: str,
+        payload: bytes,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+        wake: bool = True,
+    ) -> None:
+        """Queue one sample (``wake=False``: leave it for the next :meth:`kick`, one thread wake a batch)."""
+        if not self.closed:
+            self._queue.append((key, payload, log_time_ns, publish_time_ns))
+            if wake:
+                self._wake.set()
+
+    def kick(self) -> None:
+        """Wake the writer thread for what is queued."""
+        self._wake.set()
+
+    def write_pending(self) -> None:
+        """Write what is queued on the caller's thread, and close the open chunk when it is due."""
+        self._write_queued()
+        if time.monotonic() - self._last_flush >= self.flush_every_s:
+            self.flush()
+
+    def _write_loop(self) -> None:
+        while not self._stopping:
+            self._wake.wait(self.flush_every_s)
+            self._wake.clear()
+            self.write_pending()
+
+    def _write_queued(self) -> None:
+        with self.lock:
+            while self._queue:
+                key, payload, log_time_ns, publish_time_ns = self._queue.popleft()
+                if self.writer.closed:
+                    continue
+                try:
+                    self.writer.write(key, payload, log_time_ns=log_time_ns, publish_time_ns=publish_time_ns)
+                except RecordingError as exc:  # counted; the rest of the run is still recorded
+                    self.write_errors += 1
+                    if self.write_errors == 1:
+                        _log.error("could not record a sample: %s", exc)
+
+    def flush(self) -> None:
+        """Write what is queued and close the open chunk, so a kill loses as little as possible."""
+        self._write_queued()
+        with self.lock:
+            self._last_flush = time.monotonic()
+            if not self.writer.closed:
+                self.writer.flush()
+
+    def close(self, written_by: str | None = None) -> None:
+        """Stop taking samples, write what is queued, and finish the file.
+
+        With ``written_by`` (``"world"`` or ``"swarm record"``), a metadata record ``recorder`` says what
+        was written (``messages``, ``channels``) and by whom (``by``)."""
+        if self.closed:
+            return
+        self.closed = True
+        self._stopping = True
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+        self._write_queued()
+        with self.lock:
+            if self.writer.closed:
+                return
+            if written_by is not None:
+                w = self.writer
+                w.add_metadata(
+                    RECORDER_METADATA,
+                    {"messages": str(w.total), "channels": str(len(w.counts)), "by": written_by},
+                )
+            self.writer.close()
 
 
 # ================================================================================================ scanning

@@ -346,7 +346,11 @@ def run_scenario(
     record``); ``drones_per_process`` hosts that many drones' agents per process. With ``view_port``, a
     viewer (``swarm view``) serves the run live to Foxglove on that port."""
     orch = Orchestrator(
-        scenario, out, progress, start_timeout, recorder=recorder,
+        scenario,
+        out,
+        progress,
+        start_timeout,
+        recorder=recorder,
         drones_per_process=drones_per_process,
         view_port=view_port,
     )

@@ -333,11 +333,22 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=lambda a: _lazy("verify", "cmd_verify", a))
 
     pl = sub.add_parser("plot", help="trajectories, h over time, distances, coverage cost, QP (PNG)")
-    pl.add_argument("files", nargs="+", metavar="FILE", help="one recording, or two to compare side by side")
+    pl.add_argument(
+        "files",
+        nargs="+",
+        metavar="FILE",
+        help="one recording, two to compare side by side, or a sweep directory",
+    )
     pl.add_argument(
         "-o", "--out-dir", default=None, help="output directory (default: next to the first file)"
     )
-    pl.set_defaults(func=lambda a: _lazy("plots", "cmd_plot", a))
+    pl.set_defaults(func=_cmd_plot)
+
+    sw = sub.add_parser("sweep", help="many randomized lockstep runs, one table (results.csv) and plots")
+    from .sweep_cli import add_arguments as add_sweep_arguments
+
+    add_sweep_arguments(sw)
+    sw.set_defaults(func=lambda a: _lazy("sweep_cli", "cmd_sweep", a))
 
     ex = sub.add_parser("export", help="export a recording for Foxglove")
     ex.add_argument("file")
@@ -349,6 +360,15 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("-o", "--out", help="output file (default: <file>-recovered.mcap)")
     rc.set_defaults(func=cmd_recover)
     return p
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    # A sweep's output directory gets the sweep's figures; a recording, the run's.
+    from .sweep_plots import is_sweep_dir
+
+    if args.files and is_sweep_dir(Path(args.files[0])):
+        return _lazy("sweep_plots", "cmd_plot_sweep", args)
+    return _lazy("plots", "cmd_plot", args)
 
 
 def _lazy(module: str, func: str, args: argparse.Namespace) -> int:

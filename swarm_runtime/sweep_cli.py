@@ -1,0 +1,170 @@
+"""``swarm sweep SWEEP.toml``: load, run with a progress bar, write the table, the summary and the plots.
+
+Exit codes: 0 every run finished; 1 some run failed (its row says why); 2 a bad sweep file (one line
+naming the field) or bad arguments; 130 interrupted (the rows finished by then are kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from .errors import SwarmError
+
+__all__ = ["add_arguments", "cmd_sweep"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The arguments of ``swarm sweep``."""
+    p.add_argument("sweep", help="sweep file, or a built-in sweep name (e.g. standard)")
+    p.add_argument("--out", help="output directory (default sweeps/<name>-<time>)")
+    p.add_argument("--workers", type=int, help="worker processes (default: the number of cores)")
+    engine = p.add_mutually_exclusive_group()
+    engine.add_argument("--distributed", action="store_true", help="run each through `swarm run` (processes)")
+    engine.add_argument(
+        "--dask", metavar="ADDRESS", help="send the runs to a Dask scheduler, tcp://HOST:8786"
+    )
+    p.add_argument(
+        "--scenarios", metavar="DIR", help="write every run's scenario there (TOML for `swarm run`)"
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+
+
+def _err(msg: str) -> None:
+    print(f"swarm: {msg}", file=sys.stderr)
+
+
+def _progress(total: int):
+    """A rich progress bar on a terminal; otherwise one line per finished run on stderr."""
+    if not sys.stderr.isatty():
+
+        def line(row: dict[str, Any], done: int, planned: int) -> None:
+            state = "ok" if row["status"] == "ok" else f"ERROR {row['error']}"
+            print(
+                f"[{done}/{planned}] {row['variant']} N={row['n']} seed={row['seed']}: {state}",
+                file=sys.stderr,
+                flush=True,
+            )
+
+        return None, line
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    bar = Progress(
+        TextColumn("[bold]sweep"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[last]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    )
+    task = bar.add_task("sweep", total=total, last="")
+
+    def update(row: dict[str, Any], done: int, planned: int) -> None:
+        last = f"{row['variant']} N={row['n']} s{row['seed']}" + ("" if row["status"] == "ok" else " FAILED")
+        bar.update(task, completed=done, last=last)
+
+    return bar, update
+
+
+def _print_table(summary_groups: list[dict[str, Any]]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(
+        "variant", "N", "runs", "edges kept", "collisions", "relaxed", "min distance (all pairs)",
+        box=None, title="median / worst per N and variant",
+    )  # fmt: skip
+
+    def pair(stats: dict[str, Any], fmt: str) -> str:
+        return " / ".join("-" if stats[k] is None else fmt.format(stats[k]) for k in ("median", "worst"))
+
+    for g in summary_groups:
+        table.add_row(
+            g["variant"],
+            str(g["n"]),
+            str(g["runs"]) + (f" ({g['failed']} failed)" if g["failed"] else ""),
+            pair(g["edges_kept_run_share"], "{:.0%}"),
+            pair(g["collisions"], "{:.0f}"),
+            pair(g["relaxed_share"], "{:.1%}"),
+            pair(g["min_distance_all"], "{:.3f} m"),
+        )
+    Console(highlight=False).print(table)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``swarm sweep``: see the module docstring for the exit codes."""
+    import json
+
+    from .sweep import load_sweep
+    from .sweep_runner import run_sweep
+
+    try:
+        sweep = load_sweep(args.sweep)
+    except SwarmError as exc:
+        _err(f"bad sweep file: {exc}")
+        return 2
+    if args.workers is not None and args.workers < 1:
+        _err(f"--workers: must be >= 1, got {args.workers}")
+        return 2
+    out = Path(args.out) if args.out else Path("sweeps") / f"{sweep.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:
+        plan = sweep.runs()
+    except SwarmError as exc:  # no feasible start (a room too small for the drone count)
+        _err(f"bad sweep file: starts: {exc}")
+        return 2
+    workers = args.workers or os.cpu_count() or 1
+    where = f"Dask at {args.dask}" if args.dask else f"{workers} worker(s)"
+    engine = "distributed (swarm run)" if args.distributed else "in-process"
+    print(f"swarm sweep: {sweep.name}, {len(plan)} runs, {engine}, {where} -> {out}", file=sys.stderr)
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    bar, on_row = _progress(len(plan))
+    if bar is not None:
+        bar.start()
+    try:
+        result = run_sweep(
+            sweep,
+            out,
+            workers=workers,
+            distributed=args.distributed,
+            dask_address=args.dask,
+            scenarios_dir=Path(args.scenarios) if args.scenarios else None,
+            on_row=on_row,
+            specs=plan,
+        )
+    except (RuntimeError, OSError) as exc:
+        _err(str(exc))
+        return 1
+    finally:
+        if bar is not None:
+            bar.stop()
+    if not args.no_plots and result.rows:
+        from .sweep_plots import write_sweep_figures
+
+        write_sweep_figures(out)
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    _print_table(summary["groups"])
+    print(
+        f"{len(result.rows)}/{result.planned} runs in {result.wall_time:.1f} s"
+        + (f", {result.failed} failed" if result.failed else "")
+        + (" (INTERRUPTED: the finished rows are kept)" if result.interrupted else "")
+        + f" -> {out}/results.csv, summary.json"
+        + ("" if args.no_plots else ", *.png"),
+    )
+    if result.interrupted:
+        return 130
+    return 1 if result.failed else 0

@@ -1,0 +1,239 @@
+"""``swarm sweep``: the in-process engine against a real ``swarm run``, the CLI end to end, bad files,
+the Dask path and Ctrl-C. Every run here is short (a few seconds of sim time, N <= 4)."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import time
+from pathlib import Path
+
+import pytest
+from helpers import CLI, ProcessSet, last_json_object, wait_for
+
+from swarm_runtime.engine import run_lockstep
+from swarm_runtime.metrics import compute
+from swarm_runtime.recording import Recording
+from swarm_runtime.scenario import load_scenario
+from swarm_runtime.sweep import SweepError, load_sweep, sweep_from_map
+from swarm_runtime.sweep_metrics import COLUMNS, formation_rotation
+from swarm_runtime.sweep_runner import execute, read_results, run_sweep
+from swarm_runtime.sweep_plots import FIGURES
+
+SMALL = """
+name = "small"
+counts = [3, 4]
+seeds = 2
+duration = 2.0
+[starts]
+cluster_radius = 1.5
+[variants.paper]
+cbf.enabled = true
+[variants.no-cbf]
+cbf.enabled = false
+"""
+
+#: Starts like the paper's (close, facing, complete graph): the CBF rows bind within seconds.
+CLOSE = """
+name = "close"
+counts = [3]
+seeds = 1
+first_seed = 5
+duration = 4.0
+[starts]
+margin = 1.0
+min_separation = 0.75
+headings = "facing"
+heading_noise_deg = 20.0
+cluster_radius = 1.0
+require = "complete"
+[variants.paper]
+cbf.enabled = true
+"""
+
+
+def _write(tmp: Path, name: str, text: str) -> Path:
+    path = tmp / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.mark.slow
+def test_inprocess_engine_is_bit_identical_to_swarm_run(tmp_path: Path) -> None:
+    """The same generated scenario through `swarm run` (processes, Zenoh, MCAP) and in-process: every
+    pose and every command equal (==) tick by tick."""
+    sweep = load_sweep(str(_write(tmp_path, "close.toml", CLOSE)))
+    spec = sweep.runs()[0]
+    scenario_file = _write(tmp_path, f"{spec.name}.toml", spec.scenario_toml)
+    out = tmp_path / "run.mcap"
+    with ProcessSet(tmp_path / "logs") as ps:
+        proc = ps.run("swarm-run", [*CLI, "run", str(scenario_file), "--out", str(out), "--json"], 120.0)
+        assert proc.returncode == 0, proc.describe()
+        summary = last_json_object(proc.stdout())
+    rec = Recording.open(out)
+    scenario = load_scenario(str(scenario_file))
+    mine = run_lockstep(scenario)
+
+    states, ours = rec.world_states(), mine.world_states()
+    assert len(states) == len(ours) == scenario.ticks == summary["ticks"]
+    for a, b in zip(states, ours, strict=True):
+        assert (a.tick, a.t, a.poses, a.edges) == (b.tick, b.t, b.poses, b.edges)
+        assert a.extra["hover"] == b.extra["hover"] == []
+    recorded, computed = rec.commands(), mine.commands()
+    assert sorted(recorded) == sorted(computed) == list(scenario.drone_ids)
+    binding = 0
+    for i in scenario.drone_ids:
+        assert len(recorded[i]) == len(computed[i]) == scenario.ticks
+        for (ta, a), (tb, b) in zip(recorded[i], computed[i], strict=True):
+            assert ta == tb
+            assert (a.tick, a.t, a.u, a.u_des) == (b.tick, b.t, b.u, b.u_des)
+            assert (a.qp.status, a.qp.used, a.qp.h) == (b.qp.status, b.qp.used, b.qp.h)
+            binding += a.u != a.u_des
+    assert binding > 0, "the CBF never changed a command: the comparison would not test the QP"
+    # And so the figures of `swarm run`'s summary are the same.
+    m_rec, m_mine = compute(rec), compute(mine, mine.scenario)
+    for key in ("initial_edges", "initial_edges_lost", "min_pair_distance_all", "min_fov_margin", "qp_status"):
+        assert getattr(m_rec, key) == getattr(m_mine, key)
+
+
+@pytest.mark.slow
+def test_sweep_end_to_end_through_the_cli(tmp_path: Path) -> None:
+    sweep_file = _write(tmp_path, "small.toml", SMALL)
+    out, scenarios = tmp_path / "out", tmp_path / "scenarios"
+    argv = [*CLI, "sweep", str(sweep_file), "--out", str(out), "--workers", "2", "--scenarios", str(scenarios)]
+    with ProcessSet(tmp_path / "logs") as ps:
+        proc = ps.run("swarm-sweep", argv, 180.0)
+    assert proc.returncode == 0, proc.describe()
+    rows = read_results(out / "results.csv")
+    assert len(rows) == 8
+    assert tuple(rows[0]) == COLUMNS
+    keys = {(r["variant"], int(r["n"]), int(r["seed"])) for r in rows}
+    assert keys == {(v, n, s) for v in ("paper", "no-cbf") for n in (3, 4) for s in (0, 1)}
+    for r in rows:
+        assert r["status"] == "ok", r["error"]
+        assert int(r["ticks"]) == 100
+        assert int(r["edges_kept_run"]) <= int(r["edges_kept_end"]) <= int(r["initial_edges"])
+        assert float(r["min_distance_all"]) >= 0.75 - 2.0 * 0.1 * 2.0  # 1.5 D at start, v_max = 0.1 m/s
+        assert float(r["min_distance_guarded"]) >= float(r["min_distance_all"])
+    paper = [r for r in rows if r["variant"] == "paper"]
+    assert all(r["edges_kept_run"] == r["initial_edges"] for r in paper)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["finished"] == summary["planned"] == 8 and not summary["interrupted"]
+    groups = {(g["variant"], g["n"]): g for g in summary["groups"]}
+    assert set(groups) == {(v, n) for v in ("paper", "no-cbf") for n in (3, 4)}
+    assert groups[("paper", 3)]["edges_kept_run_share"] == {"median": 1.0, "worst": 1.0}
+    for name in FIGURES:
+        assert (out / name).stat().st_size > 10_000
+    # Every run's scenario is a file `swarm run` accepts; the same start is the same file.
+    written = sorted(p.name for p in scenarios.glob("*.toml"))
+    assert len(written) == 8 and "paper-n4-s1.toml" in written
+    sc = load_scenario(str(scenarios / "paper-n4-s1.toml"))
+    assert len(sc.drones) == 4 and sc.duration == 2.0 and sc.cbf_enabled
+    # `swarm plot DIR` on a sweep directory writes the sweep's figures.
+    with ProcessSet(tmp_path / "logs2") as ps:
+        plot = ps.run("swarm-plot", [*CLI, "plot", str(out), "-o", str(tmp_path / "figs")], 60.0)
+    assert plot.returncode == 0, plot.describe()
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == sorted(FIGURES)
+
+
+BAD = [
+    ("counts = [3, 0]", "counts[1]"),
+    ('counts = [3]\n[variants.safe]\ncbf.beta_deg = 200.0', "variants.safe.cbf.beta_deg"),
+    ('counts = [3]\n[starts]\nheadings = "north"\n[variants.a]\ncbf.enabled = true', "starts.headings"),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("body", "field"), BAD)
+def test_a_bad_sweep_file_exits_2_naming_the_field(tmp_path: Path, body: str, field: str) -> None:
+    text = "seeds = 1\n" + body + ("\n[variants.p]\ncbf.enabled = true\n" if "variants" not in body else "\n")
+    path = _write(tmp_path, "bad.toml", text)
+    with ProcessSet(tmp_path / "logs") as ps:
+        proc = ps.run("swarm-sweep", [*CLI, "sweep", str(path), "--out", str(tmp_path / "o")], 60.0)
+    assert proc.returncode == 2, proc.describe()
+    lines = proc.stderr().strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in proc.stderr()
+
+
+@pytest.mark.parametrize(
+    ("data", "field"),
+    [
+        ({"counts": [3], "seeds": 1}, "variants"),
+        ({"counts": [3], "seeds": 0, "variants": {"a": {}}}, "seeds"),
+        ({"counts": [3], "seeds": 1, "variants": {"a": {"drones": []}}}, "variants.a.drones"),
+        ({"counts": [3], "seeds": 1, "variants": {"a": {"world": {"bogus": 1}}}}, "variants.a.world.bogus"),
+        ({"counts": [3], "seeds": 1, "room": [[0, 0], [1, 0]], "variants": {"a": {}}}, "room"),
+        ({"counts": [3], "seeds": 1, "density": {"kind": "x"}, "variants": {"a": {}}}, "density.kind"),
+        ({"counts": [3], "seeds": 1, "starts": {"min_separation": 0.1}, "variants": {"a": {}}}, "starts.min_separation"),
+        ({"counts": [3], "seeds": 1, "duraton": 3.0, "variants": {"a": {}}}, "duraton"),
+    ],
+)
+def test_sweep_validation_names_the_field(data: dict, field: str) -> None:
+    with pytest.raises(SweepError) as info:
+        sweep_from_map(data)
+    assert info.value.field == field
+
+
+def test_the_standard_sweep_is_built_in() -> None:
+    sweep = load_sweep("standard")
+    assert sweep.counts == (3, 4, 6, 8, 10, 12)
+    assert len(sweep.counts) * len(sweep.seeds) >= 100
+    assert {"paper", "safe"} <= set(sweep.variants)
+
+
+def test_formation_rotation_counts_signed_laps() -> None:
+    from swarm_runtime.messages import WorldState
+
+    states = []
+    for k in range(401):  # three drones on a circle, one counter-clockwise lap and a quarter
+        a = 2 * math.pi * 1.25 * k / 400
+        poses = tuple((i, 5 + math.cos(a + 2 * math.pi * i / 3), 3 + math.sin(a + 2 * math.pi * i / 3), 0.0) for i in range(3))
+        states.append(WorldState(k, k * 0.02, poses, ()))
+    rotation = formation_rotation(states)
+    assert all(abs(v - 450.0) < 1e-6 for v in rotation.values())
+    mirrored = [WorldState(s.tick, s.t, tuple((i, x, 6 - y, 0.0) for i, x, y, _ in s.poses), ()) for s in states]
+    assert all(abs(v + 450.0) < 1e-6 for v in formation_rotation(mirrored).values())
+
+
+@pytest.mark.slow
+def test_the_dask_path_gives_the_in_process_rows(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    sweep = load_sweep(str(_write(tmp_path, "small.toml", SMALL.replace("counts = [3, 4]", "counts = [3]"))))
+    plan = [s for s in sweep.runs() if s.seed == 0]
+    local = {(s.variant, s.seed): execute(s) for s in plan}
+    with distributed.LocalCluster(processes=True, n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster:
+        result = run_sweep(sweep, tmp_path / "dask", dask_address=cluster.scheduler_address, specs=plan)
+    assert len(result.rows) == len(plan) and not result.interrupted
+    timing = {"wall_time", "solve_us_p50", "solve_us_p99"}
+    for row in result.rows:
+        assert row["status"] == "ok", row["error"]
+        ref = local[(row["variant"], row["seed"])]
+        assert {k: v for k, v in row.items() if k not in timing} == {k: v for k, v in ref.items() if k not in timing}
+    assert len(read_results(tmp_path / "dask" / "results.csv")) == len(plan)
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_the_finished_rows(tmp_path: Path) -> None:
+    text = SMALL.replace("seeds = 2", "seeds = 20").replace("duration = 2.0", "duration = 3.0")
+    sweep_file = _write(tmp_path, "many.toml", text)
+    out = tmp_path / "out"
+    argv = [*CLI, "sweep", str(sweep_file), "--out", str(out), "--workers", "2", "--no-plots"]
+    with ProcessSet(tmp_path / "logs") as ps:
+        proc = ps.spawn("swarm-sweep", argv)
+
+        def rows_done() -> int:
+            path = out / "results.csv"
+            return len(read_results(path)) if path.exists() else 0
+
+        wait_for(rows_done, 120.0, "the first finished row")
+        proc.popen.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        rc = proc.wait(60.0)
+        stopped_in = time.monotonic() - t0
+    assert rc == 130, proc.describe()
+    rows = read_results(out / "results.csv")
+    summary = json.loads((out / "summary.json").read_text())
+    assert 1 <= len(rows) < 80 and summary["interrupted"] and summary["finished"] == len(rows)
+    assert all(r["status"] == "ok" for r in rows)
+    assert stopped_in < 30.0

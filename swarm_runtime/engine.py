@@ -99,9 +99,12 @@ def _wire_scenarios(scenario: Scenario) -> tuple[Scenario, Scenario]:
     return world_side, scenario_from_map(served, source="config")
 
 
-def _detections_message(model: WorldModel, drone_id: int, tick: int, t: float, seen: list) -> Detections:
-    """Drone ``drone_id``'s detections message of tick ``tick``, built as the world server builds it."""
-    return Detections(tick, t, model.poses[drone_id], tuple(seen))
+def _detections_message(
+    model: WorldModel, drone_id: int, tick: int, t: float, seen: list, near: list
+) -> Detections:
+    """Drone ``drone_id``'s detections message of tick ``tick``, built as the world server builds it
+    (``WorldServer._publish_detections``): camera detections, then the proximity sensor's drones."""
+    return Detections(tick, t, model.poses[drone_id], tuple(seen), tuple(near))
 
 
 def run_lockstep(
@@ -136,10 +139,11 @@ def run_lockstep(
     for tick in range(world_side.ticks):
         t = tick * dt
         seen = model.all_detections()
+        near = model.all_proximity()
         applied: dict[int, tuple[float, float, float]] = {}
         sent = time.perf_counter()
         for i in ids:
-            payload = messages.encode_detections(_detections_message(model, i, tick, t, seen[i]))
+            payload = messages.encode_detections(_detections_message(model, i, tick, t, seen[i], near[i]))
             cmd = controllers[i].step(messages.decode_detections(payload))
             wire = messages.decode_cmd(messages.encode_cmd(cmd))
             out.cmds[i].append((wire.tick, wire))

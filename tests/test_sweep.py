@@ -18,8 +18,8 @@ from swarm_runtime.recording import Recording
 from swarm_runtime.scenario import load_scenario
 from swarm_runtime.sweep import SweepError, load_sweep, sweep_from_map
 from swarm_runtime.sweep_metrics import COLUMNS, formation_rotation
-from swarm_runtime.sweep_runner import execute, read_results, run_sweep
 from swarm_runtime.sweep_plots import FIGURES
+from swarm_runtime.sweep_runner import execute, read_results, run_sweep
 
 SMALL = """
 name = "small"
@@ -93,7 +93,13 @@ def test_inprocess_engine_is_bit_identical_to_swarm_run(tmp_path: Path) -> None:
     assert binding > 0, "the CBF never changed a command: the comparison would not test the QP"
     # And so the figures of `swarm run`'s summary are the same.
     m_rec, m_mine = compute(rec), compute(mine, mine.scenario)
-    for key in ("initial_edges", "initial_edges_lost", "min_pair_distance_all", "min_fov_margin", "qp_status"):
+    for key in (
+        "initial_edges",
+        "initial_edges_lost",
+        "min_pair_distance_all",
+        "min_fov_margin",
+        "qp_status",
+    ):
         assert getattr(m_rec, key) == getattr(m_mine, key)
 
 
@@ -101,7 +107,17 @@ def test_inprocess_engine_is_bit_identical_to_swarm_run(tmp_path: Path) -> None:
 def test_sweep_end_to_end_through_the_cli(tmp_path: Path) -> None:
     sweep_file = _write(tmp_path, "small.toml", SMALL)
     out, scenarios = tmp_path / "out", tmp_path / "scenarios"
-    argv = [*CLI, "sweep", str(sweep_file), "--out", str(out), "--workers", "2", "--scenarios", str(scenarios)]
+    argv = [
+        *CLI,
+        "sweep",
+        str(sweep_file),
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+        "--scenarios",
+        str(scenarios),
+    ]
     with ProcessSet(tmp_path / "logs") as ps:
         proc = ps.run("swarm-sweep", argv, 180.0)
     assert proc.returncode == 0, proc.describe()
@@ -139,7 +155,7 @@ def test_sweep_end_to_end_through_the_cli(tmp_path: Path) -> None:
 
 BAD = [
     ("counts = [3, 0]", "counts[1]"),
-    ('counts = [3]\n[variants.safe]\ncbf.beta_deg = 200.0', "variants.safe.cbf.beta_deg"),
+    ("counts = [3]\n[variants.safe]\ncbf.beta_deg = 200.0", "variants.safe.cbf.beta_deg"),
     ('counts = [3]\n[starts]\nheadings = "north"\n[variants.a]\ncbf.enabled = true', "starts.headings"),
 ]
 
@@ -165,7 +181,10 @@ def test_a_bad_sweep_file_exits_2_naming_the_field(tmp_path: Path, body: str, fi
         ({"counts": [3], "seeds": 1, "variants": {"a": {"world": {"bogus": 1}}}}, "variants.a.world.bogus"),
         ({"counts": [3], "seeds": 1, "room": [[0, 0], [1, 0]], "variants": {"a": {}}}, "room"),
         ({"counts": [3], "seeds": 1, "density": {"kind": "x"}, "variants": {"a": {}}}, "density.kind"),
-        ({"counts": [3], "seeds": 1, "starts": {"min_separation": 0.1}, "variants": {"a": {}}}, "starts.min_separation"),
+        (
+            {"counts": [3], "seeds": 1, "starts": {"min_separation": 0.1}, "variants": {"a": {}}},
+            "starts.min_separation",
+        ),
         ({"counts": [3], "seeds": 1, "duraton": 3.0, "variants": {"a": {}}}, "duraton"),
     ],
 )
@@ -188,11 +207,16 @@ def test_formation_rotation_counts_signed_laps() -> None:
     states = []
     for k in range(401):  # three drones on a circle, one counter-clockwise lap and a quarter
         a = 2 * math.pi * 1.25 * k / 400
-        poses = tuple((i, 5 + math.cos(a + 2 * math.pi * i / 3), 3 + math.sin(a + 2 * math.pi * i / 3), 0.0) for i in range(3))
+        poses = tuple(
+            (i, 5 + math.cos(a + 2 * math.pi * i / 3), 3 + math.sin(a + 2 * math.pi * i / 3), 0.0)
+            for i in range(3)
+        )
         states.append(WorldState(k, k * 0.02, poses, ()))
     rotation = formation_rotation(states)
     assert all(abs(v - 450.0) < 1e-6 for v in rotation.values())
-    mirrored = [WorldState(s.tick, s.t, tuple((i, x, 6 - y, 0.0) for i, x, y, _ in s.poses), ()) for s in states]
+    mirrored = [
+        WorldState(s.tick, s.t, tuple((i, x, 6 - y, 0.0) for i, x, y, _ in s.poses), ()) for s in states
+    ]
     assert all(abs(v + 450.0) < 1e-6 for v in formation_rotation(mirrored).values())
 
 
@@ -202,14 +226,18 @@ def test_the_dask_path_gives_the_in_process_rows(tmp_path: Path) -> None:
     sweep = load_sweep(str(_write(tmp_path, "small.toml", SMALL.replace("counts = [3, 4]", "counts = [3]"))))
     plan = [s for s in sweep.runs() if s.seed == 0]
     local = {(s.variant, s.seed): execute(s) for s in plan}
-    with distributed.LocalCluster(processes=True, n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        processes=True, n_workers=1, threads_per_worker=1, dashboard_address=None
+    ) as cluster:
         result = run_sweep(sweep, tmp_path / "dask", dask_address=cluster.scheduler_address, specs=plan)
     assert len(result.rows) == len(plan) and not result.interrupted
     timing = {"wall_time", "solve_us_p50", "solve_us_p99"}
     for row in result.rows:
         assert row["status"] == "ok", row["error"]
         ref = local[(row["variant"], row["seed"])]
-        assert {k: v for k, v in row.items() if k not in timing} == {k: v for k, v in ref.items() if k not in timing}
+        assert {k: v for k, v in row.items() if k not in timing} == {
+            k: v for k, v in ref.items() if k not in timing
+        }
     assert len(read_results(tmp_path / "dask" / "results.csv")) == len(plan)
 
 

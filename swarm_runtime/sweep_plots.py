@@ -64,6 +64,7 @@ def _draw(ax, series: dict[str, dict[int, list[float]]]) -> None:
             ax.scatter([n + offset] * len(by_n[n]), by_n[n], s=10, alpha=0.45, color=color, linewidths=0)
         medians = [statistics.median(by_n[n]) for n in counts]
         ax.plot([n + offset for n in counts], medians, "-o", color=color, label=f"{variant} (median)")
+    ax.set_xticks(sorted({n for by_n in series.values() for n in by_n}))
     ax.grid(True, alpha=0.3)
     ax.set_xlabel("drones N")
 

@@ -56,7 +56,10 @@ TOL = 1e-6
 #: paper-validation: drone 0 stops near x = 3.88 after ~22 s of sim time; at full speed (v_max = 0.1 m/s)
 #: it would reach x = 5.0, the gap, at 30 s. 30 s therefore tells "stopped short" from "flew through".
 VALIDATION_DURATION = 30.0
-#: paper-coverage without the CBF first loses an initial edge at t = 26.1 s (tick 1305; measured, and
+#: The coverage runs use the symmetric start (paper-coverage-symmetric, the paper-coverage of earlier
+#: versions), whose figures these bounds were measured on.
+COVERAGE_SCENARIO = "paper-coverage-symmetric"
+#: paper-coverage-symmetric without the CBF first loses an initial edge at t = 26.1 s (tick 1305; measured, and
 #: lockstep makes it the same every run); 32 s leaves ~6 s (300 ticks) of margin. The CBF run is as long.
 NO_CBF_FIRST_LOSS_S = 26.1
 COVERAGE_DURATION = 32.0
@@ -109,13 +112,13 @@ def validation_run(runs_dir: Path) -> RunResult:
 
 @pytest.fixture(scope="module")
 def coverage_run(runs_dir: Path) -> RunResult:
-    return swarm_run(runs_dir, "coverage", "paper-coverage", "--duration", str(COVERAGE_DURATION))
+    return swarm_run(runs_dir, "coverage", COVERAGE_SCENARIO, "--duration", str(COVERAGE_DURATION))
 
 
 @pytest.fixture(scope="module")
 def coverage_no_cbf_run(runs_dir: Path) -> RunResult:
     return swarm_run(
-        runs_dir, "coverage-no-cbf", "paper-coverage", "--no-cbf", "--duration", str(COVERAGE_DURATION)
+        runs_dir, "coverage-no-cbf", COVERAGE_SCENARIO, "--no-cbf", "--duration", str(COVERAGE_DURATION)
     )
 
 
@@ -296,7 +299,7 @@ def test_lockstep_is_lossless(which: str, request: pytest.FixtureRequest) -> Non
 
 @pytest.mark.timeout(240)
 def test_lockstep_is_deterministic(coverage_run: RunResult, runs_dir: Path) -> None:
-    again = swarm_run(runs_dir, "coverage-again", "paper-coverage", "--duration", str(COVERAGE_DURATION))
+    again = swarm_run(runs_dir, "coverage-again", COVERAGE_SCENARIO, "--duration", str(COVERAGE_DURATION))
     a, b = coverage_run, again
     assert a.rc == 0, a.log
     assert b.rc == 0, b.log

@@ -3,8 +3,8 @@
 A run's figures come from :func:`swarm_runtime.metrics.compute`, the function behind ``swarm run``'s
 summary, applied to the run's world states and commands (a recording, or the in-process engine's
 :class:`~swarm_runtime.engine.InMemoryRun`, which reads the same way). Only what that summary lacks is
-computed here: the initial edges still present at the end, ticks with a relaxed QP, the largest slacks
-and the formation's rotation.
+computed here: the initial edges still present at the end and the formation's rotation. ``relaxed_share``
+is ``ticks_relaxed / ticks``, the share ``swarm run``'s summary prints.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ COLUMNS = (
     "initial_edges",
     "edges_kept_end",
     "edges_kept_run",
+    "guarded_pairs",
     "min_distance_all",
     "min_distance_guarded",
     "collisions",
@@ -82,20 +83,6 @@ def formation_rotation(states: Sequence[WorldState]) -> dict[int, float]:
     return {i: float(a) for i, a in zip(ids, swept, strict=True)}
 
 
-def _slacks(cmds: Mapping[int, list]) -> tuple[float, float, int]:
-    """Largest FOV and distance slacks over every command, and the ticks where some QP was relaxed."""
-    fov = dist = 0.0
-    relaxed_ticks: set[int] = set()
-    for rows in cmds.values():
-        for tick, c in rows:
-            qp = c.qp
-            fov = max(fov, float(getattr(qp, "slack_fov", 0.0)))
-            dist = max(dist, float(getattr(qp, "slack_distance", 0.0)))
-            if qp.status == "relaxed":
-                relaxed_ticks.add(tick)
-    return fov, dist, len(relaxed_ticks)
-
-
 def run_row(rec: Any, scenario: Scenario, *, variant: str, seed: int, wall_time: float, engine: str) -> dict:
     """The ``results.csv`` row of one run.
 
@@ -121,8 +108,6 @@ def run_row(rec: Any, scenario: Scenario, *, variant: str, seed: int, wall_time:
     states = rec.world_states()
     initial = set(m.initial_edges)
     final = {tuple(e) for e in states[-1].edges} if states else set()
-    solves = sum(m.qp_status.values())
-    fov, dist, ticks_relaxed = _slacks(rec.commands())
     rotation = formation_rotation(states)
     row = {
         "variant": variant,
@@ -133,16 +118,17 @@ def run_row(rec: Any, scenario: Scenario, *, variant: str, seed: int, wall_time:
         "initial_edges": len(initial),
         "edges_kept_end": len(initial & final),
         "edges_kept_run": len(initial) - len(m.initial_edges_lost),
+        "guarded_pairs": m.guarded_pairs,
         "min_distance_all": m.min_pair_distance_all,
         "min_distance_guarded": m.min_pair_distance_guarded,
         "collisions": m.collisions_guarded + m.collisions_unguarded,
         "collisions_guarded": m.collisions_guarded,
         "collisions_unguarded": m.collisions_unguarded,
-        "ticks_relaxed": ticks_relaxed,
-        "relaxed_share": m.qp_status.get("relaxed", 0) / solves if solves else 0.0,
+        "ticks_relaxed": m.ticks_relaxed,
+        "relaxed_share": m.ticks_relaxed / m.ticks if m.ticks else 0.0,
         "hold": m.qp_status.get("hold", 0),
-        "max_slack_fov": fov,
-        "max_slack_distance": dist,
+        "max_slack_fov": m.max_slack_fov,
+        "max_slack_distance": m.max_slack_distance,
         "solve_us_p50": m.solve_us_p50,
         "solve_us_p99": m.solve_us_p99,
         "cost_start": m.initial_coverage_cost,

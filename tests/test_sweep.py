@@ -48,8 +48,9 @@ headings = "facing"
 heading_noise_deg = 20.0
 cluster_radius = 1.0
 require = "complete"
-[variants.paper]
-cbf.enabled = true
+[variants.safe]
+world.proximity_range = 2.0
+cbf.max_proximity = 1
 """
 
 
@@ -82,6 +83,7 @@ def test_inprocess_engine_is_bit_identical_to_swarm_run(tmp_path: Path) -> None:
         assert a.extra["hover"] == b.extra["hover"] == []
     recorded, computed = rec.commands(), mine.commands()
     assert sorted(recorded) == sorted(computed) == list(scenario.drone_ids)
+    assert any(d.proximity for _, d in rec.detections()[0]), "no proximity detections to compare"
     binding = 0
     for i in scenario.drone_ids:
         assert len(recorded[i]) == len(computed[i]) == scenario.ticks
@@ -89,6 +91,11 @@ def test_inprocess_engine_is_bit_identical_to_swarm_run(tmp_path: Path) -> None:
             assert ta == tb
             assert (a.tick, a.t, a.u, a.u_des) == (b.tick, b.t, b.u, b.u_des)
             assert (a.qp.status, a.qp.used, a.qp.h) == (b.qp.status, b.qp.used, b.qp.h)
+            assert (a.qp.proximity, a.qp.slack_fov, a.qp.slack_distance) == (
+                b.qp.proximity,
+                b.qp.slack_fov,
+                b.qp.slack_distance,
+            )
             binding += a.u != a.u_des
     assert binding > 0, "the CBF never changed a command: the comparison would not test the QP"
     # And so the figures of `swarm run`'s summary are the same.

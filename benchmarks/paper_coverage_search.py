@@ -3,8 +3,10 @@
 Run ``python -m benchmarks.paper_coverage_search [--out DIR] [--seeds K] [--workers W] [--write]``.
 
 It runs the built-in sweep ``paper-coverage-search`` (three drones close together, each facing the
-group's centroid, complete detection graph; the paper's room, gains, no proximity sensor, 120 s; every
-start with and without the CBF) through the sweep machinery, then keeps the starts where
+group's centroid, complete detection graph; the paper's room, gains, no proximity sensor, uniform
+relaxation, 120 s) through the sweep machinery in two stages: every start without the CBF at a coarse
+step (dt = 0.1 s, five times fewer ticks) to screen, then the starts that came close at the scenario's
+own dt = 0.02 s, with and without the CBF. It keeps the starts where
 
 * without the CBF two drones come closer than D (the paper's Fig. 9 crash), and
 * with the CBF every initial edge is kept over the whole run (Fig. 10),
@@ -21,6 +23,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import signal
 import time
 from pathlib import Path
 
@@ -30,6 +33,9 @@ from swarm_runtime.sweep_runner import read_results, run_sweep
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET = REPO / "swarm_runtime" / "scenarios" / "paper-coverage.toml"
+#: Screening keeps the starts whose coarse no-CBF run comes within this of D, m (the coarse step is
+#: 1 cm of flight at v_max; the margin covers the difference to the fine step).
+SCREEN_MARGIN = 0.15
 
 
 def _f(row: dict, key: str) -> float:
@@ -92,11 +98,16 @@ def write_scenario(sweep, seed: int, figures: dict, path: Path) -> None:
     path.write_text("\n".join(header) + "\n" + sc.to_toml(), encoding="utf-8")
 
 
+def _dot(row: dict, done: int, planned: int) -> None:
+    print(f"\r{done}/{planned}", end="", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="sweeps/paper-coverage-search", help="sweep output directory")
     ap.add_argument("--seeds", type=int, help="override the number of seeds")
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--screen-dt", type=float, default=0.1, help="world step of the screening stage, s")
     ap.add_argument("--reuse", action="store_true", help="rank an existing results.csv, do not run")
     ap.add_argument("--write", action="store_true", help=f"write the best start to {TARGET.name}")
     args = ap.parse_args()
@@ -104,18 +115,30 @@ def main() -> None:
     if args.seeds:
         sweep = dataclasses.replace(sweep, seeds=tuple(range(args.seeds)))
     out = Path(args.out)
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     if not args.reuse:
         t0 = time.perf_counter()
-        result = run_sweep(
-            sweep,
-            out,
-            workers=args.workers,
-            on_row=lambda row, done, planned: print(f"\r{done}/{planned}", end="", flush=True),
+        # Stage 1, screening: every start without the CBF at a coarse step (the same starts: they depend
+        # on the seed only); the starts that come within SCREEN_MARGIN of D go on.
+        coarse = dataclasses.replace(sweep, dt=args.screen_dt)
+        plan = [s for s in coarse.runs() if s.variant == "no-cbf"]
+        screen = run_sweep(coarse, out / "screen", workers=args.workers, specs=plan, on_row=_dot)
+        near = sorted(
+            int(r["seed"])
+            for r in screen.rows
+            if _f(r, "min_distance_all") < sweep.safe_distance + SCREEN_MARGIN
         )
-        print(f"\n{len(result.rows)} runs in {time.perf_counter() - t0:.0f} s (machine shared, under load)")
-    rows = read_results(out / "results.csv")
+        print(
+            f"\nstage 1: {len(screen.rows)} starts screened at dt = {args.screen_dt} s, {len(near)} come close"
+        )
+        # Stage 2: those starts at the scenario's own dt, with and without the CBF.
+        plan = [s for s in sweep.runs() if s.seed in set(near)]
+        full = run_sweep(sweep, out / "full", workers=args.workers, specs=plan, on_row=_dot)
+        runs = len(screen.rows) + len(full.rows)
+        print(f"\n{runs} runs in {time.perf_counter() - t0:.0f} s (machine shared, under load)")
+    rows = read_results(out / "full" / "results.csv")
     found = rank(rows, sweep.safe_distance)
-    seeds = len({r["seed"] for r in rows})
+    seeds = len(read_results(out / "screen" / "results.csv"))
     print(f"{seeds} starts; {len(found)} show both figures; {sum(r['ccw'] for r in found)} of them turn CCW")
     cols = (
         "seed",

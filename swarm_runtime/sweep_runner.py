@@ -138,9 +138,13 @@ def execute(spec: RunSpec, distributed: bool = False) -> dict[str, Any]:
         return _error_row(spec, engine, time.perf_counter() - t0, f"{type(exc).__name__}: {exc}")
 
 
-def _ignore_sigint() -> None:
+def _worker_init() -> None:
     # Workers leave Ctrl-C to the parent, which stops them; a terminal's SIGINT reaches the whole group.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # And they end with it, however it ends (even SIGKILL): no orphan goes on computing a sweep nobody reads.
+    from .orchestrator import _die_with_parent
+
+    _die_with_parent()
 
 
 # ------------------------------------------------------------------------------------------- executors
@@ -148,7 +152,7 @@ def _ignore_sigint() -> None:
 
 def _pool_results(specs: list[RunSpec], workers: int, distributed: bool) -> Iterator[dict[str, Any]]:
     ctx = multiprocessing.get_context("spawn")
-    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
     futures = [pool.submit(execute, spec, distributed) for spec in specs]
     try:
         for fut in cf.as_completed(futures):

@@ -2,20 +2,25 @@
 
 Run ``python -m benchmarks.paper_coverage_search [--out DIR] [--seeds K] [--workers W] [--write]``.
 
-It runs the built-in sweep ``paper-coverage-search`` (three drones close together, each facing the
-group's centroid, complete detection graph; the paper's room, gains, no proximity sensor, uniform
-relaxation, 120 s) through the sweep machinery in two stages: every start without the CBF at a coarse
-step (dt = 0.1 s, five times fewer ticks) to screen, then the starts that came close at the scenario's
-own dt = 0.02 s, with and without the CBF. It keeps the starts where
+Starts like the paper's (sweep ``paper-coverage-search``): three drones in the 10 x 6 m room, each facing
+the group's centroid, every drone seeing the other two; the paper's gains, no proximity sensor, uniform
+relaxation, 120 s. A start is wanted when
 
 * without the CBF two drones come closer than D (the paper's Fig. 9 crash), and
-* with the CBF every initial edge is kept over the whole run (Fig. 10),
+* with the CBF every initial edge is kept over the whole run (Fig. 10), and the formation turns
+  counter-clockwise (every drone's signed angle about the formation's centroid > 0).
 
-and ranks them: first those whose formation turns counter-clockwise with every drone (each drone's signed
-angle about the formation's centroid > 0, as the paper's drones circle), by the least of those angles,
-then by the closest approach without the CBF. ``--write`` writes the best start as
-``swarm_runtime/scenarios/paper-coverage.toml``. Everything is reproducible: the starts come from their
-seeds (``swarm_runtime.starts``) and every run is a lockstep run.
+Three stages, all seeded (the same command gives the same figures):
+
+1. **screen**: the sweep's starts without the CBF at a coarse step (dt = 0.1 s: five times fewer ticks,
+   1 cm of flight a step), through the sweep machinery;
+2. **refine**: random starts alone almost never crash (their drones spread apart), so from the
+   ``--refine`` screened starts that lost the most edges a seeded hill climb perturbs the start
+   (0.3 m, 0.15 rad; kept only if still feasible: ``starts.is_feasible``) to lower a cost that is zero
+   exactly when both figures hold at the coarse step;
+3. **verify**: every start the climb ended on, at the scenario's own dt = 0.02 s, with and without the CBF.
+
+``--write`` writes the best verified start as ``swarm_runtime/scenarios/paper-coverage.toml``.
 """
 
 from __future__ import annotations
@@ -27,8 +32,13 @@ import signal
 import time
 from pathlib import Path
 
-from swarm_runtime.scenario import scenario_from_toml
-from swarm_runtime.sweep import load_sweep
+import numpy as np
+
+from swarm_runtime.engine import run_lockstep
+from swarm_runtime.scenario import scenario_from_map, scenario_from_toml
+from swarm_runtime.starts import is_feasible
+from swarm_runtime.sweep import RunSpec, load_sweep
+from swarm_runtime.sweep_metrics import formation_rotation
 from swarm_runtime.sweep_runner import read_results, run_sweep
 
 REPO = Path(__file__).resolve().parents[1]
@@ -74,9 +84,9 @@ def rank(rows: list[dict], safe_distance: float) -> list[dict]:
     return found
 
 
-def write_scenario(sweep, seed: int, figures: dict, path: Path) -> None:
-    """Write the start of ``seed`` as the built-in ``paper-coverage``, with its figures as comments."""
-    sc = sweep.scenario("cbf", 3, seed)
+def write_scenario(source: Path, seed: int, figures: dict, path: Path) -> None:
+    """Write the start verified in ``source`` as the built-in ``paper-coverage``, its figures as comments."""
+    sc = scenario_from_toml(source.read_text(encoding="utf-8"), str(source))
     sc = dataclasses.replace(
         sc,
         name="paper-coverage",
@@ -87,7 +97,7 @@ def write_scenario(sweep, seed: int, figures: dict, path: Path) -> None:
     header = [
         "# Paper Figs. 9-10, as the paper tells them: three drones that start facing each other, each seeing the",
         "# other two, run range-limited Voronoi coverage (eqs. 12-14) of the 10 x 6 m room with the paper's gains.",
-        f"# Found by benchmarks/paper_coverage_search.py (sweep paper-coverage-search, seed {seed}), lockstep, 120 s:",
+        f"# Found by benchmarks/paper_coverage_search.py (sweep paper-coverage-search, start {seed} refined), 120 s:",
         f"#   with the CBF:    edges kept {figures['cbf_edges_kept']}, min distance {figures['cbf_min_distance']:.3f} m,",
         f"#                    formation rotation per drone {figures['rotation_min_deg']:.1f} .. "
         f"{figures['rotation_max_deg']:.1f} deg (mean {figures['rotation_mean_deg']:.1f}; > 0 = counter-clockwise)",
@@ -96,6 +106,74 @@ def write_scenario(sweep, seed: int, figures: dict, path: Path) -> None:
         "# The symmetric start of earlier versions is paper-coverage-symmetric.",
     ]
     path.write_text("\n".join(header) + "\n" + sc.to_toml(), encoding="utf-8")
+
+
+#: Perturbation scale of the hill climb: x, y (m), theta (rad).
+STEP = np.array([0.3, 0.3, 0.15])
+#: The closest approach without the CBF is counted from this sim time on (s): the start's own distance
+#: (>= 1.5 D) must not hide an approach that comes later.
+LATE_S = 30.0
+
+
+def _scenario(sweep, variant: str, poses, dt: float):
+    data = sweep._base_map(variant)
+    data.update(
+        name="candidate",
+        seed=0,
+        dt=dt,
+        drones=[{"id": i, "pose": [float(v) for v in p]} for i, p in enumerate(poses)],
+    )
+    return scenario_from_map(data)
+
+
+def _late_min_distance(run, since: float) -> float:
+    best = math.inf
+    for st in run.states:
+        if st.t < since:
+            continue
+        p = [r[1:3] for r in st.poses]
+        best = min(best, min(math.dist(p[a], p[b]) for a, b in ((0, 1), (0, 2), (1, 2))))
+    return best
+
+
+def cost(sweep, poses, dt: float) -> float:
+    """Zero exactly when the start shows both figures at step ``dt``; lower is closer to that.
+
+    Without the CBF: how far the closest approach after LATE_S stays above 0.9 D (a margin, so the fine
+    step crashes too); then, only for a start that crashes, with the CBF: 1 per initial edge lost over
+    the run, and 0.5 unless every drone turns counter-clockwise about the formation's centroid.
+    """
+    D = sweep.safe_distance
+    free = run_lockstep(_scenario(sweep, "no-cbf", poses, dt))
+    gap = max(0.0, _late_min_distance(free, LATE_S) - 0.9 * D)
+    if gap > 0.0:
+        return 10.0 + gap
+    safe = run_lockstep(_scenario(sweep, "cbf", poses, dt))
+    e0 = {tuple(e) for e in safe.states[0].edges}
+    lost = {e for st in safe.states for e in e0 if tuple(e) not in {tuple(x) for x in st.edges}}
+    ccw = all(a > 0.0 for a in formation_rotation(safe.states).values())
+    return len(lost) + (0.0 if ccw else 0.5)
+
+
+def refine(sweep, seed: int, poses, iterations: int, dt: float) -> tuple[np.ndarray, float, int]:
+    """Seeded hill climb of :func:`cost` from ``poses``; stops at cost 0. Returns (poses, cost, evals)."""
+    rng = np.random.default_rng([3, seed])
+    x = np.array(poses, dtype=float)
+    f = cost(sweep, x, dt)
+    evals = 1
+    for _ in range(iterations):
+        if f == 0.0:
+            break
+        y = x + rng.normal(0.0, 1.0, x.shape) * STEP
+        y[:, 2] = np.remainder(y[:, 2] + np.pi, 2 * np.pi) - np.pi
+        if not is_feasible(y, sweep.starts):
+            continue
+        g = cost(sweep, y, dt)
+        evals += 1
+        if g < f:
+            x, f = y, g
+            print(f"  seed {seed}: cost {f:.3f}", flush=True)
+    return x, f, evals
 
 
 def _dot(row: dict, done: int, planned: int) -> None:
@@ -107,7 +185,9 @@ def main() -> None:
     ap.add_argument("--out", default="sweeps/paper-coverage-search", help="sweep output directory")
     ap.add_argument("--seeds", type=int, help="override the number of seeds")
     ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--screen-dt", type=float, default=0.1, help="world step of the screening stage, s")
+    ap.add_argument("--screen-dt", type=float, default=0.1, help="world step of screening and refining, s")
+    ap.add_argument("--refine", type=int, default=3, help="screened starts to refine")
+    ap.add_argument("--iterations", type=int, default=300, help="hill-climb steps per refined start")
     ap.add_argument("--reuse", action="store_true", help="rank an existing results.csv, do not run")
     ap.add_argument("--write", action="store_true", help=f"write the best start to {TARGET.name}")
     args = ap.parse_args()
@@ -118,28 +198,39 @@ def main() -> None:
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     if not args.reuse:
         t0 = time.perf_counter()
-        # Stage 1, screening: every start without the CBF at a coarse step (the same starts: they depend
-        # on the seed only); the starts that come within SCREEN_MARGIN of D go on.
         coarse = dataclasses.replace(sweep, dt=args.screen_dt)
         plan = [s for s in coarse.runs() if s.variant == "no-cbf"]
         screen = run_sweep(coarse, out / "screen", workers=args.workers, specs=plan, on_row=_dot)
-        near = sorted(
-            int(r["seed"])
-            for r in screen.rows
-            if _f(r, "min_distance_all") < sweep.safe_distance + SCREEN_MARGIN
+        crashed = sum(1 for r in screen.rows if _f(r, "min_distance_all") < sweep.safe_distance)
+        print(f"\nstage 1: {len(screen.rows)} starts screened at dt = {args.screen_dt} s, {crashed} crash")
+        # The most blind starts (fewest initial edges kept without the CBF) are the ones to refine.
+        order = sorted(screen.rows, key=lambda r: (int(r["edges_kept_run"]), _f(r, "min_distance_all")))
+        picked = [int(r["seed"]) for r in order[: args.refine]]
+        specs = []
+        for seed in picked:
+            start = [d.pose for d in sweep.scenario("cbf", 3, seed).drones]
+            poses, f, evals = refine(coarse, seed, start, args.iterations, args.screen_dt)
+            print(f"stage 2: seed {seed}: cost {f:.3f} after {evals} runs")
+            for variant in ("cbf", "no-cbf"):
+                sc = _scenario(sweep, variant, poses, sweep.dt)
+                specs.append(RunSpec(variant, 3, seed, sc.to_toml()))
+        full = run_sweep(
+            sweep,
+            out / "full",
+            workers=args.workers,
+            specs=specs,
+            on_row=_dot,
+            scenarios_dir=out / "full" / "scenarios",
         )
         print(
-            f"\nstage 1: {len(screen.rows)} starts screened at dt = {args.screen_dt} s, {len(near)} come close"
+            f"\nstage 3: {len(full.rows)} runs; {time.perf_counter() - t0:.0f} s in all (machine shared, under load)"
         )
-        # Stage 2: those starts at the scenario's own dt, with and without the CBF.
-        plan = [s for s in sweep.runs() if s.seed in set(near)]
-        full = run_sweep(sweep, out / "full", workers=args.workers, specs=plan, on_row=_dot)
-        runs = len(screen.rows) + len(full.rows)
-        print(f"\n{runs} runs in {time.perf_counter() - t0:.0f} s (machine shared, under load)")
     rows = read_results(out / "full" / "results.csv")
     found = rank(rows, sweep.safe_distance)
-    seeds = len(read_results(out / "screen" / "results.csv"))
-    print(f"{seeds} starts; {len(found)} show both figures; {sum(r['ccw'] for r in found)} of them turn CCW")
+    seeds = len({r["seed"] for r in rows})
+    print(
+        f"{seeds} refined starts verified; {len(found)} show both figures; {sum(r['ccw'] for r in found)} turn CCW"
+    )
     cols = (
         "seed",
         "ccw",
@@ -155,7 +246,8 @@ def main() -> None:
     for r in found[:10]:
         print(" | ".join(f"{r[c]:.3f}" if isinstance(r[c], float) else str(r[c]) for c in cols))
     if args.write and found:
-        write_scenario(sweep, found[0]["seed"], found[0], TARGET)
+        seed = found[0]["seed"]
+        write_scenario(out / "full" / "scenarios" / f"cbf-n3-s{seed}.toml", seed, found[0], TARGET)
         print(f"wrote {TARGET} (seed {found[0]['seed']})")
 
 

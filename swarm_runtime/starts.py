@@ -21,7 +21,15 @@ import numpy as np
 
 from .errors import SwarmError
 
-__all__ = ["HEADINGS", "REQUIREMENTS", "StartError", "StartSpec", "detection_graph", "random_start"]
+__all__ = [
+    "HEADINGS",
+    "REQUIREMENTS",
+    "StartError",
+    "StartSpec",
+    "detection_graph",
+    "is_feasible",
+    "random_start",
+]
 
 #: How headings are drawn: uniformly at random, or facing the drones' centroid (plus noise).
 HEADINGS = ("random", "facing")
@@ -158,7 +166,10 @@ def _draw_headings(rng: np.random.Generator, positions: np.ndarray, spec: StartS
     return np.arctan2(towards[:, 1], towards[:, 0]) + rng.uniform(-noise, noise, n)
 
 
-def _feasible(poses: np.ndarray, spec: StartSpec) -> bool:
+def is_feasible(poses: np.ndarray, spec: StartSpec) -> bool:
+    """Whether ``poses`` (an ``(n, 3)`` array of ``(x, y, theta)``) meet ``spec``'s room margin,
+    separation and detection-graph requirement (what :func:`random_start` draws until it holds)."""
+    poses = np.asarray(poses, dtype=float)
     points = poses[:, :2]
     if np.any(_wall_distance(points, spec.bounds) < spec.margin):
         return False
@@ -205,7 +216,7 @@ def random_start(n: int, seed: int, spec: StartSpec) -> list[tuple[float, float,
         positions = _draw_positions(rng, n, spec)
         headings = _draw_headings(rng, positions, spec)
         poses = np.column_stack([positions, headings])
-        if _feasible(poses, spec):
+        if is_feasible(poses, spec):
             wrapped = [math.remainder(float(th), 2.0 * math.pi) for th in headings]
             return [
                 (float(x), float(y), math.pi if th <= -math.pi else th)

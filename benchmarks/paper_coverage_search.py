@@ -26,8 +26,11 @@ Three stages, all seeded (the same command gives the same figures):
 from __future__ import annotations
 
 import argparse
+import concurrent.futures as cf
 import dataclasses
 import math
+import multiprocessing
+import os
 import signal
 import time
 from pathlib import Path
@@ -156,23 +159,24 @@ def cost(sweep, poses, dt: float) -> float:
 
 
 def refine(sweep, seed: int, poses, iterations: int, dt: float) -> tuple[np.ndarray, float, int]:
-    """Seeded hill climb of :func:`cost` from ``poses``; stops at cost 0. Returns (poses, cost, evals)."""
+    """Seeded hill climb of :func:`cost` from ``poses``, at most ``iterations`` runs of feasible starts;
+    stops at cost 0. Returns (poses, cost, runs)."""
     rng = np.random.default_rng([3, seed])
     x = np.array(poses, dtype=float)
     f = cost(sweep, x, dt)
     evals = 1
-    for _ in range(iterations):
-        if f == 0.0:
-            break
+    attempts = 0
+    while evals < iterations and attempts < 50 * iterations and f > 0.0:
+        attempts += 1
         y = x + rng.normal(0.0, 1.0, x.shape) * STEP
         y[:, 2] = np.remainder(y[:, 2] + np.pi, 2 * np.pi) - np.pi
         if not is_feasible(y, sweep.starts):
-            continue
+            continue  # not a start like the paper's any more: not counted
         g = cost(sweep, y, dt)
         evals += 1
         if g < f:
             x, f = y, g
-            print(f"  seed {seed}: cost {f:.3f}", flush=True)
+            print(f"  seed {seed}: cost {f:.3f} (run {evals})", flush=True)
     return x, f, evals
 
 
@@ -186,9 +190,12 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, help="override the number of seeds")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--screen-dt", type=float, default=0.1, help="world step of screening and refining, s")
-    ap.add_argument("--refine", type=int, default=3, help="screened starts to refine")
-    ap.add_argument("--iterations", type=int, default=300, help="hill-climb steps per refined start")
+    ap.add_argument("--refine", type=int, default=4, help="screened starts to refine (in parallel)")
+    ap.add_argument("--iterations", type=int, default=300, help="hill-climb runs per refined start")
     ap.add_argument("--reuse", action="store_true", help="rank an existing results.csv, do not run")
+    ap.add_argument(
+        "--reuse-screen", action="store_true", help="take stage 1 from an existing screen/results.csv"
+    )
     ap.add_argument("--write", action="store_true", help=f"write the best start to {TARGET.name}")
     args = ap.parse_args()
     sweep = load_sweep("paper-coverage-search")
@@ -199,17 +206,28 @@ def main() -> None:
     if not args.reuse:
         t0 = time.perf_counter()
         coarse = dataclasses.replace(sweep, dt=args.screen_dt)
-        plan = [s for s in coarse.runs() if s.variant == "no-cbf"]
-        screen = run_sweep(coarse, out / "screen", workers=args.workers, specs=plan, on_row=_dot)
-        crashed = sum(1 for r in screen.rows if _f(r, "min_distance_all") < sweep.safe_distance)
-        print(f"\nstage 1: {len(screen.rows)} starts screened at dt = {args.screen_dt} s, {crashed} crash")
+        if args.reuse_screen:
+            screen_rows = read_results(out / "screen" / "results.csv")
+        else:
+            plan = [s for s in coarse.runs() if s.variant == "no-cbf"]
+            screen_rows = run_sweep(
+                coarse, out / "screen", workers=args.workers, specs=plan, on_row=_dot
+            ).rows
+        crashed = sum(1 for r in screen_rows if _f(r, "min_distance_all") < sweep.safe_distance)
+        print(f"\nstage 1: {len(screen_rows)} starts screened at dt = {args.screen_dt} s, {crashed} crash")
         # The most blind starts (fewest initial edges kept without the CBF) are the ones to refine.
-        order = sorted(screen.rows, key=lambda r: (int(r["edges_kept_run"]), _f(r, "min_distance_all")))
+        order = sorted(screen_rows, key=lambda r: (int(r["edges_kept_run"]), _f(r, "min_distance_all")))
         picked = [int(r["seed"]) for r in order[: args.refine]]
+        starts = {seed: [d.pose for d in sweep.scenario("cbf", 3, seed).drones] for seed in picked}
+        ctx = multiprocessing.get_context("spawn")
+        with cf.ProcessPoolExecutor(max_workers=args.workers or os.cpu_count(), mp_context=ctx) as pool:
+            jobs = {
+                seed: pool.submit(refine, coarse, seed, starts[seed], args.iterations, args.screen_dt)
+                for seed in picked
+            }
         specs = []
-        for seed in picked:
-            start = [d.pose for d in sweep.scenario("cbf", 3, seed).drones]
-            poses, f, evals = refine(coarse, seed, start, args.iterations, args.screen_dt)
+        for seed, job in jobs.items():
+            poses, f, evals = job.result()
             print(f"stage 2: seed {seed}: cost {f:.3f} after {evals} runs")
             for variant in ("cbf", "no-cbf"):
                 sc = _scenario(sweep, variant, poses, sweep.dt)

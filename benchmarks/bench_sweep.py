@@ -8,8 +8,9 @@ gains, ``--duration`` s of sim time, variant ``paper``). Measured in the same ru
 
 * in-process vs distributed, one worker: runs/s of the whole sweep and the per-run wall p50 (a
   distributed run's wall includes starting N + 2 processes and reading the recording back);
-* in-process with 1 and 2 workers: runs/s and runs/s per worker (twice the runs, so both workers stay
-  busy).
+* in-process with 1 and 2 workers: runs/s and runs/s per worker (twice the runs, ``--worker-duration``
+  s each, so both workers stay busy and a worker's start-up is not what is measured). One worker runs
+  in the sweep's own process; two are a ``spawn`` process pool.
 
 The machine may be shared: the load average is printed before each measurement; compare the ratios.
 """
@@ -62,9 +63,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--worker-duration", type=float, default=20.0, help="sim time of the workers' runs, s")
     args = ap.parse_args()
     small = _sweep(args.seeds, args.duration)
-    print(f"workload: {small.size} runs of {args.duration:g} s sim (N = 3, 4); {args.repeats} repeats; cores {os.cpu_count()}")
+    print(
+        f"workload: {small.size} runs of {args.duration:g} s sim (N = 3, 4); {args.repeats} repeats; cores {os.cpu_count()}"
+    )
     print(f"load average {os.getloadavg()[0]:.2f}")
     inproc = _measure(small, workers=1, distributed=False, repeats=args.repeats)
     print(f"load average {os.getloadavg()[0]:.2f}")
@@ -76,8 +80,10 @@ def main() -> None:
     ratio = statistics.median(inproc["rate"]) / statistics.median(dist["rate"])
     print(f"in-process / distributed runs/s: {ratio:.1f}x")
 
-    bigger = _sweep(2 * args.seeds, args.duration)
-    print(f"\nworkers: {bigger.size} runs, in-process")
+    # Longer runs here: each worker is a fresh interpreter (spawn), whose start-up (numpy, scipy, osqp
+    # imports) must not be what is measured.
+    bigger = _sweep(2 * args.seeds, args.worker_duration)
+    print(f"\nworkers: {bigger.size} runs of {args.worker_duration:g} s sim, in-process")
     rows = []
     for workers in (1, 2):
         print(f"load average {os.getloadavg()[0]:.2f}")

@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as cf
 import dataclasses
+import json
 import math
 import multiprocessing
 import os
@@ -196,6 +197,7 @@ def main() -> None:
     ap.add_argument(
         "--reuse-screen", action="store_true", help="take stage 1 from an existing screen/results.csv"
     )
+    ap.add_argument("--start", help="refine this start, JSON [[x, y, theta], ...], instead of screened ones")
     ap.add_argument("--write", action="store_true", help=f"write the best start to {TARGET.name}")
     args = ap.parse_args()
     sweep = load_sweep("paper-coverage-search")
@@ -219,6 +221,9 @@ def main() -> None:
         order = sorted(screen_rows, key=lambda r: (int(r["edges_kept_run"]), _f(r, "min_distance_all")))
         picked = [int(r["seed"]) for r in order[: args.refine]]
         starts = {seed: [d.pose for d in sweep.scenario("cbf", 3, seed).drones] for seed in picked}
+        if args.start:  # refine a given start instead, in --refine chains (chain k climbs with seed k)
+            picked = list(range(args.refine))
+            starts = dict.fromkeys(picked, json.loads(args.start))
         ctx = multiprocessing.get_context("spawn")
         with cf.ProcessPoolExecutor(max_workers=args.workers or os.cpu_count(), mp_context=ctx) as pool:
             jobs = {

@@ -101,7 +101,7 @@ def _sees(sc: Scenario, i: int, j: int) -> bool:
 
 
 def test_paper_coverage_geometry() -> None:
-    sc = load_scenario("paper-coverage")
+    sc = load_scenario("paper-coverage-symmetric")
     assert sc.duration == 120.0 and sc.task.kind == "coverage" and sc.task.density == DensityConfig()
     assert sc.cbf.beta_deg / 2.0 == 50.0
     for i in sc.drone_ids:

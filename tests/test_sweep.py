@@ -272,3 +272,15 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path: Path) -> None:
     assert 1 <= len(rows) < 80 and summary["interrupted"] and summary["finished"] == len(rows)
     assert all(r["status"] == "ok" for r in rows)
     assert stopped_in < 30.0
+
+
+@pytest.mark.slow
+def test_paper_coverage_shows_figs_9_and_10() -> None:
+    """The built-in start (benchmarks/paper_coverage_search.py): every drone sees the other two; without
+    the CBF two drones come closer than D; with it every initial edge is kept and nobody comes close."""
+    sc = load_scenario("paper-coverage")
+    assert (sc.world.proximity_range, sc.cbf.relaxation, sc.duration) == (0.0, "uniform", 120.0)
+    free = compute(run_lockstep(sc.with_overrides(cbf_enabled=False)))
+    assert len(free.initial_edges) == 6 and free.min_pair_distance_all < sc.cbf.safe_distance
+    safe = compute(run_lockstep(sc))
+    assert safe.initial_edges_lost == [] and safe.min_pair_distance_all > sc.cbf.safe_distance

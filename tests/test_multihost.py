@@ -1,5 +1,5 @@
 """Two "hosts": the world server and the recorder in one Linux network namespace, the agents in another,
-joined by a veth pair (10.77.0.1/24 <-> 10.77.0.2/24). ``paper-coverage`` runs in realtime mode over TCP
+joined by a veth pair (10.77.0.1/24 <-> 10.77.0.2/24). ``paper-coverage-symmetric`` runs in realtime mode over TCP
 across the link, with per-host credential files (``swarm credentials``), once plain and once with 20 ms of
 delay on the agents' side of the link (``tc netem``; where the kernel has no netem, a userspace TCP relay
 in the agents' namespace delays the agents' traffic by the same 20 ms instead, and says so).
@@ -189,8 +189,8 @@ def tick_latencies_ms(rec: Recording, ids: tuple[int, ...]) -> list[float]:
 def run_across(
     link: Link, tmp: Path, name: str, port: int, relay_delay_ms: float | None = None
 ) -> dict[str, Any]:
-    """paper-coverage in realtime: world + recorder in the world's namespace, agents in the other one."""
-    scenario = load_scenario("paper-coverage").with_overrides(duration=DURATION, mode="realtime")
+    """paper-coverage-symmetric in realtime (its no-loss figure was measured on that start): world + recorder in the world's namespace, agents in the other one."""
+    scenario = load_scenario("paper-coverage-symmetric").with_overrides(duration=DURATION, mode="realtime")
     run = f"multihost-{name}-{os.getpid()}"
     world_ep = f"tcp/{WORLD_IP}:{port}"
     agents_ep = world_ep
@@ -201,7 +201,7 @@ def run_across(
     rx0 = link.rx_bytes_world()
     with ProcessSet(tmp / "logs") as ps:
         made = ps.run(
-            "credentials", [*CLI, "credentials", "paper-coverage", "--run", run, "--out", str(creds)], 60
+            "credentials", [*CLI, "credentials", "paper-coverage-symmetric", "--run", run, "--out", str(creds)], 60
         )
         assert made.returncode == 0, made.describe()
         world = ps.spawn(
@@ -209,7 +209,7 @@ def run_across(
             [
                 *in_w,
                 "world",
-                "paper-coverage",
+                "paper-coverage-symmetric",
                 "--listen",
                 world_ep,
                 "--run",

@@ -189,7 +189,8 @@ def tick_latencies_ms(rec: Recording, ids: tuple[int, ...]) -> list[float]:
 def run_across(
     link: Link, tmp: Path, name: str, port: int, relay_delay_ms: float | None = None
 ) -> dict[str, Any]:
-    """paper-coverage-symmetric in realtime (its no-loss figure was measured on that start): world + recorder in the world's namespace, agents in the other one."""
+    """paper-coverage-symmetric in realtime (the start its no-loss figure was measured on): world +
+    recorder in the world's namespace, agents in the other one."""
     scenario = load_scenario("paper-coverage-symmetric").with_overrides(duration=DURATION, mode="realtime")
     run = f"multihost-{name}-{os.getpid()}"
     world_ep = f"tcp/{WORLD_IP}:{port}"
@@ -201,7 +202,9 @@ def run_across(
     rx0 = link.rx_bytes_world()
     with ProcessSet(tmp / "logs") as ps:
         made = ps.run(
-            "credentials", [*CLI, "credentials", "paper-coverage-symmetric", "--run", run, "--out", str(creds)], 60
+            "credentials",
+            [*CLI, "credentials", "paper-coverage-symmetric", "--run", run, "--out", str(creds)],
+            60,
         )
         assert made.returncode == 0, made.describe()
         world = ps.spawn(

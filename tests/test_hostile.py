@@ -611,7 +611,7 @@ def _edit(old: str, new: str) -> Callable[[str], str]:
     return apply
 
 
-#: (case, edit of paper-coverage's TOML text, the field the message must name)
+#: (case, edit of paper-coverage-symmetric's TOML text, the field the message must name)
 BROKEN: list[tuple[str, Callable[[str], str], str]] = [
     ("unknown field", _edit("seed = 0\n", "seed = 0\nbogus = 1\n"), "bogus"),
     ("wrong type", _edit("dt = 0.02", 'dt = "fast"'), "dt"),
@@ -632,7 +632,7 @@ def test_swarm_run_refuses_a_broken_scenario_in_one_line(
     tmp_path: Path, case: str, edit: Callable[[str], str], field_name: str
 ) -> None:
     path = tmp_path / f"{case.replace(' ', '-')}.toml"
-    path.write_text(edit(_builtin_text("paper-coverage")), encoding="utf-8")
+    path.write_text(edit(_builtin_text("paper-coverage-symmetric")), encoding="utf-8")
     out = tmp_path / "never.mcap"
     with ProcessSet(tmp_path / "logs") as ps:
         proc = ps.run("swarm-run", [*CLI, "run", str(path), "--json", "--out", str(out)], 45)

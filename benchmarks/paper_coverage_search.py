@@ -43,7 +43,7 @@ from swarm_runtime.scenario import scenario_from_map, scenario_from_toml
 from swarm_runtime.starts import is_feasible
 from swarm_runtime.sweep import RunSpec, load_sweep
 from swarm_runtime.sweep_metrics import formation_rotation
-from swarm_runtime.sweep_runner import read_results, run_sweep
+from swarm_runtime.sweep_runner import _worker_init, read_results, run_sweep
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET = REPO / "swarm_runtime" / "scenarios" / "paper-coverage.toml"
@@ -225,7 +225,9 @@ def main() -> None:
             picked = list(range(args.refine))
             starts = dict.fromkeys(picked, json.loads(args.start))
         ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(max_workers=args.workers or os.cpu_count(), mp_context=ctx) as pool:
+        with cf.ProcessPoolExecutor(
+            max_workers=args.workers or os.cpu_count(), mp_context=ctx, initializer=_worker_init
+        ) as pool:
             jobs = {
                 seed: pool.submit(refine, coarse, seed, starts[seed], args.iterations, args.screen_dt)
                 for seed in picked

@@ -27,7 +27,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from swarm_runtime.cbf import (
+from swarm_runtime.control.cbf import (
     OSQP_SETTINGS,
     CbfParams,
     FovCbf,
@@ -295,10 +295,10 @@ def bench_cbf(
 def bench_coverage(count: int) -> list[dict[str, object]] | None:
     """voronoi_centroid + the eq. (14) law for 0-8 neighbours, uniform and gaussian densities.
 
-    Returns None when ``swarm_runtime.coverage`` (or its ``voronoi_centroid``) is not available.
+    Returns None when ``swarm_runtime.control.coverage`` (or its ``voronoi_centroid``) is not available.
     """
     try:
-        from swarm_runtime import coverage
+        from swarm_runtime.control import coverage
     except ImportError:
         return None
     centroid_fn = getattr(coverage, "voronoi_centroid", None)
@@ -421,7 +421,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_coverage:
         cov = bench_coverage(max(100, count // 3))
         if cov is None:
-            print("coverage: swarm_runtime.coverage.voronoi_centroid not available; skipped")
+            print("coverage: swarm_runtime.control.coverage.voronoi_centroid not available; skipped")
         else:
             _print_table(
                 "voronoi_centroid + coverage law, us",

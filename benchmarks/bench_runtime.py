@@ -163,7 +163,7 @@ def run_one(
     n: int, config: Config, ticks: int, mode: str, rep: int, workdir: Path, baseline: Path | None
 ) -> RunResult:
     """One `swarm run` of an N-drone scenario, sampled from /proc, read back from its recording."""
-    from swarm_runtime.recording import Recording
+    from swarm_runtime.bag.recording import Recording
 
     res = RunResult(n, config.name, mode, rep, ticks)
     stem = f"n{n}-{config.name.replace(' ', '').replace('=', '')}-{mode}-{rep + 1}"

@@ -24,8 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from swarm_runtime.sweep import sweep_from_map
-from swarm_runtime.sweep_runner import run_sweep
+from swarm_runtime.sweep.runner import run_sweep
+from swarm_runtime.sweep.spec import sweep_from_map
 
 
 def _sweep(seeds: int, duration: float):

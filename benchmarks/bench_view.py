@@ -105,7 +105,7 @@ def read_everything(url: str, stop: threading.Event, out: dict[str, Any]) -> Non
 
 
 def measure(recording: Path) -> dict[str, float]:
-    from swarm_runtime.recording import Recording
+    from swarm_runtime.bag.recording import Recording
 
     rec = Recording.open(recording)
     times = [m.log_time_ns for m in rec.messages(kinds=["world_state"])]

@@ -38,12 +38,12 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_runtime.engine import run_lockstep
 from swarm_runtime.scenario import scenario_from_map, scenario_from_toml
-from swarm_runtime.starts import is_feasible
-from swarm_runtime.sweep import RunSpec, load_sweep
-from swarm_runtime.sweep_metrics import formation_rotation
-from swarm_runtime.sweep_runner import _worker_init, read_results, run_sweep
+from swarm_runtime.sweep.engine import run_lockstep
+from swarm_runtime.sweep.metrics import formation_rotation
+from swarm_runtime.sweep.runner import _worker_init, read_results, run_sweep
+from swarm_runtime.sweep.spec import RunSpec, load_sweep
+from swarm_runtime.sweep.starts import is_feasible
 
 REPO = Path(__file__).resolve().parents[1]
 TARGET = REPO / "swarm_runtime" / "scenarios" / "paper-coverage.toml"

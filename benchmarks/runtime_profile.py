@@ -63,12 +63,11 @@ def phase_costs(mcap: Path, max_agents: int = 3, max_ticks: int = 1000) -> dict[
     remain). Zenoh's share (put, routing, receive threads) is not here: see the /proc thread CPU of
     ``--profile``. Returns ``{"agent": {phase: (p50_us, mean_us)}, "world": {...}, "n": N, "ticks": k}``.
     """
-    from swarm_runtime import keys, messages
-    from swarm_runtime.controller import DroneController
-    from swarm_runtime.messages import Command, QpReport, WorldState
-    from swarm_runtime.recording import Recording
+    from swarm_runtime.bag.recording import Recording
+    from swarm_runtime.control.tasks import desired_input
     from swarm_runtime.scenario import scenario_from_toml
-    from swarm_runtime.tasks import desired_input
+    from swarm_runtime.wire import keys, messages
+    from swarm_runtime.wire.messages import Command, QpReport, WorldState
 
     rec = Recording.open(mcap)
     scenario = scenario_from_toml(rec.scenario_toml or "", "<recording>")
@@ -84,7 +83,7 @@ def phase_costs(mcap: Path, max_agents: int = 3, max_ticks: int = 1000) -> dict[
 
     agent: dict[str, list[int]] = defaultdict(list)
     for i in list(det_payloads)[:max_agents]:
-        ctl = DroneController(scenario, i)
+        ctl = scenario.drone_controller(i)
         dets = sorted(((messages.decode_detections(b).tick, b) for b in det_payloads[i]), key=lambda x: x[0])[
             :max_ticks
         ]
@@ -178,7 +177,7 @@ def print_phase_costs(pc: dict[str, Any]) -> None:
 
 def _agent_env() -> dict[str, str]:
     try:
-        from swarm_runtime.transport import AGENT_RUNTIME_ENV
+        from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV
 
         return dict(AGENT_RUNTIME_ENV)
     except ImportError:  # pragma: no cover
@@ -363,7 +362,7 @@ def _spawn(argv: list[str], log_path: Path, env_extra: dict[str, str] | None = N
 def profile_run(n: int, seconds: float, rate: int, outdir: Path, pyspy: str, native: bool = False) -> dict:
     """A by-hand run of N drones (open router recording the run, N agents) sampled with py-spy; returns
     the summary."""
-    from swarm_runtime.transport import free_tcp_endpoint
+    from swarm_runtime.wire.transport import free_tcp_endpoint
 
     sc = make_scenario(n, ticks=200_000)  # long enough: stopped by SIGTERM after the profile
     toml = outdir / f"prof-n{n}.toml"

@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 import cbf_reference as ref  # noqa: E402
 import test_cbf as helpers  # noqa: E402
 
-from swarm_runtime.cbf import FovCbf  # noqa: E402
+from swarm_runtime.control.cbf import FovCbf  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

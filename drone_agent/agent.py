@@ -1,7 +1,7 @@
 """The drone agent process: its own detections in, its own command out; nothing else crosses its wire.
 
 Each drone's agent subscribes only to ``swarm/<run>/drone/<id>/detections`` (and asks the world for the
-config once), runs :class:`~swarm_runtime.controller.DroneController` on it, and publishes only
+config once), runs :class:`~swarm_runtime.control.controller.DroneController` on it, and publishes only
 ``swarm/<run>/drone/<id>/cmd``. It exits when the world's liveliness token goes away.
 
 One process may host several drones' agents (``--id 0 --id 1`` or ``--ids 0-9``, for big simulations on
@@ -22,11 +22,11 @@ from pathlib import Path
 
 import zenoh
 
-from swarm_runtime import discovery, keys, messages, transport
-from swarm_runtime.controller import DroneController
+from swarm_runtime.control.controller import DroneController
 from swarm_runtime.errors import DecodeError, ScenarioError, SwarmError, TransportError
 from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
 from swarm_runtime.scenario import Scenario, scenario_from_map
+from swarm_runtime.wire import discovery, keys, messages, transport
 
 log = logging.getLogger("agent")
 
@@ -201,7 +201,7 @@ class DroneAgent:
         self.mode = scenario.mode
         self.publisher = transport.block_publisher(session, keys.cmd(run, drone_id))
         self.agent = Agent(
-            DroneController(scenario, drone_id), self.publisher, keys.detections(run, drone_id), delay
+            scenario.drone_controller(drone_id), self.publisher, keys.detections(run, drone_id), delay
         )
         self.world = discovery.WorldWatch(session, run)
         self._thread: threading.Thread | None = None

@@ -5,7 +5,7 @@ Zenoh nor MCAP; :mod:`messages` is the wire format, :mod:`keys` the key layout, 
 Zenoh configuration and :mod:`recording` the MCAP layer.
 """
 
-from .errors import (
+from swarm_runtime.errors import (
     DecodeError,
     ParameterError,
     RecordingError,

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .errors import RecordingError, ScenarioError, SwarmError
+from swarm_runtime.errors import RecordingError, ScenarioError, SwarmError
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_LOSSY = 0, 1, 2, 3
 
@@ -34,7 +34,7 @@ def _console(stderr: bool = True):
 
 
 def _load(args: argparse.Namespace):
-    from .scenario import load_scenario
+    from swarm_runtime.scenario import load_scenario
 
     return load_scenario(args.scenario).with_overrides(
         duration=args.duration,
@@ -48,7 +48,7 @@ def print_metrics(
     metrics, as_json: bool, extra: dict[str, Any] | None = None, skip: tuple[str, ...] = ()
 ) -> None:
     """The run summary: one JSON object, or a table (without the rows labelled in ``skip``)."""
-    from .metrics import summary_rows
+    from swarm_runtime.bag.metrics import summary_rows
 
     if as_json:
         out = metrics.to_dict()
@@ -79,9 +79,9 @@ def _positive_int(text: str) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .metrics import compute
-    from .orchestrator import run_scenario
-    from .recording import Recording
+    from swarm_runtime.bag.metrics import compute
+    from swarm_runtime.bag.recording import Recording
+    from swarm_runtime.orchestrator import run_scenario
 
     try:
         scenario = _load(args)
@@ -180,13 +180,13 @@ def cmd_agent(args: argparse.Namespace, rest: list[str]) -> int:
 
 
 def cmd_record(args: argparse.Namespace, rest: list[str]) -> int:
-    from .recorder import main as recorder_main
+    from swarm_runtime.bag.recorder import main as recorder_main
 
     return recorder_main(rest)
 
 
 def cmd_view(args: argparse.Namespace, rest: list[str]) -> int:
-    from .viewer import main as viewer_main
+    from swarm_runtime.bag.viewer import main as viewer_main
 
     return viewer_main(rest)
 
@@ -194,7 +194,7 @@ def cmd_view(args: argparse.Namespace, rest: list[str]) -> int:
 def cmd_list(args: argparse.Namespace) -> int:
     from rich.table import Table
 
-    from .scenario import builtin_summary
+    from swarm_runtime.scenario import builtin_summary
 
     rows = builtin_summary()
     if args.json:
@@ -208,8 +208,8 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_credentials(args: argparse.Namespace) -> int:
-    from . import keys, transport
-    from .scenario import load_scenario
+    from swarm_runtime.scenario import load_scenario
+    from swarm_runtime.wire import keys, transport
 
     try:
         scenario = load_scenario(args.scenario)
@@ -242,7 +242,7 @@ def cmd_credentials(args: argparse.Namespace) -> int:
 
 def _channel_kind(topic: str) -> str:
     """What a recording's channel holds: the message kind, or ``liveliness (<who>)`` for token channels."""
-    from . import keys
+    from swarm_runtime.wire import keys
 
     try:
         _, kind, _ = keys.parse(topic)
@@ -255,7 +255,7 @@ def _channel_kind(topic: str) -> str:
 
 def _channel_order(topic: str) -> tuple[int, int, str]:
     """Config, world, recorder, then each drone's channels by id."""
-    from . import keys
+    from swarm_runtime.wire import keys
 
     try:
         _, kind, drone = keys.parse(topic)
@@ -267,8 +267,8 @@ def _channel_order(topic: str) -> tuple[int, int, str]:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from .metrics import compute
-    from .recording import Recording
+    from swarm_runtime.bag.metrics import compute
+    from swarm_runtime.bag.recording import Recording
 
     try:
         rec = Recording.open(args.file)
@@ -303,7 +303,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         return EXIT_OK
     from rich.table import Table
 
-    from . import keys
+    from swarm_runtime.wire import keys
 
     con = _console(stderr=False)
     con.print(
@@ -336,7 +336,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
-    from .recording import recover
+    from swarm_runtime.bag.recording import recover
 
     src = Path(args.file)
     dst = Path(args.out) if args.out else src.with_name(src.stem + "-recovered.mcap")
@@ -422,7 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.set_defaults(func=cmd_info)
 
     rp = sub.add_parser("replay", help="publish a recording back onto Zenoh, timed as recorded")
-    from .replay import add_arguments as add_replay_arguments
+    from swarm_runtime.bag.replay import add_arguments as add_replay_arguments
 
     add_replay_arguments(rp)
     rp.set_defaults(func=lambda a: _lazy("replay", "cmd_replay", a))
@@ -446,7 +446,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=_cmd_plot)
 
     sw = sub.add_parser("sweep", help="many randomized lockstep runs, one table (results.csv) and plots")
-    from .sweep_cli import add_arguments as add_sweep_arguments
+    from swarm_runtime.sweep.cli import add_arguments as add_sweep_arguments
 
     add_sweep_arguments(sw)
     sw.set_defaults(func=lambda a: _lazy("sweep_cli", "cmd_sweep", a))
@@ -466,7 +466,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _cmd_plot(args: argparse.Namespace) -> int:
     # A sweep's output directory gets the sweep's figures; a recording, the run's.
-    from .sweep_plots import is_sweep_dir
+    from swarm_runtime.sweep.plots import is_sweep_dir
 
     if args.files and is_sweep_dir(Path(args.files[0])):
         return _lazy("sweep_plots", "cmd_plot_sweep", args)

@@ -26,10 +26,10 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import keys, transport
-from .errors import SwarmError
-from .process import parse_status
-from .scenario import Scenario
+from swarm_runtime.errors import SwarmError
+from swarm_runtime.process import parse_status
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.wire import keys, transport
 
 _PR_SET_PDEATHSIG = 1
 
@@ -188,7 +188,7 @@ class Orchestrator:
         threading.Thread(target=self._read_status, args=(self.world,), daemon=True).start()
 
     def _start_recorder(self) -> None:
-        argv = ["-m", "swarm_runtime.recorder", "--connect", self.endpoint, "--run", self.run]
+        argv = ["-m", "swarm_runtime.bag.recorder", "--connect", self.endpoint, "--run", self.run]
         # One Zenoh worker thread, as for agents (10-30 % less recorder CPU measured); never for the world.
         env = {**self.creds.recorder.to_env(), **transport.AGENT_RUNTIME_ENV}
         self._spawn("recorder", [*argv, "--out", str(self.out)], env)
@@ -219,7 +219,7 @@ class Orchestrator:
         world waits for every agent), so it sees the whole run."""
         viewer_creds = creds.viewer or creds.monitor
         assert viewer_creds is not None
-        argv = ["-m", "swarm_runtime.viewer", "--connect", endpoint, "--run", self.run]
+        argv = ["-m", "swarm_runtime.bag.viewer", "--connect", endpoint, "--run", self.run]
         viewer = self._spawn("viewer", [*argv, "--port", str(self.view_port)], viewer_creds.to_env(), True)
         ready = threading.Event()
 

@@ -60,8 +60,9 @@ from typing import Any
 
 import tomli_w
 
-from .cbf import RELAXATIONS, CbfParams
-from .errors import ParameterError, ScenarioError
+from swarm_runtime.control.cbf import RELAXATIONS, CbfParams
+from swarm_runtime.control.controller import DroneController
+from swarm_runtime.errors import ParameterError, ScenarioError
 
 __all__ = [
     "DENSITY_KINDS",
@@ -133,7 +134,7 @@ class DensityConfig:
     sigma: float | None = None
 
     def to_map(self) -> dict[str, Any]:
-        """The density as a plain map, as :func:`swarm_runtime.coverage.voronoi_centroid` takes it.
+        """The density as a plain map, as :func:`swarm_runtime.control.coverage.voronoi_centroid` takes it.
 
         Returns
         -------
@@ -325,6 +326,20 @@ class Scenario:
             if d.id == drone_id:
                 return d
         raise KeyError(drone_id)
+
+    def drone_controller(self, drone_id: int) -> DroneController:
+        """The onboard controller of drone ``drone_id``, built from this scenario's parts.
+
+        Without a proximity sensor (``world.proximity_range = 0``) the QP gets no proximity rows: it,
+        and its OSQP instance (which would carry ``max_proximity`` unused rows through every ADMM
+        iteration), is the paper's exactly.
+        """
+        params = self.cbf
+        if self.world.proximity_range <= 0.0:
+            params = dataclasses.replace(params, max_proximity=0)
+        return DroneController(
+            self.drone(drone_id).task, self.world.bounds, params, cbf_enabled=self.cbf_enabled
+        )
 
     def to_map(self) -> dict[str, Any]:
         """The scenario as the TOML structure, every default filled in, plain Python types.

@@ -1,6 +1,6 @@
 """An independent, exact reference for the FOV CBF QP (DESIGN.md "The QP, precisely").
 
-Written from the design text, not from ``swarm_runtime/cbf.py``: it shares no code with it. The QP has
+Written from the design text, not from ``swarm_runtime/control/cbf.py``: it shares no code with it. The QP has
 three decision variables ``u = (vx, vy, omega)``, so its exact optimum can be found by brute force: every
 row is written as ``g . u >= b``; for every linearly independent set of at most three rows the equality
 constrained KKT system is solved; the candidates that are primal feasible and whose multipliers are

@@ -22,9 +22,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
-from swarm_runtime import keys
-from swarm_runtime.recording import Recording
-from swarm_runtime.transport import ENV_PASSWORD, ENV_USER, free_tcp_endpoint
+from swarm_runtime.bag.recording import Recording
+from swarm_runtime.wire import keys
+from swarm_runtime.wire.transport import ENV_PASSWORD, ENV_USER, free_tcp_endpoint
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable

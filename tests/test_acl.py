@@ -24,11 +24,11 @@ import pytest
 import zenoh
 from helpers import CLI, Proc, ProcessSet, clean_env, free_endpoint, wait_for
 
-from swarm_runtime import keys, messages
+from swarm_runtime.bag.recording import Recording
 from swarm_runtime.errors import TransportError
-from swarm_runtime.recording import Recording
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.transport import (
+from swarm_runtime.wire import keys, messages
+from swarm_runtime.wire.transport import (
     AGENT_RUNTIME_ENV,
     Credentials,
     RunCredentials,

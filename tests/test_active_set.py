@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from swarm_runtime import active_set
-from swarm_runtime.active_set import certify_active_set, guess_active_set, solve_lp, solve_qp
+from swarm_runtime.control import active_set
+from swarm_runtime.control.active_set import certify_active_set, guess_active_set, solve_lp, solve_qp
 
 
 def _enumerate(d, q, G, g, tol=1e-9):

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog, minimize, nnls
 
-from swarm_runtime import active_set
-from swarm_runtime import cbf as cbf_mod
-from swarm_runtime.cbf import (
+from swarm_runtime.control import active_set
+from swarm_runtime.control import cbf as cbf_mod
+from swarm_runtime.control.cbf import (
     RELAX_MARGIN,
     CbfParams,
     FovCbf,
@@ -29,8 +29,8 @@ from swarm_runtime.cbf import (
     speed_polygon,
     worst_case_neighbor_term,
 )
+from swarm_runtime.control.frames import in_fov, integrate_body_velocity, vector_world_to_body, world_to_body
 from swarm_runtime.errors import ParameterError
-from swarm_runtime.frames import in_fov, integrate_body_velocity, vector_world_to_body, world_to_body
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import cbf_reference as ref  # noqa: E402

@@ -1,14 +1,13 @@
-"""One drone's controller (swarm_runtime.controller): the world model's detections, proximity included,
+"""One drone's controller (swarm_runtime.control.controller): the world model's detections, proximity included,
 through the task and the CBF into a command whose QP report says which rows entered."""
 
 from __future__ import annotations
 
 import dataclasses
 
-from swarm_runtime.cbf import CbfParams, FovCbf
-from swarm_runtime.controller import DroneController
-from swarm_runtime.messages import Detections, decode_cmd, encode_cmd
+from swarm_runtime.control.cbf import CbfParams, FovCbf
 from swarm_runtime.scenario import load_scenario, scenario_from_map
+from swarm_runtime.wire.messages import Detections, decode_cmd, encode_cmd
 from world_server.model import WorldModel
 
 
@@ -34,7 +33,7 @@ def _step(scenario, drone: int = 0):
     det = Detections(
         0, 0.0, model.poses[drone], tuple(model.detections(drone)), tuple(model.proximity(drone))
     )
-    return det, DroneController(scenario, drone).step(det)
+    return det, scenario.drone_controller(drone).step(det)
 
 
 def test_proximity_rows_enter_the_qp_and_the_report():
@@ -53,7 +52,7 @@ def test_no_sensor_no_proximity_rows_and_the_papers_qp():
     scenario = _scenario(0.0)
     det, cmd = _step(scenario)
     assert det.proximity == () and cmd.qp.proximity == ()
-    controller = DroneController(scenario, 0)
+    controller = scenario.drone_controller(0)
     assert controller.cbf.params == dataclasses.replace(scenario.cbf, max_proximity=0)
     assert controller.cbf._qp.m_cbf == 3 * scenario.cbf.max_neighbors  # the paper's OSQP instance
 
@@ -66,4 +65,4 @@ def test_cbf_off_ignores_every_sensor():
 
 def test_ring_12_safe_controller_gets_proximity_rows():
     scenario = load_scenario("ring-12-safe")
-    assert DroneController(scenario, 0).cbf.params.max_proximity == scenario.cbf.max_proximity == 5
+    assert scenario.drone_controller(0).cbf.params.max_proximity == scenario.cbf.max_proximity == 5

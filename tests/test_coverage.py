@@ -12,7 +12,7 @@ import shapely
 from scipy.special import erf
 from shapely.geometry import MultiPoint, Point, Polygon
 
-from swarm_runtime.coverage import (
+from swarm_runtime.control.coverage import (
     Density,
     ccw,
     cell_moments,

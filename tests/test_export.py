@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.export: `swarm export FILE --foxglove OUT` writes an MCAP file Foxglove reads.
+"""Tests of swarm_runtime.bag.export: `swarm export FILE --foxglove OUT` writes an MCAP file Foxglove reads.
 
 The export is read back with ``mcap.reader.make_reader`` only. The SceneUpdate messages are protobuf;
 there is no protobuf package here, so a small wire-format decoder below reads them, taking the field
@@ -378,7 +378,7 @@ def test_info_reads_at_80_columns_and_points_at_the_export(recording: Path) -> N
 
 
 def test_export_writes_the_layout(recording: Path, tmp_path: Path) -> None:
-    from swarm_runtime.scene_channels import layout_json
+    from swarm_runtime.bag.scene_channels import layout_json
 
     out, layout = tmp_path / "x.mcap", tmp_path / "swarm-layout.json"
     assert cli.main(["export", str(recording), "--foxglove", str(out), "--layout", str(layout)]) == 0

@@ -52,11 +52,12 @@ from helpers import (
 from mcap.reader import make_reader
 
 from drone_agent.agent import DELAY_ENV
-from swarm_runtime import frames, keys, messages
-from swarm_runtime.metrics import compute
-from swarm_runtime.recording import Recording
+from swarm_runtime.bag.metrics import compute
+from swarm_runtime.bag.recording import Recording
+from swarm_runtime.control import frames
 from swarm_runtime.scenario import Scenario, load_scenario, scenario_from_map, scenario_from_toml
-from swarm_runtime.transport import client_config, open_session
+from swarm_runtime.wire import keys, messages
+from swarm_runtime.wire.transport import client_config, open_session
 
 pytestmark = pytest.mark.slow
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from swarm_runtime.frames import (
+from swarm_runtime.control.frames import (
     body_to_world,
     in_fov,
     integrate_body_velocity,

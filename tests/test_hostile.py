@@ -34,11 +34,11 @@ import pytest
 import zenoh
 from helpers import CLI, Proc, ProcessSet, clean_env, free_endpoint, per_tick_counts
 
-from swarm_runtime import keys, messages
-from swarm_runtime.metrics import compute
-from swarm_runtime.recording import Recording
+from swarm_runtime.bag.metrics import compute
+from swarm_runtime.bag.recording import Recording
 from swarm_runtime.scenario import Scenario, load_scenario
-from swarm_runtime.transport import AGENT_RUNTIME_ENV, Credentials, client_config, open_session
+from swarm_runtime.wire import keys, messages
+from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV, Credentials, client_config, open_session
 
 pytestmark = pytest.mark.slow
 

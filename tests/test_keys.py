@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from swarm_runtime import keys
+from swarm_runtime.wire import keys
 
 RUNS = ["r1", "paper-coverage-20240101T120000", "A_b-9", "x"]
 IDS = [0, 1, 7, 12, 1234567]
@@ -130,7 +130,7 @@ def test_message_kind(run):
 
 
 def test_message_kinds_are_the_schema_kinds():
-    from swarm_runtime import messages
+    from swarm_runtime.wire import messages
 
     kinds = {
         keys.message_kind(k)

@@ -17,9 +17,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarm_runtime import messages
 from swarm_runtime.errors import DecodeError
-from swarm_runtime.messages import (
+from swarm_runtime.wire import messages
+from swarm_runtime.wire.messages import (
     MAX_ITEMS,
     MAX_PAYLOAD,
     QP_STATUSES,

@@ -1,4 +1,4 @@
-"""Run metrics from a recording (swarm_runtime.metrics): guarded pairs, relaxed ticks and slacks, written
+"""Run metrics from a recording (swarm_runtime.bag.metrics): guarded pairs, relaxed ticks and slacks, written
 to a real MCAP file and read back."""
 
 from __future__ import annotations
@@ -8,11 +8,11 @@ from pathlib import Path
 
 import msgpack
 
-from swarm_runtime import keys, messages
-from swarm_runtime.messages import Command, QpReport, WorldState
-from swarm_runtime.metrics import compute, summary_rows
-from swarm_runtime.recording import Recording, RecordingWriter
+from swarm_runtime.bag.metrics import compute, summary_rows
+from swarm_runtime.bag.recording import Recording, RecordingWriter
 from swarm_runtime.scenario import scenario_from_map
+from swarm_runtime.wire import keys, messages
+from swarm_runtime.wire.messages import Command, QpReport, WorldState
 
 RUN = "metrics-unit"
 BASE_NS = 1_700_000_000_000_000_000

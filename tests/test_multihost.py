@@ -31,11 +31,11 @@ import numpy as np
 import pytest
 from helpers import CLI, PY, ProcessSet, clean_env
 
-from swarm_runtime import keys
-from swarm_runtime.metrics import compute
-from swarm_runtime.recording import Recording
+from swarm_runtime.bag.metrics import compute
+from swarm_runtime.bag.recording import Recording
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.transport import AGENT_RUNTIME_ENV
+from swarm_runtime.wire import keys
+from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV
 
 pytestmark = pytest.mark.slow
 

@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.plots: the figures of `swarm plot` and the data that goes into them.
+"""Tests of swarm_runtime.bag.plots: the figures of `swarm plot` and the data that goes into them.
 
 Two short real recordings are made once for the module (paper-validation with the CBF, paper-coverage
 without it). The data extracted for each figure is checked against the recording read independently
@@ -23,9 +23,10 @@ from helpers import record_run
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from swarm_runtime import cli, plots
-from swarm_runtime.coverage import coverage_cost
-from swarm_runtime.recording import Recording, RecordingWriter
+from swarm_runtime import cli
+from swarm_runtime.bag import plots
+from swarm_runtime.bag.recording import Recording, RecordingWriter
+from swarm_runtime.control.coverage import coverage_cost
 
 REPO = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

@@ -7,8 +7,8 @@ import time
 from pathlib import Path
 from types import SimpleNamespace
 
-from swarm_runtime.recorder import Recorder
-from swarm_runtime.recording import Recording, RecordingWriter
+from swarm_runtime.bag.recorder import Recorder
+from swarm_runtime.bag.recording import Recording, RecordingWriter
 
 
 class _Payload:

@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.recording: the MCAP layout, reading back, truncation, recovery, SIGKILL."""
+"""Tests of swarm_runtime.bag.recording: the MCAP layout, reading back, truncation, recovery, SIGKILL."""
 
 from __future__ import annotations
 
@@ -17,9 +17,9 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from swarm_runtime import keys, messages
+from swarm_runtime.bag.recording import Recording, RecordingWriter, RecoverReport, recover
 from swarm_runtime.errors import RecordingError
-from swarm_runtime.recording import Recording, RecordingWriter, RecoverReport, recover
+from swarm_runtime.wire import keys, messages
 
 REPO = Path(__file__).resolve().parents[1]
 RUN = "t1"
@@ -361,8 +361,8 @@ def test_cut_in_summary_loses_no_data(recorded, tmp_path, samples):
 _CHILD = textwrap.dedent(
     """
     import math, sys, time
-    from swarm_runtime import keys, messages
-    from swarm_runtime.recording import RecordingWriter
+    from swarm_runtime.wire import keys, messages
+    from swarm_runtime.bag.recording import RecordingWriter
 
     payloads = [
         messages.encode_cmd(messages.Command(i, i * 0.02, (math.sin(i), math.cos(i), 0.001 * i), (0.1, 0.0, 0.0),

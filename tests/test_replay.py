@@ -16,11 +16,12 @@ from pathlib import Path
 import pytest
 from helpers import clean_env, record_run
 
-from swarm_runtime import keys, replay, transport
+from swarm_runtime.bag import replay
+from swarm_runtime.bag.recording import RecordedMessage, Recording
+from swarm_runtime.bag.verify import verify_recording
 from swarm_runtime.errors import RecordingError
 from swarm_runtime.process import parse_status
-from swarm_runtime.recording import RecordedMessage, Recording
-from swarm_runtime.verify import verify_recording
+from swarm_runtime.wire import keys, transport
 
 PY = sys.executable
 START_TIMEOUT = 30.0
@@ -129,7 +130,7 @@ def _replay_into_recorder(procs: Procs, replay_argv: list[str], endpoint: str) -
     out = procs.tmp / "replayed.mcap"
     procs.start("replay", *replay_argv)
     procs.wait_status("replay", "listening")
-    procs.start("recorder", "-m", "swarm_runtime.recorder", "--connect", endpoint, "--out", str(out))
+    procs.start("recorder", "-m", "swarm_runtime.bag.recorder", "--connect", endpoint, "--out", str(out))
     assert procs.wait("replay") == 0, procs.stderr("replay")
     assert procs.wait("recorder") == 0, procs.stderr("recorder")
     return out
@@ -284,7 +285,7 @@ def test_rate_one_is_timed_as_recorded(procs: Procs, recording: Path) -> None:
     ep = transport.free_tcp_endpoint()
     argv = [
         "-m",
-        "swarm_runtime.replay",
+        "swarm_runtime.bag.replay",
         str(recording),
         "--listen",
         ep,
@@ -314,7 +315,7 @@ def _redrive(procs: Procs, recording: Path, drones: tuple[int, ...], creds: Path
     topics = [DETECTIONS] if drones == (0, 1, 2) else [f"swarm/*/drone/{i}/detections" for i in drones]
     argv = [
         "-m",
-        "swarm_runtime.replay",
+        "swarm_runtime.bag.replay",
         str(recording),
         "--listen",
         ep,
@@ -340,7 +341,7 @@ def _redrive(procs: Procs, recording: Path, drones: tuple[int, ...], creds: Path
         argv += ["--credentials", str(creds / "run.json")]
     procs.start("replay", *argv)
     procs.wait_status("replay", "listening")
-    rec_argv = ["-m", "swarm_runtime.recorder", "--connect", ep, "--out", str(out)]
+    rec_argv = ["-m", "swarm_runtime.bag.recorder", "--connect", ep, "--out", str(out)]
     procs.start("recorder", *rec_argv, *(["--credentials", str(creds / "recorder.json")] if creds else []))
     for i in drones:
         agent = ["-m", "drone_agent", "--id", str(i), "--connect", ep]
@@ -397,10 +398,10 @@ def test_redrive_behind_access_control(
 def test_loop_repeats_until_stopped(procs: Procs, recording: Path) -> None:
     ep = transport.free_tcp_endpoint()
     out = procs.tmp / "looped.mcap"
-    argv = ["-m", "swarm_runtime.replay", str(recording), "--listen", ep, "--rate", "1000", "--loop"]
+    argv = ["-m", "swarm_runtime.bag.replay", str(recording), "--listen", ep, "--rate", "1000", "--loop"]
     procs.start("replay", *argv, "--start-delay", "0.2", "--topics", "*/world/state", "*/config")
     procs.wait_status("replay", "listening")
-    procs.start("recorder", "-m", "swarm_runtime.recorder", "--connect", ep, "--out", str(out))
+    procs.start("recorder", "-m", "swarm_runtime.bag.recorder", "--connect", ep, "--out", str(out))
     procs.wait_status("replay", "pass", count=3)
     procs.procs["replay"].send_signal(signal.SIGINT)
     assert procs.wait("replay") == 130, procs.stderr("replay")

@@ -37,12 +37,11 @@ from helpers import (
 )
 from mcap.reader import make_reader
 
-from swarm_runtime import keys, messages
-from swarm_runtime.cbf import FovCbf
-from swarm_runtime.controller import DroneController
-from swarm_runtime.recording import Recording
+from swarm_runtime.bag.recording import Recording
+from swarm_runtime.control.cbf import FovCbf
 from swarm_runtime.scenario import Scenario, load_scenario, scenario_from_toml
-from swarm_runtime.transport import RunCredentials, client_config, open_session
+from swarm_runtime.wire import keys, messages
+from swarm_runtime.wire.transport import RunCredentials, client_config, open_session
 
 pytestmark = pytest.mark.slow
 
@@ -171,7 +170,7 @@ def replay_mismatches(rec: Recording, scenario: Scenario) -> tuple[Counter[str],
     fresh = FovCbf(scenario.cbf)
     optimal: list[tuple[int, int, messages.Detections, messages.Command]] = []
     for drone in scenario.drone_ids:
-        ctrl = DroneController(scenario, drone)
+        ctrl = scenario.drone_controller(drone)
         cmd_by_tick = dict(commands.get(drone, []))
         for tick, det in detections.get(drone, []):
             rec_cmd = cmd_by_tick.get(tick)

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 from helpers import CLI, ProcessSet, free_endpoint, last_json_object, per_tick_counts, wait_for
 
-from swarm_runtime import keys, messages
-from swarm_runtime.recording import Recording, recover
+from swarm_runtime.bag.recording import Recording, recover
 from swarm_runtime.scenario import load_scenario
+from swarm_runtime.wire import keys, messages
 
 pytestmark = pytest.mark.slow
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from swarm_runtime.cbf import CbfParams
+from swarm_runtime.control.cbf import CbfParams
 from swarm_runtime.errors import ScenarioError
 from swarm_runtime.scenario import (
     DensityConfig,

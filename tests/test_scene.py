@@ -1,4 +1,4 @@
-"""Tests of swarm_runtime.scene: the scene builder, and every JSON Schema it writes against Foxglove's rules
+"""Tests of swarm_runtime.bag.scene: the scene builder, and every JSON Schema it writes against Foxglove's rules
 (:mod:`foxglove_rules` says what they are and where they come from).
 """
 
@@ -17,10 +17,10 @@ from helpers import record_run
 from mcap.reader import make_reader
 
 from swarm_runtime import cli
-from swarm_runtime.messages import Command, QpReport, WorldState
+from swarm_runtime.bag.scene import SCENE_TOPIC, SceneBuilder, qp_message
+from swarm_runtime.bag.scene_channels import json_schemas, layout_json
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.scene import SCENE_TOPIC, SceneBuilder, qp_message
-from swarm_runtime.scene_channels import json_schemas, layout_json
+from swarm_runtime.wire.messages import Command, QpReport, WorldState
 
 # ------------------------------------------------------------------------------------ the checker itself
 

@@ -1,4 +1,4 @@
-"""Random starts (swarm_runtime.starts): feasible by an independent check, reproducible per seed."""
+"""Random starts (swarm_runtime.sweep.starts): feasible by an independent check, reproducible per seed."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from shapely.geometry import Point, Polygon
 
 from swarm_runtime.scenario import scenario_from_map
-from swarm_runtime.starts import StartError, StartSpec, random_start
+from swarm_runtime.sweep.starts import StartError, StartSpec, random_start
 from world_server.model import WorldModel
 
 ROOM = ((0.0, 0.0), (10.0, 0.0), (10.0, 6.0), (0.0, 6.0))

@@ -12,14 +12,14 @@ from pathlib import Path
 import pytest
 from helpers import CLI, ProcessSet, last_json_object, wait_for
 
-from swarm_runtime.engine import run_lockstep
-from swarm_runtime.metrics import compute
-from swarm_runtime.recording import Recording
+from swarm_runtime.bag.metrics import compute
+from swarm_runtime.bag.recording import Recording
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.sweep import SweepError, load_sweep, sweep_from_map
-from swarm_runtime.sweep_metrics import COLUMNS, formation_rotation
-from swarm_runtime.sweep_plots import FIGURES
-from swarm_runtime.sweep_runner import execute, read_results, run_sweep
+from swarm_runtime.sweep.engine import run_lockstep
+from swarm_runtime.sweep.metrics import COLUMNS, formation_rotation
+from swarm_runtime.sweep.plots import FIGURES
+from swarm_runtime.sweep.runner import execute, read_results, run_sweep
+from swarm_runtime.sweep.spec import SweepError, load_sweep, sweep_from_map
 
 SMALL = """
 name = "small"
@@ -209,7 +209,7 @@ def test_the_standard_sweep_is_built_in() -> None:
 
 
 def test_formation_rotation_counts_signed_laps() -> None:
-    from swarm_runtime.messages import WorldState
+    from swarm_runtime.wire.messages import WorldState
 
     states = []
     for k in range(401):  # three drones on a circle, one counter-clockwise lap and a quarter

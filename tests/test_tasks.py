@@ -8,10 +8,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from swarm_runtime.coverage import coverage_law, voronoi_centroid
+from swarm_runtime.control.coverage import coverage_law, voronoi_centroid
+from swarm_runtime.control.tasks import TASK_KINDS, desired_input, neighbors_to_world
 from swarm_runtime.errors import ParameterError
 from swarm_runtime.scenario import DensityConfig, TaskConfig
-from swarm_runtime.tasks import TASK_KINDS, desired_input, neighbors_to_world
 
 RECT = [(0.0, 0.0), (10.0, 0.0), (10.0, 6.0), (0.0, 6.0)]
 GAUSS = DensityConfig("gaussian", (7.0, 3.0), 1.0)

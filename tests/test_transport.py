@@ -21,9 +21,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from swarm_runtime import keys
 from swarm_runtime.errors import TransportError
-from swarm_runtime.transport import (
+from swarm_runtime.wire import keys
+from swarm_runtime.wire.transport import (
     AGENT_RUNTIME_ENV,
     Credentials,
     RunCredentials,

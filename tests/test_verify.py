@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 from helpers import clean_env, record_run
 
-from swarm_runtime import keys, messages
+from swarm_runtime.bag.recording import RecordedMessage, Recording, RecordingWriter
+from swarm_runtime.bag.verify import verify_recording
 from swarm_runtime.cli import main as cli_main
-from swarm_runtime.recording import RecordedMessage, Recording, RecordingWriter
-from swarm_runtime.verify import verify_recording
+from swarm_runtime.wire import keys, messages
 
 PY = sys.executable
 ALTERED_DRONE, ALTERED_TICK = 1, 37

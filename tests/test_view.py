@@ -28,13 +28,13 @@ from foxglove_rules import foxglove_schema_errors, message_errors
 from foxglove_ws import SUBPROTOCOLS, FoxgloveClient
 from helpers import CLI, Proc, ProcessSet, clean_env, free_endpoint, last_json_object, record_run, wait_for
 
-from swarm_runtime import keys, messages
-from swarm_runtime.recording import Recording
+from swarm_runtime.bag.recording import Recording
+from swarm_runtime.bag.scene import SceneBuilder
+from swarm_runtime.bag.scene_channels import layout_json
+from swarm_runtime.bag.viewer import LiveView
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.scene import SceneBuilder
-from swarm_runtime.scene_channels import layout_json
-from swarm_runtime.transport import AGENT_RUNTIME_ENV, RunCredentials, client_config, open_session
-from swarm_runtime.viewer import LiveView
+from swarm_runtime.wire import keys, messages
+from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV, RunCredentials, client_config, open_session
 
 PART_TIMEOUT = 90.0
 

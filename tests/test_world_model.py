@@ -1,4 +1,4 @@
-"""The world's ground truth (world_server.model): detections and integration, against swarm_runtime.frames."""
+"""The world's ground truth (world_server.model): detections and integration, against swarm_runtime.control.frames."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from swarm_runtime import frames
+from swarm_runtime.control import frames
 from swarm_runtime.scenario import load_scenario
 from world_server.model import HOVER, WorldModel
 

@@ -7,7 +7,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from swarm_runtime import frames
+from swarm_runtime.control import frames
 from swarm_runtime.scenario import Scenario
 
 Command3 = tuple[float, float, float]
@@ -42,8 +42,8 @@ class WorldModel:
         """Neighbours drone ``drone_id`` detects: ``(j, x, y)`` in its body frame, sorted by id.
 
         j is detected iff it lies in the sector of angle beta about the drone's body x axis and within
-        ``detection_range`` (the boundary counts as inside): :func:`swarm_runtime.frames.in_fov` of
-        :func:`swarm_runtime.frames.world_to_body`, the same arithmetic inlined (this runs N^2 times a tick).
+        ``detection_range`` (the boundary counts as inside): :func:`swarm_runtime.control.frames.in_fov` of
+        :func:`swarm_runtime.control.frames.world_to_body`, the same arithmetic inlined (this runs N^2 times a tick).
         """
         x, y, theta = self.poses[drone_id]
         c, s = math.cos(theta), math.sin(theta)

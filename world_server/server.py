@@ -11,7 +11,7 @@ Commands are taken on the main thread from a ``FifoChannel`` (no callback thread
 loop itself blocks in Zenoh's channel). A wait is bounded by a session-local wake-up sample on the same
 channel, put by a watchdog thread at the deadline and by the liveliness callback when an agent comes or
 goes. With ``--record FILE`` the world writes every payload it publishes and every sample it receives to
-MCAP through a :class:`~swarm_runtime.recording.QueuedWriter` without a thread: the main loop writes what is
+MCAP through a :class:`~swarm_runtime.bag.recording.QueuedWriter` without a thread: the main loop writes what is
 queued right after publishing a tick's detections, while the agents compute (a writer thread contending for
 the GIL held the loop up as commands came in), and finishes the file before it announces the end.
 """
@@ -30,13 +30,13 @@ from pathlib import Path
 import msgpack
 import zenoh
 
-from swarm_runtime import keys, messages, transport
+from swarm_runtime.bag.recorder import sample_publish_time_ns
+from swarm_runtime.bag.recording import QueuedWriter, RecordingWriter
 from swarm_runtime.errors import DecodeError, RecordingError, ScenarioError, SwarmError, TransportError
-from swarm_runtime.messages import Detections, WorldState
 from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
-from swarm_runtime.recorder import sample_publish_time_ns
-from swarm_runtime.recording import QueuedWriter, RecordingWriter
 from swarm_runtime.scenario import Scenario, load_scenario
+from swarm_runtime.wire import keys, messages, transport
+from swarm_runtime.wire.messages import Detections, WorldState
 
 from .model import HOVER, Command3, WorldModel
 

@@ -13,7 +13,8 @@ from typing import Any
 
 import msgpack
 
-from .errors import DecodeError
+from swarm_runtime.control.types import Command, Detections, QpReport
+from swarm_runtime.errors import DecodeError
 
 #: QP status values of the cmd message.
 QP_STATUSES = ("optimal", "unconstrained", "relaxed", "hold")
@@ -22,52 +23,6 @@ QP_STATUSES = ("optimal", "unconstrained", "relaxed", "hold")
 MAX_ITEMS = 4096
 #: Upper bound on payload size accepted on the wire, bytes.
 MAX_PAYLOAD = 4 * 1024 * 1024
-
-
-@dataclass(frozen=True)
-class Detections:
-    """What drone ``id`` senses at tick ``tick``: own odometry pose (world) and body-frame neighbours.
-
-    ``neighbors`` are what the camera detects (the FOV sector within ``detection_range``); ``proximity``
-    what the all-round proximity sensor senses (every drone within ``world.proximity_range``, any
-    direction; empty without the sensor, and when an older message lacks the field).
-    """
-
-    tick: int
-    t: float
-    pose: tuple[float, float, float]
-    neighbors: tuple[tuple[int, float, float], ...]
-    proximity: tuple[tuple[int, float, float], ...] = ()
-
-
-@dataclass(frozen=True)
-class QpReport:
-    """Diagnostics of one CBF QP solve, as carried in the cmd message.
-
-    ``used``: the FOV neighbours that entered with their three rows (``h`` their eq. (3) values);
-    ``proximity``: the sensed drones that entered with the distance row only; ``slack_fov`` /
-    ``slack_distance``: how much the FOV and the distance rows were loosened (``qp.slack``; 0 unless
-    relaxed, and when an older message lacks the fields).
-    """
-
-    status: str
-    solve_us: float
-    used: tuple[int, ...] = ()
-    h: tuple[tuple[int, float, float, float], ...] = ()
-    proximity: tuple[int, ...] = ()
-    slack_fov: float = 0.0
-    slack_distance: float = 0.0
-
-
-@dataclass(frozen=True)
-class Command:
-    """The body-frame command of one drone for tick ``tick``."""
-
-    tick: int
-    t: float
-    u: tuple[float, float, float]
-    u_des: tuple[float, float, float]
-    qp: QpReport
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ParameterError
+from swarm_runtime.errors import ParameterError
 
 Point = tuple[float, float]
 

@@ -7,7 +7,7 @@ The dual method starts at the unconstrained minimum and adds the most violated r
 the multipliers of the rows it holds non-negative (dual feasible) all the way. So it ends in a finite number
 of steps either at the exact optimum or with a proof that no point satisfies the rows: a row that is
 violated, that no step along the current active set can reduce, and that no active row can make way
-for. That is what :class:`~swarm_runtime.cbf.FovCbf` needs when ADMM's answer does not certify: an
+for. That is what :class:`~swarm_runtime.control.cbf.FovCbf` needs when ADMM's answer does not certify: an
 exact optimum, or a trustworthy "infeasible".
 
 Reference: D. Goldfarb and A. Idnani, "A numerically stable dual method for solving strictly convex

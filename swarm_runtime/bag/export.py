@@ -1,9 +1,9 @@
 """``swarm export FILE --foxglove OUT``: a recording rewritten as an MCAP file the Foxglove app can show.
 
 Foxglove does not decode msgpack, so the export feeds the recording tick by tick to the scene builder that
-the live viewer uses too (:mod:`swarm_runtime.scene`: the topics, the scene and the JSON Schemas are
+the live viewer uses too (:mod:`swarm_runtime.bag.scene`: the topics, the scene and the JSON Schemas are
 described there) and writes what it builds with the ``foxglove-sdk`` MCAP writer. ``--layout FILE`` also
-writes the Foxglove layout that goes with it (:func:`swarm_runtime.scene_channels.write_layout`).
+writes the Foxglove layout that goes with it (:func:`swarm_runtime.bag.scene_channels.write_layout`).
 
 Times: every message's log time (and every entity's timestamp) is the SIM time of its tick, anchored at
 the recording's first log time: ``start_ns + round(t * 1e9)``. The timeline then plays at the physical
@@ -22,11 +22,11 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import RecordingError
-from .messages import Command, Detections
-from .plots import LONG_TICKS, Run, load_run, progress
-from .scene import FOV_RADIUS, SCENE_TOPIC, SceneBuilder
-from .scene_channels import FoxgloveChannels, json_schemas, write_layout
+from swarm_runtime.bag.plots import LONG_TICKS, Run, load_run, progress
+from swarm_runtime.bag.scene import FOV_RADIUS, SCENE_TOPIC, SceneBuilder
+from swarm_runtime.bag.scene_channels import FoxgloveChannels, json_schemas, write_layout
+from swarm_runtime.errors import RecordingError
+from swarm_runtime.wire.messages import Command, Detections
 
 __all__ = ["FOV_RADIUS", "SCENE_TOPIC", "ExportReport", "cmd_export", "export_foxglove", "json_schemas"]
 

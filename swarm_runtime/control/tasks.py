@@ -10,9 +10,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from . import frames
-from .coverage import coverage_law_body, voronoi_centroid
-from .errors import ParameterError
+from swarm_runtime.control import frames
+from swarm_runtime.control.coverage import coverage_law_body, voronoi_centroid
+from swarm_runtime.errors import ParameterError
 
 TASK_KINDS = ("coverage", "waypoint", "hold")
 

@@ -11,8 +11,8 @@ from typing import Any
 
 import zenoh
 
-from . import keys, messages, transport
-from .errors import DecodeError, TransportError
+from swarm_runtime.errors import DecodeError, TransportError
+from swarm_runtime.wire import keys, messages, transport
 
 log = logging.getLogger("discovery")
 

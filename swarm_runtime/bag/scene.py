@@ -3,7 +3,7 @@
 :class:`SceneBuilder` turns the run's messages (world states, detections, commands) into what Foxglove
 shows, and knows nothing of where they come from or go to: ``swarm export --foxglove`` feeds it a
 recording tick by tick, ``swarm view`` feeds it the newest samples off Zenoh.
-:class:`~swarm_runtime.scene_channels.FoxgloveChannels` logs what it builds to a ``foxglove.Context`` (an
+:class:`~swarm_runtime.bag.scene_channels.FoxgloveChannels` logs what it builds to a ``foxglove.Context`` (an
 MCAP file, a WebSocket server, or both).
 
 Topics (stable: one layout serves every run):
@@ -19,10 +19,10 @@ Topics (stable: one layout serves every run):
   ``/drone/<id>/h``, ``/drone/<id>/u``, ``/drone/<id>/u_des``, ``/drone/<id>/qp``,
   ``/drone/<id>/detections``; and ``/world/metrics`` (pair distances, edge counts) and ``/world/qp``
   (minima of h over every drone's last command, worst solve time, status counts), with the schemas of
-  :func:`~swarm_runtime.scene_channels.json_schemas`.
+  :func:`~swarm_runtime.bag.scene_channels.json_schemas`.
 
 Their JSON Schemas, the sink that logs the items to a ``foxglove.Context`` and the Foxglove layout are in
-:mod:`swarm_runtime.scene_channels`.
+:mod:`swarm_runtime.bag.scene_channels`.
 """
 
 from __future__ import annotations
@@ -32,10 +32,10 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from . import frames
-from .messages import QP_STATUSES, Command, Detections, WorldState
-from .plots import PALETTE
-from .scenario import Scenario
+from swarm_runtime.bag.plots import PALETTE
+from swarm_runtime.control import frames
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.wire.messages import QP_STATUSES, Command, Detections, WorldState
 
 __all__ = [
     "FOV_RADIUS",

@@ -16,8 +16,8 @@ from itertools import combinations
 
 import numpy as np
 
-from . import active_set
-from .errors import ParameterError
+from swarm_runtime.control import active_set
+from swarm_runtime.errors import ParameterError
 
 #: The relaxations of an infeasible hard QP (:class:`CbfParams` ``relaxation``; DESIGN.md).
 RELAXATIONS = ("safety-first", "uniform")
@@ -442,7 +442,7 @@ class FovCbf:
        ADMM from its last iterate, or from the last exact answer when steps 0 or 3 found it (warm start).
     2. The certified polish holds the rows OSQP's multipliers mark as active tight, exactly, and keeps
        the answer only if the KKT conditions hold: then it is the exact optimum.
-    3. Otherwise the exact dual active-set method (:mod:`swarm_runtime.active_set`) solves the QP, or
+    3. Otherwise the exact dual active-set method (:mod:`swarm_runtime.control.active_set`) solves the QP, or
        proves it infeasible.
     4. Infeasible (the neighbours' worst case asks more than the own speed limits allow): the relaxation
        is lexicographic, as ``relaxation`` says. ``"safety-first"``: first the least uniform amount

@@ -9,10 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from . import frames
-from .coverage import coverage_cost
-from .recording import Recording
-from .scenario import Scenario, scenario_from_toml
+from swarm_runtime.bag.recording import Recording
+from swarm_runtime.control import frames
+from swarm_runtime.control.coverage import coverage_cost
+from swarm_runtime.scenario import Scenario, scenario_from_toml
 
 
 @dataclass

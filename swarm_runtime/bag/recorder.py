@@ -17,11 +17,11 @@ import time
 import msgpack
 import zenoh
 
-from . import discovery, keys
-from .errors import ScenarioError, SwarmError
-from .process import emit_status, install_signal_handlers, setup_logging
-from .recording import QueuedWriter, RecordingWriter
-from .scenario import scenario_from_map
+from swarm_runtime.bag.recording import QueuedWriter, RecordingWriter
+from swarm_runtime.errors import ScenarioError, SwarmError
+from swarm_runtime.process import emit_status, install_signal_handlers, setup_logging
+from swarm_runtime.scenario import scenario_from_map
+from swarm_runtime.wire import discovery, keys
 
 log = logging.getLogger("recorder")
 
@@ -90,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m swarm_runtime.recorder`` and ``swarm record``."""
+    """Entry point of ``python -m swarm_runtime.bag.recorder`` and ``swarm record``."""
     args = build_parser().parse_args(argv)
     setup_logging("recorder")
     stop = threading.Event()

@@ -2,7 +2,7 @@
 
 The viewer connects to the run's router like the recorder (its own ``viewer`` credentials may read
 everything of the run and write nothing), subscribes to ``swarm/<run>/**`` and serves what
-:class:`~swarm_runtime.scene.SceneBuilder` makes of it (the same scene and channels as ``swarm export
+:class:`~swarm_runtime.bag.scene.SceneBuilder` makes of it (the same scene and channels as ``swarm export
 --foxglove``) with ``foxglove-sdk``'s WebSocket server.
 
 It never slows the run. Its Zenoh callback only appends the sample to a bounded queue (full: the oldest
@@ -27,12 +27,12 @@ from typing import Any
 
 import zenoh
 
-from . import discovery, keys, messages
-from .errors import DecodeError, ScenarioError, SwarmError
-from .process import RejectLog, emit_status, install_signal_handlers, setup_logging
-from .scenario import scenario_from_map
-from .scene import Item, SceneBuilder
-from .scene_channels import FoxgloveChannels, write_layout
+from swarm_runtime.bag.scene import Item, SceneBuilder
+from swarm_runtime.bag.scene_channels import FoxgloveChannels, write_layout
+from swarm_runtime.errors import DecodeError, ScenarioError, SwarmError
+from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
+from swarm_runtime.scenario import scenario_from_map
+from swarm_runtime.wire import discovery, keys, messages
 
 __all__ = ["DEFAULT_PORT", "DEFAULT_RATE", "LiveView", "ViewCounts", "app_url", "main"]
 
@@ -222,7 +222,7 @@ def _stop_server(server: Any, timeout: float = STOP_TIMEOUT_S) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m swarm_runtime.viewer`` and ``swarm view``."""
+    """Entry point of ``python -m swarm_runtime.bag.viewer`` and ``swarm view``."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.rate > 0:

@@ -1,8 +1,8 @@
 """A sweep's figures: one row per run, and the summary per drone count and variant.
 
-A run's figures come from :func:`swarm_runtime.metrics.compute`, the function behind ``swarm run``'s
+A run's figures come from :func:`swarm_runtime.bag.metrics.compute`, the function behind ``swarm run``'s
 summary, applied to the run's world states and commands (a recording, or the in-process engine's
-:class:`~swarm_runtime.engine.InMemoryRun`, which reads the same way). Only what that summary lacks is
+:class:`~swarm_runtime.sweep.engine.InMemoryRun`, which reads the same way). Only what that summary lacks is
 computed here: the initial edges still present at the end and the formation's rotation. ``relaxed_share``
 is ``ticks_relaxed / ticks``, the share ``swarm run``'s summary prints.
 """
@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from .messages import WorldState
-from .metrics import compute
-from .scenario import Scenario
+from swarm_runtime.bag.metrics import compute
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.wire.messages import WorldState
 
 __all__ = ["COLUMNS", "formation_rotation", "run_row", "summarize"]
 

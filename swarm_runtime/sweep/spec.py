@@ -15,7 +15,7 @@ merged over the base (dotted keys name scenario fields)::
     room = [[0, 0], [10, 0], [10, 6], [0, 6]]
     density = { kind = "uniform" }
 
-    [starts]                         # swarm_runtime.starts.StartSpec; every field optional
+    [starts]                         # swarm_runtime.sweep.starts.StartSpec; every field optional
     margin = 0.5
     min_separation = 0.75            # default 1.5 D
     headings = "random"              # or "facing"
@@ -41,10 +41,10 @@ from dataclasses import dataclass, field
 from importlib import resources
 from typing import Any
 
-from .cbf import CbfParams
-from .errors import ScenarioError, SwarmError
-from .scenario import Scenario, load_scenario, scenario_from_map
-from .starts import HEADINGS, REQUIREMENTS, StartSpec, random_start
+from swarm_runtime.control.cbf import CbfParams
+from swarm_runtime.errors import ScenarioError, SwarmError
+from swarm_runtime.scenario import Scenario, load_scenario, scenario_from_map
+from swarm_runtime.sweep.starts import HEADINGS, REQUIREMENTS, StartSpec, random_start
 
 __all__ = ["RunSpec", "Sweep", "SweepError", "builtin_sweeps", "load_sweep", "sweep_from_map"]
 
@@ -153,7 +153,7 @@ class Sweep:
 
         Raises
         ------
-        swarm_runtime.starts.StartError
+        swarm_runtime.sweep.starts.StartError
             If no feasible start is found for ``(n, seed)``.
         """
         poses = random_start(n, seed, self.starts)

@@ -1,6 +1,6 @@
 """Running a sweep: every run a lockstep run, spread over worker processes or a Dask cluster.
 
-Each run executes in-process by default (:func:`swarm_runtime.engine.run_lockstep`, bit-identical to a
+Each run executes in-process by default (:func:`swarm_runtime.sweep.engine.run_lockstep`, bit-identical to a
 ``swarm run`` of the same scenario) or, with ``distributed=True``, as a real ``swarm run`` (world,
 recorder and agents as processes over Zenoh) whose recording is read back. Runs go to a
 :class:`concurrent.futures.ProcessPoolExecutor` with the ``spawn`` start method (fresh interpreters, as
@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .scenario import scenario_from_toml
-from .sweep import RunSpec, Sweep
-from .sweep_metrics import COLUMNS, run_row, summarize
+from swarm_runtime.scenario import scenario_from_toml
+from swarm_runtime.sweep.metrics import COLUMNS, run_row, summarize
+from swarm_runtime.sweep.spec import RunSpec, Sweep
 
 __all__ = ["SweepResult", "execute", "run_sweep"]
 
@@ -78,7 +78,7 @@ def _error_row(spec: RunSpec, engine: str, wall: float, error: str) -> dict[str,
 
 
 def _run_inprocess(spec: RunSpec) -> dict[str, Any]:
-    from .engine import run_lockstep
+    from swarm_runtime.sweep.engine import run_lockstep
 
     scenario = scenario_from_toml(spec.scenario_toml, "<sweep>")
     t0 = time.perf_counter()
@@ -90,7 +90,7 @@ def _run_inprocess(spec: RunSpec) -> dict[str, Any]:
 
 
 def _run_distributed(spec: RunSpec) -> dict[str, Any]:
-    from .recording import Recording
+    from swarm_runtime.bag.recording import Recording
 
     scenario = scenario_from_toml(spec.scenario_toml, "<sweep>")
     with tempfile.TemporaryDirectory(prefix="swarm-sweep-") as tmp:
@@ -128,7 +128,7 @@ def execute(spec: RunSpec, distributed: bool = False) -> dict[str, Any]:
     Returns
     -------
     dict
-        Keys :data:`swarm_runtime.sweep_metrics.COLUMNS`.
+        Keys :data:`swarm_runtime.sweep.metrics.COLUMNS`.
     """
     engine = "distributed" if distributed else "inprocess"
     t0 = time.perf_counter()
@@ -142,7 +142,7 @@ def _worker_init() -> None:
     # Workers leave Ctrl-C to the parent, which stops them; a terminal's SIGINT reaches the whole group.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # And they end with it, however it ends (even SIGKILL): no orphan goes on computing a sweep nobody reads.
-    from .orchestrator import _die_with_parent
+    from swarm_runtime.orchestrator import _die_with_parent
 
     _die_with_parent()
 

@@ -52,8 +52,8 @@ from typing import Any
 
 import zenoh
 
-from . import keys
-from .errors import TransportError
+from swarm_runtime.errors import TransportError
+from swarm_runtime.wire import keys
 
 __all__ = [
     "AGENT_RUNTIME_ENV",

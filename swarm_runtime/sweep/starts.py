@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import SwarmError
+from swarm_runtime.errors import SwarmError
 
 __all__ = [
     "HEADINGS",

@@ -13,7 +13,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from .messages import QP_STATUSES
+from swarm_runtime.wire.messages import QP_STATUSES
 
 __all__ = ["FoxgloveChannels", "json_schemas", "layout_json", "write_layout"]
 
@@ -132,7 +132,7 @@ class FoxgloveChannels:
         Where the channels live: every sink of the context (an MCAP writer, a WebSocket server) gets
         every message.
     topics : list of (str, str)
-        ``(topic, kind)`` to declare now (:meth:`~swarm_runtime.scene.SceneBuilder.topics`); others are declared when first
+        ``(topic, kind)`` to declare now (:meth:`~swarm_runtime.bag.scene.SceneBuilder.topics`); others are declared when first
         logged.
     """
 

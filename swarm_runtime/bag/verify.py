@@ -1,6 +1,6 @@
 """``swarm verify``: re-run every drone's controller offline on its recorded detections and compare.
 
-Each drone gets a fresh :class:`~swarm_runtime.controller.DroneController` built from the scenario stored
+Each drone gets a fresh :class:`~swarm_runtime.control.controller.DroneController` built from the scenario stored
 in the recording (the same object the agent ran, so the QP warm starts evolve identically). Its
 detections are fed in the order the agent received them (the recorder's log-time order, which is tick
 order for a normal run), and every command it returns is compared with the command recorded for the
@@ -24,11 +24,10 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from . import keys, messages
-from .controller import DroneController
-from .errors import DecodeError, RecordingError, ScenarioError
-from .recording import Recording
-from .scenario import Scenario, scenario_as_recorded
+from swarm_runtime.bag.recording import Recording
+from swarm_runtime.errors import DecodeError, RecordingError, ScenarioError
+from swarm_runtime.scenario import Scenario, scenario_as_recorded
+from swarm_runtime.wire import keys, messages
 
 __all__ = ["DroneReport", "Mismatch", "VerifyReport", "cmd_verify", "scenario_of", "verify_recording"]
 
@@ -282,7 +281,7 @@ def verify_recording(
     for drone in sorted(known):
         dr = DroneReport(drone=drone)
         report.drones[drone] = dr
-        controller = DroneController(scenario, drone)
+        controller = scenario.drone_controller(drone)
         queued = cmds.get(drone, {})
         for det in dets.get(drone, []):
             new = controller.step(det)

@@ -1,7 +1,7 @@
 """``swarm plot``: the paper's figures from a recording, as PNG files.
 
 Data and drawing are kept apart. The ``*_data`` functions are pure: they take a
-:class:`~swarm_runtime.recording.Recording` (and its scenario) and return plain numpy series, so a test can
+:class:`~swarm_runtime.bag.recording.Recording` (and its scenario) and return plain numpy series, so a test can
 check that what goes into a figure is what the recording holds. The ``draw_*`` functions take those series
 and write one PNG each with matplotlib's Agg canvas (no display, no pyplot state).
 
@@ -33,12 +33,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import frames
-from .coverage import coverage_cost
-from .errors import RecordingError, ScenarioError
-from .messages import QP_STATUSES
-from .recording import Recording
-from .scenario import Scenario, scenario_from_map, scenario_from_toml
+from swarm_runtime.bag.recording import Recording
+from swarm_runtime.control import frames
+from swarm_runtime.control.coverage import coverage_cost
+from swarm_runtime.errors import RecordingError, ScenarioError
+from swarm_runtime.scenario import Scenario, scenario_from_map, scenario_from_toml
+from swarm_runtime.wire.messages import QP_STATUSES
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes

@@ -44,10 +44,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import keys, messages
-from .errors import DecodeError, RecordingError, ScenarioError, SwarmError, TransportError
-from .process import emit_status
-from .recording import RecordedMessage, Recording
+from swarm_runtime.bag.recording import RecordedMessage, Recording
+from swarm_runtime.errors import DecodeError, RecordingError, ScenarioError, SwarmError, TransportError
+from swarm_runtime.process import emit_status
+from swarm_runtime.wire import keys, messages
 
 __all__ = [
     "ReplayPlan",
@@ -178,7 +178,10 @@ def plan_replay(rec: Recording, patterns: Iterable[str] | None = None) -> Replay
 
 def _config_of(rec: Recording, run: str) -> tuple[bytes, tuple[int, ...]]:
     """The config payload to serve (the recorded message if it is a valid scenario, else the scenario)."""
-    from .scenario import scenario_from_map, scenario_from_toml  # imports the solver stack: only when needed
+    from swarm_runtime.scenario import (  # imports the solver stack: only when needed
+        scenario_from_map,
+        scenario_from_toml,
+    )
 
     for msg in rec.messages(topics=[keys.config(run)]):
         try:
@@ -365,7 +368,7 @@ class _Tokens:
 
 
 def _load_client_credentials(path: str | None):
-    from . import discovery, transport
+    from swarm_runtime.wire import discovery, transport
 
     if path:
         try:
@@ -383,7 +386,7 @@ def _load_client_credentials(path: str | None):
 
 def _open_session(args: argparse.Namespace, run: str):
     """The replay's session: a client of ``--connect``, or the router at ``--listen``."""
-    from . import discovery, transport
+    from swarm_runtime.wire import discovery, transport
 
     creds_path = getattr(args, "credentials", None)
     if args.listen:
@@ -494,7 +497,7 @@ def _interrupts(stop: threading.Event) -> Iterator[None]:
 def _replay(args: argparse.Namespace, plan: ReplayPlan, rec: Recording, stop: threading.Event) -> int:
     import zenoh
 
-    from . import transport
+    from swarm_runtime.wire import transport
 
     rate = float(args.rate)
     start_delay = float(getattr(args, "start_delay", DEFAULT_START_DELAY))
@@ -741,7 +744,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m swarm_runtime.replay`` (every option, including those ``swarm replay`` may lack)."""
+    """Entry point of ``python -m swarm_runtime.bag.replay`` (every option, including those ``swarm replay`` may lack)."""
     return cmd_replay(build_parser().parse_args(argv))
 
 

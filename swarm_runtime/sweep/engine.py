@@ -2,16 +2,16 @@
 
 Each tick does what a lockstep ``swarm run`` does, in the same order and through the same code: the
 world's :class:`~world_server.model.WorldModel` computes every drone's detections from the true poses;
-each detections message is encoded and decoded through :mod:`swarm_runtime.messages` exactly as on the
-wire; each drone's :class:`~swarm_runtime.controller.DroneController` (built, as an agent builds it, from
+each detections message is encoded and decoded through :mod:`swarm_runtime.wire.messages` exactly as on the
+wire; each drone's :class:`~swarm_runtime.control.controller.DroneController` (built, as an agent builds it, from
 the scenario map the world serves) answers; its command crosses the wire format the same way; the world
 applies it unless it breaks the speed limits (as the world server rejects such a command) and integrates
 one dt. The poses and commands are therefore bit-identical to those a ``swarm run`` of the same scenario
 records (``tests/test_sweep.py`` checks it tick by tick against a real recording); only ``solve_us``,
 a wall-clock measurement, differs.
 
-The result, :class:`InMemoryRun`, offers the part of :class:`~swarm_runtime.recording.Recording`'s reading
-API that :func:`swarm_runtime.metrics.compute` uses, so a sweep computes a run's figures with the very
+The result, :class:`InMemoryRun`, offers the part of :class:`~swarm_runtime.bag.recording.Recording`'s reading
+API that :func:`swarm_runtime.bag.metrics.compute` uses, so a sweep computes a run's figures with the very
 definitions of ``swarm run``'s summary.
 """
 
@@ -22,12 +22,10 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 
+from swarm_runtime.scenario import Scenario, scenario_from_map, scenario_from_toml
+from swarm_runtime.wire import messages
+from swarm_runtime.wire.messages import Command, Detections, WorldState
 from world_server.model import WorldModel
-
-from . import messages
-from .controller import DroneController
-from .messages import Command, Detections, WorldState
-from .scenario import Scenario, scenario_from_map, scenario_from_toml
 
 __all__ = ["InMemoryRun", "StateStamp", "run_lockstep"]
 
@@ -41,7 +39,7 @@ class StateStamp:
 
 @dataclass
 class InMemoryRun:
-    """What a lockstep run produced, kept in memory; reads like a :class:`~swarm_runtime.recording.Recording`.
+    """What a lockstep run produced, kept in memory; reads like a :class:`~swarm_runtime.bag.recording.Recording`.
 
     Parameters
     ----------
@@ -128,7 +126,7 @@ def run_lockstep(
     world_side, agent_side = _wire_scenarios(scenario)
     model = WorldModel(world_side)
     ids = model.ids
-    controllers = {i: DroneController(agent_side, i) for i in ids}
+    controllers = {i: agent_side.drone_controller(i) for i in ids}
     # The world rejects a command faster than the limits (server.WorldServer._on_cmd), with its tolerance.
     speed_limit = world_side.cbf.v_max * (1.0 + 1e-6) + 1e-9
     omega_limit = world_side.cbf.omega_max * (1.0 + 1e-6) + 1e-9

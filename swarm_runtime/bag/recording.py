@@ -50,8 +50,8 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
-from . import keys, messages
-from .errors import DecodeError, RecordingError
+from swarm_runtime.errors import DecodeError, RecordingError
+from swarm_runtime.wire import keys, messages
 
 _log = logging.getLogger("recording")
 
@@ -91,7 +91,7 @@ _MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
 
 def _default_library() -> str:
     # Imported lazily: the package __init__ may one day import this module.
-    from . import __version__
+    from swarm_runtime import __version__
 
     return f"swarm_runtime {__version__}"
 

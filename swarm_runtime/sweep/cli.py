@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .errors import SwarmError
+from swarm_runtime.errors import SwarmError
 
 __all__ = ["add_arguments", "cmd_sweep"]
 
@@ -110,8 +110,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """``swarm sweep``: see the module docstring for the exit codes."""
     import json
 
-    from .sweep import load_sweep
-    from .sweep_runner import run_sweep
+    from swarm_runtime.sweep.runner import run_sweep
+    from swarm_runtime.sweep.spec import load_sweep
 
     try:
         sweep = load_sweep(args.sweep)
@@ -153,7 +153,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.stop()
     if not args.no_plots and result.rows:
-        from .sweep_plots import write_sweep_figures
+        from swarm_runtime.sweep.plots import write_sweep_figures
 
         write_sweep_figures(out)
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))

@@ -89,7 +89,7 @@ def write_sweep_figures(directory: Path, out_dir: Path | None = None) -> list[Pa
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .sweep_runner import read_results
+    from swarm_runtime.sweep.runner import read_results
 
     directory = Path(directory)
     out_dir = Path(out_dir) if out_dir is not None else directory

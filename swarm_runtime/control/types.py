@@ -1,0 +1,55 @@
+"""What one drone's controller takes in and gives out: its detections and its command.
+
+Plain frozen dataclasses, transport-free: :mod:`swarm_runtime.wire.messages` encodes and decodes them as
+the ``detections`` and ``cmd`` messages of DESIGN.md, and re-exports them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Detections:
+    """What drone ``id`` senses at tick ``tick``: own odometry pose (world) and body-frame neighbours.
+
+    ``neighbors`` are what the camera detects (the FOV sector within ``detection_range``); ``proximity``
+    what the all-round proximity sensor senses (every drone within ``world.proximity_range``, any
+    direction; empty without the sensor, and when an older message lacks the field).
+    """
+
+    tick: int
+    t: float
+    pose: tuple[float, float, float]
+    neighbors: tuple[tuple[int, float, float], ...]
+    proximity: tuple[tuple[int, float, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class QpReport:
+    """Diagnostics of one CBF QP solve, as carried in the cmd message.
+
+    ``used``: the FOV neighbours that entered with their three rows (``h`` their eq. (3) values);
+    ``proximity``: the sensed drones that entered with the distance row only; ``slack_fov`` /
+    ``slack_distance``: how much the FOV and the distance rows were loosened (``qp.slack``; 0 unless
+    relaxed, and when an older message lacks the fields).
+    """
+
+    status: str
+    solve_us: float
+    used: tuple[int, ...] = ()
+    h: tuple[tuple[int, float, float, float], ...] = ()
+    proximity: tuple[int, ...] = ()
+    slack_fov: float = 0.0
+    slack_distance: float = 0.0
+
+
+@dataclass(frozen=True)
+class Command:
+    """The body-frame command of one drone for tick ``tick``."""
+
+    tick: int
+    t: float
+    u: tuple[float, float, float]
+    u_des: tuple[float, float, float]
+    qp: QpReport

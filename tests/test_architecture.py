@@ -1,0 +1,120 @@
+"""The house: which part of the package may import which (read from the modules' import statements)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("swarm_runtime", "world_server", "drone_agent")
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _imports(path: Path) -> set[str]:
+    """Every module that ``path`` imports, absolute (relative imports resolved), at any depth."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                module = ".".join([*base, node.module] if node.module else base)
+            else:
+                module = node.module or ""
+            found.add(module)
+            # `from pkg import mod` imports pkg.mod when it is a module
+            found.update(f"{module}.{alias.name}" for alias in node.names)
+    return found
+
+
+def _graph() -> dict[str, set[str]]:
+    modules = {
+        _module_name(p): p
+        for pkg in PACKAGES
+        for p in (ROOT / pkg).rglob("*.py")
+        if "__pycache__" not in p.parts
+    }
+    return {name: {m for m in _imports(path) if m in modules} for name, path in modules.items()}
+
+
+GRAPH = _graph()
+
+
+def _part(module: str) -> str:
+    """``swarm_runtime.control.cbf`` -> ``swarm_runtime.control``; root modules are their own part."""
+    parts = module.split(".")
+    if parts[0] == "swarm_runtime" and len(parts) > 2:
+        return ".".join(parts[:2])
+    return module if parts[0] == "swarm_runtime" else parts[0]
+
+
+def test_graph_covers_the_package() -> None:
+    assert "swarm_runtime.control.cbf" in GRAPH and "swarm_runtime.wire.messages" in GRAPH
+    assert "swarm_runtime.control.cbf" in GRAPH["swarm_runtime.control.controller"]
+
+
+def test_control_imports_only_control_and_the_errors() -> None:
+    for module, deps in GRAPH.items():
+        if _part(module) == "swarm_runtime.control":
+            bad = {d for d in deps if _part(d) not in ("swarm_runtime.control", "swarm_runtime.errors")}
+            bad.discard("swarm_runtime")  # the package's __init__ holds only the errors and the version
+            assert not bad, f"{module} imports {sorted(bad)}"
+
+
+@pytest.mark.parametrize("part", ["swarm_runtime.control", "swarm_runtime.wire"])
+def test_no_transport_or_file_library_where_it_does_not_belong(part: str) -> None:
+    banned = {"zenoh", "mcap"} if part == "swarm_runtime.control" else {"mcap"}
+    for module, path in ((m, p) for m, p in _paths().items() if _part(m) == part):
+        third_party = {i.split(".")[0] for i in _imports(path)}
+        assert not third_party & banned, f"{module} imports {sorted(third_party & banned)}"
+
+
+def test_wire_does_not_import_bag() -> None:
+    for module, deps in GRAPH.items():
+        if _part(module) == "swarm_runtime.wire":
+            assert not {d for d in deps if _part(d) == "swarm_runtime.bag"}, module
+
+
+def test_world_and_agent_never_import_each_other() -> None:
+    for module, deps in GRAPH.items():
+        top = module.split(".")[0]
+        other = {"world_server": "drone_agent", "drone_agent": "world_server"}.get(top)
+        if other:
+            assert not {d for d in deps if d.split(".")[0] == other}, module
+
+
+def test_no_cycle_between_the_parts() -> None:
+    parts: dict[str, set[str]] = {}
+    for module, deps in GRAPH.items():
+        parts.setdefault(_part(module), set()).update(_part(d) for d in deps if _part(d) != _part(module))
+    subpackages = {
+        p for p in parts if p.count(".") == 1 and p.split(".")[1] in ("control", "wire", "bag", "sweep")
+    }
+    for a in subpackages:
+        seen, stack = set(), [d for d in parts[a] if d in subpackages]
+        while stack:
+            b = stack.pop()
+            assert b != a, f"{a} imports itself back through {sorted(seen)}"
+            if b not in seen:
+                seen.add(b)
+                stack.extend(d for d in parts.get(b, ()) if d in subpackages)
+
+
+def _paths() -> dict[str, Path]:
+    return {
+        _module_name(p): p
+        for pkg in PACKAGES
+        for p in (ROOT / pkg).rglob("*.py")
+        if "__pycache__" not in p.parts
+    }

@@ -25,6 +25,7 @@ import zenoh
 from swarm_runtime import discovery, keys, messages, transport
 from swarm_runtime.controller import DroneController
 from swarm_runtime.errors import DecodeError, ScenarioError, SwarmError, TransportError
+from swarm_runtime.messages import Detections
 from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
 from swarm_runtime.scenario import Scenario, scenario_from_map
 
@@ -83,7 +84,7 @@ class Agent:
         #: Lockstep: park samples older than this (s) for :meth:`serve_parked`; None: answer all at once.
         self.late_s: float | None = None
         self._min_lag: float | None = None
-        self._parked: zenoh.Sample | None = None
+        self._parked: Detections | None = None
         self._park_cond = threading.Condition()
         self._closing = False
 
@@ -105,26 +106,35 @@ class Agent:
         return lag - self._min_lag > self.late_s
 
     def on_sample(self, sample: zenoh.Sample) -> None:
-        """Lockstep callback: answer a fresh sample at once, park a late one for the drone thread."""
+        """Lockstep callback: answer a fresh sample at once, park a late one for the drone thread.
+
+        A late sample is decoded before it is parked, so a bad payload is rejected (and counted) here
+        and can never displace good detections waiting in the park: only newer good detections do.
+        """
         if not self._late(sample):
             self.on_detections(sample)
             return
+        det = self._decode(sample)
+        if det is None:
+            return
         with self._park_cond:
             if self._parked is not None:
-                self.superseded += 1
-            self._parked = sample
+                self.superseded += 1  # one of the two is never answered
+                if det.tick <= self._parked.tick:
+                    return  # older than what is parked already
+            self._parked = det
             self._park_cond.notify()
 
     def serve_parked(self) -> None:
-        """Lockstep: answer the newest parked sample whenever there is one, until :meth:`stop`."""
+        """Lockstep: answer the newest parked detections whenever there are some, until :meth:`stop`."""
         while True:
             with self._park_cond:
                 while self._parked is None and not self._closing:
                     self._park_cond.wait()
                 if self._closing:
                     return
-                sample, self._parked = self._parked, None
-            self.on_detections(sample)
+                det, self._parked = self._parked, None
+            self.answer(det)
 
     def stop(self) -> None:
         """End :meth:`serve_parked`."""
@@ -132,16 +142,24 @@ class Agent:
             self._closing = True
             self._park_cond.notify_all()
 
-    def on_detections(self, sample: zenoh.Sample) -> None:
-        """Decode and answer one detections sample; a bad payload is logged once per key and dropped."""
+    def _decode(self, sample: zenoh.Sample) -> Detections | None:
+        """The sample's detections; a bad payload is logged once per key, counted and dropped (None)."""
         try:
-            det = messages.decode_detections(sample.payload.to_bytes())
+            return messages.decode_detections(sample.payload.to_bytes())
         except DecodeError as exc:
             self.rejects.reject(self.key, exc)
-            return
         except Exception as exc:  # on Zenoh's thread: nothing may escape
             self.rejects.reject(self.key, f"unreadable sample: {exc!r}")
-            return
+        return None
+
+    def on_detections(self, sample: zenoh.Sample) -> None:
+        """Decode and answer one detections sample; a bad payload is logged once per key and dropped."""
+        det = self._decode(sample)
+        if det is not None:
+            self.answer(det)
+
+    def answer(self, det: Detections) -> None:
+        """Compute and publish the command for ``det``, unless newer detections were answered already."""
         with self._lock:
             if det.tick <= self._last_tick:
                 self.superseded += 1

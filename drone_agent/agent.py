@@ -23,8 +23,8 @@ from pathlib import Path
 import zenoh
 
 from swarm_runtime.control.controller import DroneController
+from swarm_runtime.control.types import Detections
 from swarm_runtime.errors import DecodeError, ScenarioError, SwarmError, TransportError
-from swarm_runtime.messages import Detections
 from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
 from swarm_runtime.scenario import Scenario, scenario_from_map
 from swarm_runtime.wire import discovery, keys, messages, transport

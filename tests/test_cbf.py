@@ -14,14 +14,12 @@ from scipy.optimize import linprog, minimize, nnls
 
 from swarm_runtime.control import active_set
 from swarm_runtime.control import cbf as cbf_mod
-from swarm_runtime.control.cbf import (
-    RELAX_MARGIN,
-    CbfParams,
-    FovCbf,
+from swarm_runtime.control.barrier import (
     barrier_gradient_norms,
     class_k,
     constraint_matrix,
     constraint_rhs,
+    distance_barrier,
     distance_row,
     fov_barrier,
     fov_margin,
@@ -29,7 +27,9 @@ from swarm_runtime.control.cbf import (
     speed_polygon,
     worst_case_neighbor_term,
 )
+from swarm_runtime.control.cbf import CbfParams, FovCbf
 from swarm_runtime.control.frames import in_fov, integrate_body_velocity, vector_world_to_body, world_to_body
+from swarm_runtime.control.relaxation import RELAX_MARGIN
 from swarm_runtime.errors import ParameterError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -98,6 +98,8 @@ def test_fov_barrier_is_eq3():
             h = fov_barrier(float(xs[k]), float(ys[k]), t, 0.5)
             assert h == pytest.approx(ref.barrier(xs[k], ys[k], ref.RefParams(beta_deg=beta)), abs=1e-12)
             assert h_arrays[k] == pytest.approx(h, abs=1e-15)
+            # h3 is the distance barrier alone (what ranks the proximity drones), exactly.
+            assert distance_barrier(float(xs[k]), float(ys[k]), 0.5) == h[2]
 
 
 def test_gradient_norms_class_k_rhs_margin():
@@ -906,6 +908,10 @@ def test_select_proximity_lowest_h3_not_in_the_fov_set():
     # 2 is already a FOV neighbour; of the rest, 6 and 8 tie (h3 = 0.36 - 0.25) and the id decides.
     assert res.proximity == (6, 8)
     assert [j for _, j, _, _ in solver.select_proximity(prox, res.used)] == [6, 8]
+    assert [h3 for h3, _, _, _ in solver.select_proximity(prox, res.used)] == [
+        distance_barrier(0.0, 0.6, p.safe_distance),
+        distance_barrier(0.0, -0.6, p.safe_distance),
+    ]
     assert [j for _, j, _, _ in FovCbf(CbfParams(max_proximity=9)).select_proximity(prox, (2,))] == [
         6,
         8,
@@ -1107,3 +1113,13 @@ def test_safety_first_second_lp_on_a_degenerate_vertex():
     assert res.slack_distance == pytest.approx(want.slack_distance, abs=1e-9)
     assert res.slack_fov == pytest.approx(want.slack_fov, abs=1e-8)
     assert np.max(np.abs(np.array(res.u) - want.u)) <= 1e-6
+
+
+def test_cbf_module_still_exports_what_callers_import():
+    """The rows moved to barrier.py, step 4 to relaxation.py: ``swarm_runtime.control.cbf`` re-exports them."""
+    from swarm_runtime.control import barrier, relaxation
+
+    assert cbf_mod.constraint_matrix is barrier.constraint_matrix
+    assert cbf_mod.neighbor_rows is barrier.neighbor_rows
+    assert cbf_mod.RELAX_MARGIN == relaxation.RELAX_MARGIN
+    assert set(cbf_mod.__all__) <= set(dir(cbf_mod))

@@ -168,7 +168,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_world(args: argparse.Namespace, rest: list[str]) -> int:
-    from world_server.server import main as world_main
+    from world_server.main import main as world_main
 
     return world_main(rest)
 

@@ -350,10 +350,11 @@ def _velocity(tick: int, t: float, u: tuple[float, float, float]) -> dict[str, A
 
 
 def qp_message(cmd: Command) -> dict[str, Any]:
-    """The ``/drone/<id>/qp`` message of ``cmd``. ``proximity`` and ``slack`` are optional in the command
-    (controllers before proximity sensing do not report them): present only when the command has them."""
+    """The ``/drone/<id>/qp`` message of ``cmd``: status, solve time, which drones entered the QP with
+    which rows, and the relaxation's slacks (commands recorded before proximity sensing decode with no
+    proximity rows and zero slacks)."""
     qp = cmd.qp
-    out: dict[str, Any] = {
+    return {
         "tick": cmd.tick,
         "t": cmd.t,
         "status": qp.status,
@@ -361,17 +362,7 @@ def qp_message(cmd: Command) -> dict[str, Any]:
         "solve_us": qp.solve_us,
         "used": list(qp.used),
         "n_used": len(qp.used),
+        "proximity": [int(j) for j in qp.proximity],
+        "slack_fov": float(qp.slack_fov),
+        "slack_distance": float(qp.slack_distance),
     }
-    proximity = getattr(qp, "proximity", None)
-    if proximity is not None:
-        out["proximity"] = [int(j) for j in proximity]
-    slack = getattr(qp, "slack", None)
-    if isinstance(slack, dict):
-        for name in ("fov", "distance"):
-            if isinstance(slack.get(name), int | float):
-                out[f"slack_{name}"] = float(slack[name])
-    elif slack is not None:
-        for name in ("fov", "distance"):
-            if isinstance(getattr(slack, name, None), int | float):
-                out[f"slack_{name}"] = float(getattr(slack, name))
-    return out

@@ -70,8 +70,8 @@ def json_schemas() -> dict[str, dict[str, Any]]:
         ),
         "qp": _obj(
             "swarm.foxglove.Qp",
-            f"CBF QP diagnostics; status is {statuses}, status_code its index. slack_fov, slack_distance "
-            "and proximity appear when the controller reports them.",
+            f"CBF QP diagnostics; status is {statuses}, status_code its index; proximity: the sensed "
+            "drones that entered with the distance row only; slack_fov / slack_distance: the relaxation's loosenings.",
             {
                 "status": {"type": "string", "description": statuses},
                 "status_code": _INT,
@@ -82,7 +82,16 @@ def json_schemas() -> dict[str, dict[str, Any]]:
                 "slack_fov": _NUM,
                 "slack_distance": _NUM,
             },
-            ["status", "status_code", "solve_us", "used", "n_used"],
+            [
+                "status",
+                "status_code",
+                "solve_us",
+                "used",
+                "n_used",
+                "proximity",
+                "slack_fov",
+                "slack_distance",
+            ],
         ),
         "detections": _obj(
             "swarm.foxglove.Detections",

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -172,17 +171,16 @@ def _is_number(text: str) -> bool:
 
 
 def _cmd(tick: int, status: str = "optimal", h=((1, 0.5, 0.7, 2.0),), **qp_extra: Any) -> Any:
-    qp = QpReport(status, 12.5, tuple(r[0] for r in h), h)
-    if qp_extra:  # a controller that also reports proximity / slack (the safety branch's QpReport)
-        qp = SimpleNamespace(**vars(qp), **qp_extra)
+    qp = QpReport(status, 12.5, tuple(r[0] for r in h), h, **qp_extra)
     return Command(tick, tick * 0.02, (0.1, 0.0, 0.2), (0.2, 0.0, 0.0), qp)
 
 
-def test_qp_message_takes_slack_and_proximity_when_present() -> None:
+def test_qp_message_carries_proximity_rows_and_slacks() -> None:
     plain = qp_message(_cmd(3))
-    assert plain["status"] == "optimal" and plain["status_code"] == 0 and "slack_fov" not in plain
-    newer = qp_message(_cmd(3, "relaxed", proximity=(4,), slack={"fov": 0.25, "distance": 0.0}))
-    assert newer["proximity"] == [4] and newer["slack_fov"] == 0.25 and newer["slack_distance"] == 0.0
+    assert plain["status"] == "optimal" and plain["status_code"] == 0
+    assert plain["proximity"] == [] and plain["slack_fov"] == 0.0 and plain["slack_distance"] == 0.0
+    newer = qp_message(_cmd(3, "relaxed", proximity=(4,), slack_fov=0.25, slack_distance=0.125))
+    assert newer["proximity"] == [4] and newer["slack_fov"] == 0.25 and newer["slack_distance"] == 0.125
     assert newer["status_code"] == 2
     schema = json_schemas()["qp"]
     assert message_errors(plain, schema) == [] and message_errors(newer, schema) == []

@@ -27,7 +27,7 @@ from swarm_runtime.control.types import Detections
 from swarm_runtime.errors import DecodeError, ScenarioError, SwarmError, TransportError
 from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
 from swarm_runtime.scenario import Scenario, scenario_from_map
-from swarm_runtime.wire import discovery, keys, messages, transport
+from swarm_runtime.wire import credentials, discovery, keys, messages, transport
 
 log = logging.getLogger("agent")
 
@@ -285,7 +285,7 @@ def parse_ids(ids: list[int] | None, ranges: list[str] | None) -> list[int]:
     return list(dict.fromkeys(out))
 
 
-def load_drone_credentials(path: str | None, ids: list[int]) -> dict[int, transport.Credentials | None]:
+def load_drone_credentials(path: str | None, ids: list[int]) -> dict[int, credentials.Credentials | None]:
     """Each drone's credentials: from ``path`` or from the environment (one drone only).
 
     ``path`` may hold one drone's part (``{"user", "password"}``, as ``swarm credentials`` writes
@@ -298,7 +298,7 @@ def load_drone_credentials(path: str | None, ids: list[int]) -> dict[int, transp
         If the file cannot be read or lacks a drone.
     """
     if path is None:
-        env = transport.Credentials.from_env()
+        env = credentials.Credentials.from_env()
         if env is not None and len(ids) > 1:
             raise TransportError("one drone's credentials in the environment cannot serve several drones")
         return dict.fromkeys(ids, env)
@@ -309,13 +309,13 @@ def load_drone_credentials(path: str | None, ids: list[int]) -> dict[int, transp
         if "drones" not in data:
             if len(ids) > 1:
                 raise ValueError("several drones need a 'drones' map of id -> {user, password}")
-            return {ids[0]: transport.Credentials.from_dict(data)}
+            return {ids[0]: credentials.Credentials.from_dict(data)}
         drones = dict(data["drones"])
-        out: dict[int, transport.Credentials | None] = {}
+        out: dict[int, credentials.Credentials | None] = {}
         for i in ids:
             if str(i) not in drones:
                 raise ValueError(f"no credentials for drone {i}")
-            out[i] = transport.Credentials.from_dict(drones[str(i)])
+            out[i] = credentials.Credentials.from_dict(drones[str(i)])
         return out
     except (OSError, ValueError, TypeError) as exc:
         raise TransportError(f"credentials file {path}: {exc}") from exc
@@ -335,18 +335,14 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _start_drone(args: argparse.Namespace, drone_id: int, creds: transport.Credentials | None) -> DroneAgent:
+def _start_drone(
+    args: argparse.Namespace, drone_id: int, creds: credentials.Credentials | None
+) -> DroneAgent:
     """Connect, find the run and its scenario, declare: one drone's agent, on a session of its own."""
     session = discovery.connect(args.connect, creds, what=f"drone {drone_id}", timeout=args.start_timeout)
     try:
-        run = (
-            keys.check_run_id(args.run)
-            if args.run
-            else discovery.discover_run(session, timeout=args.start_timeout)
-        )
-        scenario = scenario_from_map(
-            discovery.fetch_config(session, run, timeout=args.start_timeout), source="config"
-        )
+        run, config = discovery.join_run(session, args.run, timeout=args.start_timeout)
+        scenario = scenario_from_map(config, source="config")
         if drone_id not in scenario.drone_ids:
             raise _NoSuchDroneError(f"run {run} has no drone {drone_id} (drones: {list(scenario.drone_ids)})")
         delay = float(os.environ.get(DELAY_ENV, "0") or 0)

@@ -209,7 +209,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 def cmd_credentials(args: argparse.Namespace) -> int:
     from swarm_runtime.scenario import load_scenario
-    from swarm_runtime.wire import keys, transport
+    from swarm_runtime.wire import credentials, keys
 
     try:
         scenario = load_scenario(args.scenario)
@@ -219,15 +219,15 @@ def cmd_credentials(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    creds = transport.RunCredentials.generate(run, scenario.drone_ids)
+    creds = credentials.RunCredentials.generate(run, scenario.drone_ids)
     creds.to_file(out / "run.json")
     for i in scenario.drone_ids:
-        transport.write_private(out / f"drone-{i}.json", json.dumps(creds.for_drone(i), indent=2) + "\n")
-    transport.write_private(
+        credentials.write_private(out / f"drone-{i}.json", json.dumps(creds.for_drone(i), indent=2) + "\n")
+    credentials.write_private(
         out / "recorder.json", json.dumps({"run": run, **creds.recorder.to_dict()}, indent=2) + "\n"
     )
     if creds.viewer is not None:  # swarm view: read-only
-        transport.write_private(
+        credentials.write_private(
             out / "viewer.json", json.dumps({"run": run, **creds.viewer.to_dict()}, indent=2) + "\n"
         )
     print(

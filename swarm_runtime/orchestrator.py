@@ -29,7 +29,7 @@ from pathlib import Path
 from swarm_runtime.errors import SwarmError
 from swarm_runtime.process import parse_status
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.wire import keys, transport
+from swarm_runtime.wire import credentials, keys, transport
 
 _PR_SET_PDEATHSIG = 1
 
@@ -165,7 +165,7 @@ class Orchestrator:
     def start(self) -> None:
         """Start the world, then the recorder (if separate) and the agents; return once all are spawned."""
         sc = self.scenario
-        creds = transport.RunCredentials.generate(self.run, sc.drone_ids)
+        creds = credentials.RunCredentials.generate(self.run, sc.drone_ids)
         self.creds = creds
         self.cred_file = creds.to_file(self.tmp / "credentials.json")
         self.scenario_file = self.tmp / "scenario.toml"
@@ -210,11 +210,11 @@ class Orchestrator:
                 # Several drones' credentials: a private file of this group's only (never the command line).
                 name, env = f"agents-{group[0]}-{group[-1]}", {}
                 data = {"run": self.run, "drones": {str(i): self.creds.drone(i).to_dict() for i in group}}
-                path = transport.write_private(self.tmp / f"{name}.json", json.dumps(data) + "\n")
+                path = credentials.write_private(self.tmp / f"{name}.json", json.dumps(data) + "\n")
                 argv += ["--ids", ",".join(map(str, group)), "--credentials", str(path)]
             self._spawn(name, argv, {**env, **runtime})
 
-    def _start_viewer(self, endpoint: str, creds: transport.RunCredentials) -> None:
+    def _start_viewer(self, endpoint: str, creds: credentials.RunCredentials) -> None:
         """``swarm run --view``: the viewer, ready before any agent is spawned (so before tick 0: the
         world waits for every agent), so it sees the whole run."""
         viewer_creds = creds.viewer or creds.monitor

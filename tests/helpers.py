@@ -24,7 +24,8 @@ from typing import Any, TypeVar
 
 from swarm_runtime.bag.recording import Recording
 from swarm_runtime.wire import keys
-from swarm_runtime.wire.transport import ENV_PASSWORD, ENV_USER, free_tcp_endpoint
+from swarm_runtime.wire.credentials import ENV_PASSWORD, ENV_USER
+from swarm_runtime.wire.transport import free_tcp_endpoint
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable

@@ -28,13 +28,8 @@ from swarm_runtime.bag.recording import Recording
 from swarm_runtime.errors import TransportError
 from swarm_runtime.scenario import load_scenario
 from swarm_runtime.wire import keys, messages
-from swarm_runtime.wire.transport import (
-    AGENT_RUNTIME_ENV,
-    Credentials,
-    RunCredentials,
-    client_config,
-    open_session,
-)
+from swarm_runtime.wire.credentials import Credentials, RunCredentials
+from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV, client_config, open_session
 
 pytestmark = pytest.mark.slow
 

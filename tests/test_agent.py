@@ -9,7 +9,7 @@ import pytest
 
 from drone_agent.agent import load_drone_credentials, parse_ids
 from swarm_runtime.errors import TransportError
-from swarm_runtime.wire.transport import ENV_PASSWORD, ENV_USER, Credentials
+from swarm_runtime.wire.credentials import ENV_PASSWORD, ENV_USER, Credentials
 
 
 def test_parse_ids_merges_ids_and_ranges_in_order_without_duplicates() -> None:

@@ -38,7 +38,8 @@ from swarm_runtime.bag.metrics import compute
 from swarm_runtime.bag.recording import Recording
 from swarm_runtime.scenario import Scenario, load_scenario
 from swarm_runtime.wire import keys, messages
-from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV, Credentials, client_config, open_session
+from swarm_runtime.wire.credentials import Credentials
+from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV, client_config, open_session
 
 pytestmark = pytest.mark.slow
 

@@ -41,7 +41,8 @@ from swarm_runtime.bag.recording import Recording
 from swarm_runtime.control.cbf import FovCbf
 from swarm_runtime.scenario import Scenario, load_scenario, scenario_from_toml
 from swarm_runtime.wire import keys, messages
-from swarm_runtime.wire.transport import RunCredentials, client_config, open_session
+from swarm_runtime.wire.credentials import RunCredentials
+from swarm_runtime.wire.transport import client_config, open_session
 
 pytestmark = pytest.mark.slow
 

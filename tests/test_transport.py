@@ -23,17 +23,15 @@ import zenoh
 
 from swarm_runtime.errors import TransportError
 from swarm_runtime.wire import keys
+from swarm_runtime.wire.access import acl_config
+from swarm_runtime.wire.credentials import Credentials, RunCredentials, write_private
 from swarm_runtime.wire.transport import (
     AGENT_RUNTIME_ENV,
-    Credentials,
-    RunCredentials,
-    acl_config,
     block_publisher,
     client_config,
     free_tcp_endpoint,
     open_session,
     router_config,
-    write_private,
 )
 
 RUN = "r1"

@@ -34,7 +34,8 @@ from swarm_runtime.bag.scene_channels import layout_json
 from swarm_runtime.bag.viewer import LiveView
 from swarm_runtime.scenario import load_scenario
 from swarm_runtime.wire import keys, messages
-from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV, RunCredentials, client_config, open_session
+from swarm_runtime.wire.credentials import RunCredentials
+from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV, client_config, open_session
 
 PART_TIMEOUT = 90.0
 

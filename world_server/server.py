@@ -35,7 +35,7 @@ from swarm_runtime.bag.recording import QueuedWriter, RecordingWriter
 from swarm_runtime.errors import DecodeError, RecordingError, ScenarioError, SwarmError, TransportError
 from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
 from swarm_runtime.scenario import Scenario, load_scenario
-from swarm_runtime.wire import keys, messages, transport
+from swarm_runtime.wire import credentials, keys, messages, transport
 from swarm_runtime.wire.messages import Detections, WorldState
 
 from .model import HOVER, Command3, WorldModel
@@ -498,7 +498,7 @@ def main(argv: list[str] | None = None) -> int:
     creds = None
     try:
         if args.credentials:
-            creds = transport.RunCredentials.from_file(args.credentials)
+            creds = credentials.RunCredentials.from_file(args.credentials)
             run = creds.run
             if args.run and args.run != run:
                 log.error("--run %s does not match the credentials' run %s", args.run, run)

@@ -103,12 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     recorder: Recorder | None = None
     try:
-        run = (
-            keys.check_run_id(args.run)
-            if args.run
-            else discovery.discover_run(session, timeout=args.start_timeout)
-        )
-        config = discovery.fetch_config(session, run, timeout=args.start_timeout)
+        run, config = discovery.join_run(session, args.run, timeout=args.start_timeout)
         scenario_toml = scenario_from_map(config, source="config").to_toml()
         recorder = Recorder(RecordingWriter(args.out, scenario_toml=scenario_toml))
         with (

@@ -368,7 +368,7 @@ class _Tokens:
 
 
 def _load_client_credentials(path: str | None):
-    from swarm_runtime.wire import discovery, transport
+    from swarm_runtime.wire import credentials, discovery
 
     if path:
         try:
@@ -378,7 +378,7 @@ def _load_client_credentials(path: str | None):
         if isinstance(data, dict) and "world" in data and "user" not in data:
             # A run credentials file: the replay stands in for the world.
             try:
-                return transport.Credentials.from_dict(data["world"])
+                return credentials.Credentials.from_dict(data["world"])
             except (ValueError, TypeError) as exc:
                 raise TransportError(f"credentials file {path}: {exc}") from exc
     return discovery.load_credentials(path)
@@ -386,13 +386,13 @@ def _load_client_credentials(path: str | None):
 
 def _open_session(args: argparse.Namespace, run: str):
     """The replay's session: a client of ``--connect``, or the router at ``--listen``."""
-    from swarm_runtime.wire import discovery, transport
+    from swarm_runtime.wire import credentials, discovery, transport
 
     creds_path = getattr(args, "credentials", None)
     if args.listen:
         run_creds = None
         if creds_path:
-            run_creds = transport.RunCredentials.from_file(creds_path)
+            run_creds = credentials.RunCredentials.from_file(creds_path)
             if run_creds.run != run:
                 raise TransportError(
                     f"credentials file {creds_path} is for run {run_creds.run!r}, the recording's run is {run!r}"

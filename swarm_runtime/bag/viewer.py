@@ -246,14 +246,8 @@ def main(argv: list[str] | None = None) -> int:
     server = None
     sink: FoxgloveChannels | None = None
     try:
-        run = (
-            keys.check_run_id(args.run)
-            if args.run
-            else discovery.discover_run(session, timeout=args.start_timeout)
-        )
-        scenario = scenario_from_map(
-            discovery.fetch_config(session, run, timeout=args.start_timeout), source="config"
-        )
+        run, config = discovery.join_run(session, args.run, timeout=args.start_timeout)
+        scenario = scenario_from_map(config, source="config")
         import foxglove
 
         context = foxglove.Context()

@@ -2,36 +2,27 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
-from pathlib import Path
 from typing import Any
 
 import zenoh
 
 from swarm_runtime.errors import DecodeError, TransportError
 from swarm_runtime.wire import keys, messages, transport
+from swarm_runtime.wire.credentials import Credentials
 
 log = logging.getLogger("discovery")
 
 
-def load_credentials(path: str | None) -> transport.Credentials | None:
+def load_credentials(path: str | None) -> Credentials | None:
     """This process's credentials: from ``path`` (a JSON file with ``user``/``password``, e.g. the part of
     ``swarm credentials`` for one drone) or else from the environment; None when neither is given."""
-    if path:
-        try:
-            data = json.loads(Path(path).read_text(encoding="utf-8"))
-            return transport.Credentials.from_dict(data)
-        except (OSError, ValueError) as exc:
-            raise TransportError(f"credentials file {path}: {exc}") from exc
-    return transport.Credentials.from_env()
+    return Credentials.from_file(path) if path else Credentials.from_env()
 
 
-def connect(
-    endpoint: str, creds: transport.Credentials | None, *, what: str, timeout: float
-) -> zenoh.Session:
+def connect(endpoint: str, creds: Credentials | None, *, what: str, timeout: float) -> zenoh.Session:
     """Open a client session to the router at ``endpoint``, retrying until ``timeout`` (the world may
     start after us when parts are started by hand)."""
     deadline = time.monotonic() + timeout
@@ -65,6 +56,36 @@ def discover_run(session: zenoh.Session, *, timeout: float) -> str:
                 f"no run found at this endpoint within {timeout:.0f} s (is a world server up?)"
             )
         time.sleep(0.2)
+
+
+def join_run(session: zenoh.Session, run: str | None, *, timeout: float) -> tuple[str, dict[str, Any]]:
+    """The run to join and its scenario map: ``run`` if given (checked), else the one run served here.
+
+    What every client that is not told the scenario does first (agent, recorder, viewer).
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        A client session to the run's router.
+    run : str or None
+        The run id (``--run``), or None to discover it (:func:`discover_run`).
+    timeout : float
+        Bound on each of finding the run and fetching its config, s.
+
+    Returns
+    -------
+    tuple of (str, dict)
+        The run id and its config (:func:`fetch_config`).
+
+    Raises
+    ------
+    TransportError
+        No run, several runs, or no config within ``timeout``.
+    ValueError
+        ``run`` is not a valid run id.
+    """
+    run = keys.check_run_id(run) if run else discover_run(session, timeout=timeout)
+    return run, fetch_config(session, run, timeout=timeout)
 
 
 def fetch_config(session: zenoh.Session, run: str, *, timeout: float) -> dict[str, Any]:

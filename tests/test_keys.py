@@ -160,3 +160,14 @@ def test_trailing_newline_is_rejected(which):
             keys.parse("swarm/r/config\n")
     else:
         assert keys.message_kind("swarm/r/drone/1/cmd\n") is None
+
+
+@pytest.mark.parametrize("run", RUNS)
+def test_drone_of(run):
+    assert keys.drone_of(keys.detections(run, 3)) == 3
+    assert keys.drone_of(keys.cmd(run, 12)) == 12
+    assert keys.drone_of(keys.drone_alive(run, 0)) == 0
+    for other in (keys.config(run), keys.world_state(run), keys.world_alive(run), keys.recorder_alive(run)):
+        assert keys.drone_of(other) is None
+    assert keys.drone_of("not/a/swarm/key") is None
+    assert keys.drone_of(f"swarm/{run}/drone/03/cmd") is None  # not canonical: not a key of the layout

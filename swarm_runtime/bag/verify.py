@@ -259,14 +259,11 @@ def verify_recording(
     dets: dict[int, list[messages.Detections]] = {}
     cmds: dict[int, dict[int, deque[messages.Command]]] = {}
     for msg in rec.messages(kinds=["detections", "cmd"]):
-        try:
-            _, kind, drone = keys.parse(msg.topic)
-        except ValueError:
-            continue
+        drone = keys.drone_of(msg.topic)
         if drone is None:
             continue
         try:
-            if kind == "detections":
+            if msg.kind == "detections":
                 dets.setdefault(drone, []).append(messages.decode_detections(msg.payload))
             else:
                 cmd = messages.decode_cmd(msg.payload)

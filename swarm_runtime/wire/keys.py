@@ -129,6 +129,15 @@ def parse(key: str) -> tuple[str, str, int | None]:
     return run, ("drone/alive" if leaf == "alive" else leaf), int(m.group("id"))
 
 
+def drone_of(key: str) -> int | None:
+    """The drone id in ``key`` (its detections, cmd or liveliness token), or None for any other key."""
+    try:
+        _, _, drone_id = parse(key)
+    except ValueError:
+        return None
+    return drone_id
+
+
 def message_kind(key: str) -> str | None:
     """The message kind carried on ``key`` (``config``, ``world_state``, ``detections``, ``cmd``), or None."""
     try:

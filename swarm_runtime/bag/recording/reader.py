@@ -382,10 +382,7 @@ class Recording:
     def _per_drone(self, kind: str) -> dict[int, list[tuple[int, Any]]]:
         out: dict[int, list[tuple[int, Any]]] = {}
         for msg, value in self._decode_kind(kind):
-            try:
-                _, _, drone_id = keys.parse(msg.topic)
-            except ValueError:
-                continue
+            drone_id = keys.drone_of(msg.topic)
             if drone_id is None:
                 continue
             out.setdefault(drone_id, []).append((value.tick, value))

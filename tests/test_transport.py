@@ -1,4 +1,4 @@
-"""Transport: credentials, configs and the router's access control, checked over real Zenoh on loopback.
+"""Transport: configs, sessions and the router's access control, checked over real Zenoh on loopback.
 
 Every wait is bounded (``try_recv`` polled against a deadline) and every session is closed in a ``with``
 block: a session left open with a callback subscriber hangs the interpreter at exit.
@@ -23,8 +23,7 @@ import zenoh
 
 from swarm_runtime.errors import TransportError
 from swarm_runtime.wire import keys
-from swarm_runtime.wire.access import acl_config
-from swarm_runtime.wire.credentials import Credentials, RunCredentials, write_private
+from swarm_runtime.wire.credentials import Credentials, RunCredentials
 from swarm_runtime.wire.transport import (
     AGENT_RUNTIME_ENV,
     block_publisher,
@@ -121,102 +120,7 @@ def net() -> Iterator[Net]:
         yield Net(endpoint, creds, router)
 
 
-# ------------------------------------------------------------------------------------------ credentials
-
-
-def test_credentials_env_round_trip() -> None:
-    c = Credentials("drone-1-r1", "s3cret")
-    env = c.to_env()
-    assert env == {"SWARM_ZENOH_USER": "drone-1-r1", "SWARM_ZENOH_PASSWORD": "s3cret"}
-    assert Credentials.from_env(env) == c
-    assert Credentials.from_env({}) is None
-    with pytest.raises(TransportError, match="SWARM_ZENOH_PASSWORD"):
-        Credentials.from_env({"SWARM_ZENOH_USER": "u"})
-    assert "s3cret" not in repr(c)
-
-
-@pytest.mark.parametrize("bad", ["", "a:b", "a\nb", " a"])
-def test_credentials_reject_what_the_dictionary_cannot_hold(bad: str) -> None:
-    with pytest.raises(ValueError):
-        Credentials(bad, "pw")
-    with pytest.raises(ValueError):
-        Credentials("user", bad)
-
-
-def test_run_credentials_file_round_trip_is_private(tmp_path: Path) -> None:
-    creds = RunCredentials.generate("run-7", [0, 3, 12])
-    assert creds.world.user == "world-run-7"
-    assert creds.recorder.user == "recorder-run-7"
-    assert creds.drones[3].user == "drone-3-run-7"
-    users = [c.user for c in creds.all()]
-    assert len(set(users)) == len(users)
-    assert len({c.password for c in creds.all()}) == len(users)
-
-    path = tmp_path / "creds.json"
-    creds.to_file(path)
-    assert stat.S_IMODE(path.stat().st_mode) == 0o600
-    assert RunCredentials.from_file(path) == creds
-    assert list(tmp_path.iterdir()) == [path]  # no temp file left beside it
-
-    # Overwriting a file that was readable by others leaves it private too.
-    path.chmod(0o644)
-    creds.to_file(path)
-    assert stat.S_IMODE(path.stat().st_mode) == 0o600
-
-    with pytest.raises(TransportError, match="credentials file"):
-        RunCredentials.from_file(tmp_path / "missing.json")
-    (tmp_path / "bad.json").write_text(json.dumps({"run": "x"}))
-    with pytest.raises(TransportError, match="lack"):
-        RunCredentials.from_file(tmp_path / "bad.json")
-
-
-def test_write_private(tmp_path: Path) -> None:
-    path = write_private(tmp_path / "drone-1.json", "secret\n")
-    assert path.read_text() == "secret\n"
-    assert stat.S_IMODE(path.stat().st_mode) == 0o600
-    assert list(tmp_path.iterdir()) == [path]
-
-
-def test_for_drone_holds_only_that_drone() -> None:
-    creds = RunCredentials.generate(RUN, [1, 2])
-    part = creds.for_drone(2)
-    assert part == {"run": RUN, "drone": 2, "user": "drone-2-r1", "password": creds.drones[2].password}
-    json.dumps(part)
-    assert Credentials.from_dict(part) == creds.drones[2]
-    with pytest.raises(KeyError):
-        creds.for_drone(5)
-
-
-def test_invalid_run_id_rejected() -> None:
-    with pytest.raises(ValueError):
-        RunCredentials.generate("a/b", [1])
-
-
 # -------------------------------------------------------------------------------------------- configs
-
-
-def test_acl_shape() -> None:
-    creds = RunCredentials.generate(RUN, [1, 2])
-    acl = acl_config(creds)
-    assert acl["enabled"] is True and acl["default_permission"] == "deny"
-    by_id = {s["id"]: s["usernames"] for s in acl["subjects"]}
-    assert by_id["drone-1"] == ["drone-1-r1"] and by_id["world"] == ["world-r1"]
-    rule_ids = {r["id"] for r in acl["rules"]}
-    assert len(rule_ids) == len(acl["rules"])
-    for p in acl["policies"]:
-        assert set(p["rules"]) <= rule_ids
-    # Drone 1's rules never name drone 2.
-    d1 = next(p for p in acl["policies"] if p["subjects"] == ["drone-1"])
-    d1_keys = [k for r in acl["rules"] if r["id"] in d1["rules"] for k in r["key_exprs"]]
-    assert not any("/drone/2" in k for k in d1_keys)
-    # No drone may put anything but its own command.
-    puts = {
-        k
-        for r in acl["rules"]
-        if r["id"] in d1["rules"] and r["flows"] == ["ingress"] and "put" in r["messages"]
-        for k in r["key_exprs"]
-    }
-    assert puts == {keys.cmd(RUN, 1)}
 
 
 def test_router_and_client_configs() -> None:

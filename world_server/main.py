@@ -10,7 +10,7 @@ import time
 from swarm_runtime.errors import RecordingError, ScenarioError, SwarmError, TransportError
 from swarm_runtime.process import install_signal_handlers, setup_logging
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.wire import keys, transport
+from swarm_runtime.wire import credentials, keys, transport
 
 from .server import EXIT_ERROR, EXIT_USAGE, WorldServer
 
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     creds = None
     try:
         if args.credentials:
-            creds = transport.RunCredentials.from_file(args.credentials)
+            creds = credentials.RunCredentials.from_file(args.credentials)
             run = creds.run
             if args.run and args.run != run:
                 log.error("--run %s does not match the credentials' run %s", args.run, run)

@@ -425,13 +425,13 @@ def build_parser() -> argparse.ArgumentParser:
     from swarm_runtime.bag.replay import add_arguments as add_replay_arguments
 
     add_replay_arguments(rp)
-    rp.set_defaults(func=lambda a: _lazy("replay", "cmd_replay", a))
+    rp.set_defaults(func=lambda a: _lazy("bag.replay", "cmd_replay", a))
 
     v = sub.add_parser("verify", help="re-run the controllers on the recorded detections, compare")
     v.add_argument("file")
     v.add_argument("--tolerance", type=float, default=1e-6, help="max |du| allowed")
     v.add_argument("--json", action="store_true")
-    v.set_defaults(func=lambda a: _lazy("verify", "cmd_verify", a))
+    v.set_defaults(func=lambda a: _lazy("bag.verify", "cmd_verify", a))
 
     pl = sub.add_parser("plot", help="trajectories, h over time, distances, coverage cost, QP (PNG)")
     pl.add_argument(
@@ -449,13 +449,13 @@ def build_parser() -> argparse.ArgumentParser:
     from swarm_runtime.sweep.cli import add_arguments as add_sweep_arguments
 
     add_sweep_arguments(sw)
-    sw.set_defaults(func=lambda a: _lazy("sweep_cli", "cmd_sweep", a))
+    sw.set_defaults(func=lambda a: _lazy("sweep.cli", "cmd_sweep", a))
 
     ex = sub.add_parser("export", help="export a recording for Foxglove")
     ex.add_argument("file")
     ex.add_argument("--foxglove", required=True, metavar="OUT", help="the Foxglove-viewable MCAP to write")
     ex.add_argument("--layout", metavar="FILE", help="also write the Foxglove layout (JSON) for it")
-    ex.set_defaults(func=lambda a: _lazy("export", "cmd_export", a))
+    ex.set_defaults(func=lambda a: _lazy("bag.export", "cmd_export", a))
 
     rc = sub.add_parser("recover", help="rebuild an indexed, finished MCAP from a truncated one")
     rc.add_argument("file")
@@ -469,8 +469,8 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     from swarm_runtime.sweep.plots import is_sweep_dir
 
     if args.files and is_sweep_dir(Path(args.files[0])):
-        return _lazy("sweep_plots", "cmd_plot_sweep", args)
-    return _lazy("plots", "cmd_plot", args)
+        return _lazy("sweep.plots", "cmd_plot_sweep", args)
+    return _lazy("bag.plots", "cmd_plot", args)
 
 
 def _lazy(module: str, func: str, args: argparse.Namespace) -> int:

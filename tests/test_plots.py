@@ -266,15 +266,15 @@ def test_qp_data_are_the_cmd_status_and_solve_time(runs, raw) -> None:
 
 def test_running_median_and_heading_marks() -> None:
     v = np.array([1.0, 100.0, 1.0, 1.0, 1.0, 50.0, 1.0])
-    med = plots._running_median(v, 3)
+    med = plots.qp.running_median(v, 3)
     assert len(med) == len(v)
     np.testing.assert_array_equal(med[1:-1], [1, 1, 1, 1, 1])  # the spikes are gone (ends: shorter windows)
-    assert len(plots._running_median(np.arange(5.0), 99)) == 5
+    assert len(plots.qp.running_median(np.arange(5.0), 99)) == 5
     n = 200
     tr = plots.DroneTrack(
         0, np.arange(n), np.arange(n) * 0.02, np.linspace(0, 4, n), np.zeros(n), np.zeros(n)
     )
-    marks = plots._heading_marks(tr, spacing=1.0)
+    marks = plots.trajectories.heading_marks(tr, spacing=1.0)
     assert marks[0] == 0 and marks[-1] == n - 1 and 4 <= len(marks) <= 7
 
 

@@ -22,7 +22,8 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from swarm_runtime.bag.plots import LONG_TICKS, Run, load_run, progress
+from swarm_runtime.bag.plots.progress import LONG_TICKS, progress
+from swarm_runtime.bag.plots.run import Run, load_run
 from swarm_runtime.bag.scene import FOV_RADIUS, SCENE_TOPIC, SceneBuilder
 from swarm_runtime.bag.scene_channels import FoxgloveChannels, json_schemas, write_layout
 from swarm_runtime.errors import RecordingError

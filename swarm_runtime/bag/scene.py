@@ -32,7 +32,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from swarm_runtime.bag.plots import PALETTE
+from swarm_runtime.bag.plots.style import PALETTE
 from swarm_runtime.control import frames
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire.messages import QP_STATUSES, Command, Detections, WorldState

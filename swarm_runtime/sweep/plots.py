@@ -13,7 +13,13 @@ import statistics
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+from swarm_runtime.bag.plots import style
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 __all__ = ["FIGURES", "cmd_plot_sweep", "is_sweep_dir", "write_sweep_figures"]
 
@@ -52,7 +58,7 @@ def _series(rows: Sequence[Mapping[str, Any]], key: str, per_initial: bool = Fal
     return out
 
 
-def _draw(ax, series: dict[str, dict[int, list[float]]]) -> None:
+def _draw(ax: Axes, series: dict[str, dict[int, list[float]]]) -> None:
     variants = sorted(series)
     width = 0.6 / max(1, len(variants))
     for k, variant in enumerate(variants):
@@ -84,11 +90,6 @@ def write_sweep_figures(directory: Path, out_dir: Path | None = None) -> list[Pa
     list of Path
         The figures written (:data:`FIGURES`).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from swarm_runtime.sweep.runner import read_results
 
     directory = Path(directory)
@@ -104,7 +105,7 @@ def write_sweep_figures(directory: Path, out_dir: Path | None = None) -> list[Pa
             safe_distance = None
     written = []
 
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = _figure()
     _draw(ax, _series(rows, "edges_kept_run", per_initial=True))
     ax.set_ylabel("initial edges kept over the whole run (share)")
     ax.set_ylim(-0.05, 1.05)
@@ -112,7 +113,7 @@ def write_sweep_figures(directory: Path, out_dir: Path | None = None) -> list[Pa
     ax.legend(loc="lower left", fontsize=8)
     written.append(_save(fig, out_dir / FIGURES[0]))
 
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = _figure()
     _draw(ax, _series(rows, "min_distance_all"))
     if safe_distance:
         ax.axhline(safe_distance, color="red", linestyle="--", label=f"D = {safe_distance:g} m")
@@ -122,20 +123,23 @@ def write_sweep_figures(directory: Path, out_dir: Path | None = None) -> list[Pa
     ax.legend(loc="upper right", fontsize=8)
     written.append(_save(fig, out_dir / FIGURES[1]))
 
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = _figure()
     _draw(ax, _series(rows, "ticks_relaxed"))
     ax.set_ylabel("ticks with a relaxed QP")
     ax.set_title("Relaxed ticks vs N")
     ax.legend(loc="upper left", fontsize=8)
     written.append(_save(fig, out_dir / FIGURES[2]))
-    plt.close("all")
     return written
 
 
-def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return path
+def _figure() -> tuple[Figure, Axes]:
+    fig = style.figure(7, 4.2, layout=None)
+    return fig, fig.add_subplot()
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.tight_layout()  # once its contents are known (layout="tight" lays out at draw time, differently)
+    return style.save(fig, path, dpi=110)
 
 
 def cmd_plot_sweep(args: argparse.Namespace) -> int:

@@ -114,7 +114,7 @@ def _per_key(path: Path) -> dict[str, list[bytes]]:
     """Payloads per key in log-time order, liveliness channels left out."""
     out: dict[str, list[bytes]] = {}
     for msg in Recording.open(path).messages():
-        if not replay._is_token_key(msg.topic):
+        if not replay.is_token_key(msg.topic):
             out.setdefault(msg.topic, []).append(msg.payload)
     return out
 
@@ -303,7 +303,7 @@ def test_rate_one_is_timed_as_recorded(procs: Procs, recording: Path) -> None:
     assert span * 0.98 <= publish <= span + 0.3, done
     # The new recording's spacing follows the original's: compare the log-time span of its data.
     rec = Recording.open(out)
-    times = [m.log_time_ns for m in rec.messages() if not replay._is_token_key(m.topic)]
+    times = [m.log_time_ns for m in rec.messages() if not replay.is_token_key(m.topic)]
     # (loose: the first sample's receipt may lag its publication by scheduling noise on a busy machine)
     assert span * 0.95 - 0.05 <= (times[-1] - times[0]) / 1e9 <= span + 0.35
 

@@ -18,6 +18,10 @@ Figures (``<stem>`` is the recording's file name without ``.mcap``):
 * ``<stemA>-vs-<stemB>.png`` for two files: the two runs side by side (e.g. Figs. 9 and 10).
 
 Time axes are sim time ``t`` (s) of the messages.
+
+One module per figure family (:mod:`.trajectories`, :mod:`.barriers`, :mod:`.distance`, :mod:`.coverage`,
+:mod:`.qp`, :mod:`.comparison`), over :mod:`.run` (a recording opened for plotting) and :mod:`.style`
+(palette, Agg figure, saving); :mod:`.command` is the verb, :mod:`.progress` its terminal progress bar.
 """
 
 from swarm_runtime.bag.plots.barriers import HSeries, barrier_data, barrier_truth_data, draw_barriers

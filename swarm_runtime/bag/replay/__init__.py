@@ -26,6 +26,10 @@ Status lines (``@swarm {...}`` on stdout, as every swarm process): ``listening``
 (one per pass over the file), ``done`` with ``published``, ``passes``, ``span_s`` (recorded log-time span
 of one pass), ``publish_s`` (first put to last put, all passes), ``rate`` and ``speed`` (recorded seconds
 per wall second).
+
+Modules: :mod:`.plan` (what is replayed, the config served), :mod:`.pacing` (the timed pass),
+:mod:`.session` (Zenoh session and waits), :mod:`.lockstep` (the re-drive gate), :mod:`.driver` (the
+run), :mod:`.command` (options, checks, exit codes), :mod:`.console` (stderr).
 """
 
 from swarm_runtime.bag.replay.command import (

@@ -24,8 +24,14 @@ import zenoh
 
 from swarm_runtime.control.controller import DroneController
 from swarm_runtime.control.types import Detections
-from swarm_runtime.errors import DecodeError, ScenarioError, SwarmError, TransportError
-from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
+from swarm_runtime.errors import DecodeError, SwarmError, TransportError
+from swarm_runtime.process import (
+    RejectLog,
+    client_exit_code,
+    emit_status,
+    install_signal_handlers,
+    setup_logging,
+)
 from swarm_runtime.scenario import Scenario, scenario_from_map
 from swarm_runtime.wire import credentials, discovery, keys, messages, transport
 
@@ -397,12 +403,8 @@ def main(argv: list[str] | None = None) -> int:
     except _NoSuchDroneError as exc:
         log.error("%s", exc)
         return 2
-    except ScenarioError as exc:
-        log.error("the run's config is not a valid scenario: %s", exc)
-        return 2
     except SwarmError as exc:
-        log.error("%s", exc)
-        return 1
+        return client_exit_code(log, exc)
     finally:
         for d in drones:
             d.close()

@@ -11,6 +11,8 @@ import time
 from collections import Counter
 from typing import Any
 
+from swarm_runtime.errors import ScenarioError, SwarmError
+
 STATUS_PREFIX = "@swarm "
 
 
@@ -42,6 +44,16 @@ def install_signal_handlers(stop: threading.Event | None = None) -> None:
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
+
+
+def client_exit_code(log: logging.Logger, exc: SwarmError) -> int:
+    """Log the error that ends a client process (agent, recorder, viewer) and return its exit code: 2 when
+    the run's config is not a valid scenario (bad input), 1 otherwise."""
+    if isinstance(exc, ScenarioError):
+        log.error("the run's config is not a valid scenario: %s", exc)
+        return 2
+    log.error("%s", exc)
+    return 1
 
 
 def emit_status(event: str, **fields: Any) -> None:

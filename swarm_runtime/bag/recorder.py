@@ -18,8 +18,8 @@ import msgpack
 import zenoh
 
 from swarm_runtime.bag.recording import QueuedWriter, RecordingWriter
-from swarm_runtime.errors import ScenarioError, SwarmError
-from swarm_runtime.process import emit_status, install_signal_handlers, setup_logging
+from swarm_runtime.errors import SwarmError
+from swarm_runtime.process import client_exit_code, emit_status, install_signal_handlers, setup_logging
 from swarm_runtime.scenario import scenario_from_map
 from swarm_runtime.wire import discovery, keys
 
@@ -130,12 +130,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         emit_status("closed", messages=recorder.writer.total, out=args.out)
         return 0
-    except ScenarioError as exc:
-        log.error("the run's config is not a valid scenario: %s", exc)
-        return 2
     except SwarmError as exc:
-        log.error("%s", exc)
-        return 1
+        return client_exit_code(log, exc)
     finally:
         if recorder is not None:
             recorder.close()

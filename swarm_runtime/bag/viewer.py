@@ -29,8 +29,14 @@ import zenoh
 
 from swarm_runtime.bag.scene import Item, SceneBuilder
 from swarm_runtime.bag.scene_channels import FoxgloveChannels, write_layout
-from swarm_runtime.errors import DecodeError, ScenarioError, SwarmError
-from swarm_runtime.process import RejectLog, emit_status, install_signal_handlers, setup_logging
+from swarm_runtime.errors import DecodeError, SwarmError
+from swarm_runtime.process import (
+    RejectLog,
+    client_exit_code,
+    emit_status,
+    install_signal_handlers,
+    setup_logging,
+)
 from swarm_runtime.scenario import scenario_from_map
 from swarm_runtime.wire import discovery, keys, messages
 
@@ -270,12 +276,8 @@ def main(argv: list[str] | None = None) -> int:
             if world.gone.is_set():
                 time.sleep(DRAIN_S)
         return 0
-    except ScenarioError as exc:
-        log.error("the run's config is not a valid scenario: %s", exc)
-        return 2
     except SwarmError as exc:
-        log.error("%s", exc)
-        return 1
+        return client_exit_code(log, exc)
     finally:
         if view is not None:
             counts = view.close()

@@ -11,6 +11,7 @@ import numpy as np
 
 from swarm_runtime.bag.recording import Recording
 from swarm_runtime.control import frames
+from swarm_runtime.control.barrier import barrier_gradient_norms, fov_barrier
 from swarm_runtime.control.coverage import coverage_cost
 from swarm_runtime.scenario import Scenario, scenario_from_toml
 
@@ -70,11 +71,13 @@ class RunMetrics:
 
 
 def _fov_margins(poses: dict[int, tuple[float, float, float]], pairs, tan_half: float) -> float:
-    norm = math.sqrt(tan_half * tan_half + 1.0)
+    """The least distance of a guarded neighbour to the nearest FOV border (eq. 3's h1, h2 over their
+    gradient norm), over ``pairs``."""
     worst = math.inf
     for i, j in pairs:
         x, y = frames.world_to_body(poses[i], poses[j][:2])
-        worst = min(worst, (tan_half * x - abs(y)) / norm)
+        h1, h2, _ = fov_barrier(x, y, tan_half, 0.0)
+        worst = min(worst, min(h1, h2) / barrier_gradient_norms(x, y, tan_half)[0])
     return worst
 
 

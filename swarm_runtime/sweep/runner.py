@@ -196,6 +196,7 @@ class _CsvSink:
     """``results.csv``, one row appended and flushed per finished run."""
 
     def __init__(self, path: Path) -> None:
+        self.path = path
         self.fh = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed by close())
         self.writer = csv.DictWriter(self.fh, fieldnames=COLUMNS, extrasaction="ignore")
         self.writer.writeheader()
@@ -296,8 +297,8 @@ def run_sweep(
         rows = _pool_results(plan, workers, distributed)
     try:
         for row in rows:
-            sink.add(row)
             result.rows.append(row)
+            sink.add(row)
             if on_row is not None:
                 on_row(row, len(result.rows), len(plan))
     except KeyboardInterrupt:
@@ -306,6 +307,8 @@ def run_sweep(
         with contextlib.suppress(Exception):
             rows.close()  # type: ignore[union-attr]
         sink.close()
+        # Ctrl-C may land between a row's append and its write: the file is what was kept.
+        del result.rows[len(read_results(sink.path)) :]
         result.wall_time = time.perf_counter() - t0
     engine = "distributed" if distributed else "inprocess"
     write_summary(sweep, result, engine=engine, workers=dask_address or workers)

@@ -1,0 +1,144 @@
+"""The hardware wing's contracts: where measured poses come from, where commands go, and the supervisor's
+limits.
+
+A :class:`PoseSource` (motion capture, the vehicles' own estimators) hands the world the newest pose of each
+drone it has seen, in the room frame; a :class:`CommandSink` (Crazyflie, MAVLink) turns the world's body-frame
+velocity commands into what a vehicle understands. The world's safety supervisor is the only caller of a
+sink. Every backend is one module of this package and imports its third-party library itself, so that an
+optional extra (cflib) is imported only when its backend is chosen.
+
+Conventions (the project's, DESIGN.md): room frame x, y in metres, z up; yaw ``theta`` counter-clockwise from
+the room's x axis; body frame x forward, y left, omega counter-clockwise. Every conversion from a vendor frame
+lives once, in :mod:`swarm_runtime.hardware.conversions`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+from swarm_runtime.errors import SwarmError
+
+
+class HardwareError(SwarmError):
+    """A hardware file is invalid, or a pose source / command sink could not be reached or failed."""
+
+
+@dataclass(frozen=True)
+class PoseSample:
+    """One measured pose of one drone, already in the room frame.
+
+    Attributes
+    ----------
+    drone : int
+        The scenario's drone id.
+    x, y, theta : float
+        Planar pose in the room frame (m, m, rad counter-clockwise).
+    z : float
+        Height above the room's floor, m (``nan`` when the source does not know it).
+    stamp : float
+        ``time.monotonic()`` when the sample was received: its age is ``now - stamp``.
+    source : str
+        The source that produced it (``"mocap"``, ``"mavlink"``, ``"fake"``...).
+    """
+
+    drone: int
+    x: float
+    y: float
+    theta: float
+    z: float
+    stamp: float
+    source: str
+
+
+@runtime_checkable
+class PoseSource(Protocol):
+    """Where the world's poses come from. Thread-safe: ``latest`` may be called while a reader thread
+    updates it."""
+
+    name: str
+
+    def start(self) -> None:
+        """Connect and start reading (on a thread of its own); raise :class:`HardwareError` if it cannot."""
+
+    def latest(self) -> dict[int, PoseSample]:
+        """The newest sample of every drone seen so far (a drone never seen is absent; an occluded one
+        keeps its last sample, which ages)."""
+
+    def close(self) -> None:
+        """Stop reading and release the connection (idempotent)."""
+
+
+@runtime_checkable
+class CommandSink(Protocol):
+    """Where the world's commands go. Called from the world's tick loop only (through the supervisor)."""
+
+    name: str
+
+    def start(self) -> None:
+        """Open every vehicle's link; raise :class:`HardwareError` if one cannot be opened."""
+
+    def links_up(self) -> dict[int, bool]:
+        """Per drone: is its link alive now (a heartbeat / link quality seen recently)."""
+
+    def forward_poses(self, poses: Mapping[int, PoseSample]) -> None:
+        """Hand measured poses to the vehicles that want them (a Crazyflie's external position); else
+        nothing."""
+
+    def arm_and_takeoff(self, drones: Iterable[int], altitude: float, duration: float) -> None:
+        """Arm, switch to the offboard / guided mode and climb to ``altitude`` m over ``duration`` s."""
+
+    def send_velocity(self, drone: int, vx: float, vy: float, omega: float) -> None:
+        """Stream one body-frame velocity setpoint (m/s, m/s, rad/s counter-clockwise), height held."""
+
+    def hover(self, drone: int) -> None:
+        """Hold position and height (a zero-velocity setpoint, streamed like any other)."""
+
+    def land(self, drone: int) -> None:
+        """Land in place and disarm when down."""
+
+    def estop(self, drone: int) -> None:
+        """Stop the motors now."""
+
+    def close(self) -> None:
+        """Close every link (idempotent). Does not land: the supervisor does that first."""
+
+
+@dataclass(frozen=True)
+class SupervisorLimits:
+    """The safety supervisor's limits (the hardware file's ``[supervisor]`` table); the defaults are safe
+    for a small indoor room.
+
+    Attributes
+    ----------
+    pose_timeout : float
+        A drone whose newest pose is older than this, s, is landed.
+    land_after : float
+        A drone whose agent has sent no command for this long, s, is landed (it hovers before that, after
+        the scenario's ``stale_after``).
+    geofence_margin : float
+        A drone farther than this outside the scenario's room polygon, m, is landed.
+    takeoff_altitude : float
+        Flying height, m.
+    takeoff_time : float
+        Time allowed to reach it, s; takeoff fails (everyone lands) if a drone is not within
+        ``altitude_tolerance`` of it by then.
+    altitude_tolerance : float
+        How close to ``takeoff_altitude`` counts as there, m.
+    link_timeout : float
+        A vehicle not heard from for this long, s, counts as link down: it is landed (or, in preflight,
+        the flight does not start).
+    max_speed : float or None
+        Planar speed limit of a command, m/s (None: the scenario's ``cbf.v_max``). A command above it
+        (or above ``cbf.omega_max`` in yaw rate) never reaches a sink: the drone hovers instead.
+    """
+
+    pose_timeout: float = 0.3
+    land_after: float = 1.0
+    geofence_margin: float = 0.3
+    takeoff_altitude: float = 1.0
+    takeoff_time: float = 8.0
+    altitude_tolerance: float = 0.15
+    link_timeout: float = 1.0
+    max_speed: float | None = None

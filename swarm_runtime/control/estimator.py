@@ -19,7 +19,11 @@ The error bound ``e`` at time ``t`` (now) has three parts:
 3. What the fit cannot explain: 3 standard errors of the slope from the residuals,
    ``3 s / sqrt(S)`` with ``s^2`` the residuals' variance per axis (``n - 2`` degrees of freedom).
 
-``e = max(floor, e_meas + e_model + e_fit)``. While the track is young (fewer than ``MIN_SAMPLES``
+``e = max(floor, e_meas + e_model + e_fit)``.
+
+The model check: the fit of the last ``RECENT`` frames bounds ``v(now)`` by the same three parts; when its
+disc and the window's are apart, the acceleration assumption is broken (a command that jumped), and the
+window restarts from those frames. A jump is seen a few frames after it: until then the bound can miss. While the track is young (fewer than ``MIN_SAMPLES``
 frames, or frames spanning less than ``MIN_SPAN`` s), or when that sum reaches ``v_max``, the estimate is
 the worst case: ``v^ = 0, e = v_max``. Otherwise ``v^`` is projected onto the disc ``|v| <= v_max``, which
 every neighbour obeys (a projection onto a convex set holding ``v_j`` only brings ``v^`` closer to it).
@@ -40,6 +44,8 @@ __all__ = ["MIN_SAMPLES", "MIN_SPAN", "VelocityEstimate", "VelocityEstimator"]
 MIN_SAMPLES = 4
 #: Frames spanning less than this (s): the worst case.
 MIN_SPAN = 0.06
+#: The model check's short fit: the last this many frames.
+RECENT = 5
 
 
 @dataclass(frozen=True)
@@ -101,6 +107,29 @@ class VelocityEstimator:
         n = len(samples)
         if n < MIN_SAMPLES or samples[-1][0] - samples[0][0] < MIN_SPAN:
             return worst
+        fit = self._fit(list(samples), now)
+        if n > RECENT:
+            # The model check: the fit of the last RECENT frames bounds v(now) too; if the two discs are
+            # apart, the neighbour's velocity changed faster than accel_max allows: keep only those frames.
+            recent = self._fit(list(samples)[-RECENT:], now)
+            if (
+                recent[2] < self.v_max
+                and math.hypot(fit[0] - recent[0], fit[1] - recent[1]) > fit[2] + recent[2]
+            ):
+                for _ in range(n - RECENT):
+                    samples.popleft()
+                fit = recent
+        vx, vy, e = fit
+        if not e < self.v_max:
+            return worst
+        speed = math.hypot(vx, vy)
+        if speed > self.v_max:
+            vx, vy = vx * self.v_max / speed, vy * self.v_max / speed
+        return VelocityEstimate(vx, vy, max(self.floor, e), len(samples))
+
+    def _fit(self, samples: list, now: float) -> tuple[float, float, float]:
+        """The least-squares slope of ``samples`` and its bound ``e_meas + e_model + e_fit`` (module text)."""
+        n = len(samples)
         t_bar = sum(s[0] for s in samples) / n
         S = sum((s[0] - t_bar) ** 2 for s in samples)
         x_bar = sum(s[1] for s in samples) / n
@@ -117,10 +146,4 @@ class VelocityEstimator:
             rx, ry = xs - x_bar - vx * dt, ys - y_bar - vy * dt
             sq += rx * rx + ry * ry
         e_fit = 3.0 * math.sqrt(sq / (2.0 * (n - 2)) / S)
-        e = e_meas + e_model + e_fit
-        if not e < self.v_max:
-            return worst
-        speed = math.hypot(vx, vy)
-        if speed > self.v_max:
-            vx, vy = vx * self.v_max / speed, vy * self.v_max / speed
-        return VelocityEstimate(vx, vy, max(self.floor, e), n)
+        return vx, vy, e_meas + e_model + e_fit

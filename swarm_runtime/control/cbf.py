@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_runtime.control import active_set
+from swarm_runtime.control import active_set, robust_rows
 from swarm_runtime.control.barrier import (
     barrier_gradient_norms,
     class_k,
@@ -31,9 +31,11 @@ from swarm_runtime.control.barrier import (
 )
 from swarm_runtime.control.cbf_qp import OSQP_SETTINGS, HardQp, _PersistentQp, row_names, rows_of
 from swarm_runtime.control.relaxation import RELAX_MARGIN, RelaxationSteps
+from swarm_runtime.control.robust_rows import NeighborInput, margin_over_disc
 from swarm_runtime.errors import ParameterError
 
 __all__ = [
+    "NEIGHBOR_MODELS",
     "OSQP_SETTINGS",
     "RELAXATIONS",
     "RELAX_MARGIN",
@@ -55,6 +57,8 @@ __all__ = [
 
 #: The relaxations of an infeasible hard QP (:class:`CbfParams` ``relaxation``; DESIGN.md).
 RELAXATIONS = ("safety-first", "uniform")
+#: The neighbour models of the FOV and range rows (:class:`CbfParams` ``neighbor_model``; DESIGN.md).
+NEIGHBOR_MODELS = ("worst-case", "estimated")
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,10 @@ class CbfParams:
     relaxation : str
         What gives way when the hard QP is infeasible: ``"safety-first"`` (the distance rows as little as
         the speed limits allow, then the FOV rows) or ``"uniform"`` (every CBF row by one least amount).
+    neighbor_model : str
+        ``"worst-case"`` (the paper: every neighbour moves towards the nearest border at ``v_max``) or
+        ``"estimated"``: the FOV (and range) rows use each tracked neighbour's estimated velocity and its
+        error bound (:mod:`~swarm_runtime.control.estimator`); the distance rows keep the worst case.
     """
 
     beta_deg: float = 100.0
@@ -100,6 +108,7 @@ class CbfParams:
     speed_polygon_sides: int = 8
     max_proximity: int = 5
     relaxation: str = "safety-first"
+    neighbor_model: str = "worst-case"
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -132,6 +141,10 @@ class CbfParams:
         if self.relaxation not in RELAXATIONS:
             raise ParameterError(
                 f"relaxation must be one of {', '.join(RELAXATIONS)}, got {self.relaxation!r}"
+            )
+        if self.neighbor_model not in NEIGHBOR_MODELS:
+            raise ParameterError(
+                f"neighbor_model must be one of {', '.join(NEIGHBOR_MODELS)}, got {self.neighbor_model!r}"
             )
         H = tuple(self.H)
         if len(H) != 3 or not all(isinstance(v, int | float) and math.isfinite(v) and v > 0 for v in H):
@@ -178,6 +191,9 @@ class CbfResult:
     slack_distance : float
         How much the distance rows (h3 of the used neighbours and every proximity row) were loosened.
         With ``relaxation = "uniform"`` both slacks are the one uniform loosening.
+    inputs : tuple of [id, x, y, r, vx, vy, e]
+        What each used neighbour's rows were built from (:meth:`FovCbf.solve_robust`; empty from
+        :meth:`FovCbf.solve`, whose rows are the paper's).
     """
 
     u: tuple[float, float, float]
@@ -190,6 +206,7 @@ class CbfResult:
     proximity: tuple[int, ...] = ()
     slack_fov: float = 0.0
     slack_distance: float = 0.0
+    inputs: tuple[tuple, ...] = ()
 
     @property
     def found(self) -> bool:
@@ -239,6 +256,7 @@ class FovCbf(RelaxationSteps):
         self.params = params if params is not None else CbfParams()
         p = self.params
         self._tan_half = p.half_fov_tan
+        self._row_constants = robust_rows.RowConstants.of(p)
         H = p.H
         # The cost (u - u*)' H (u - u*) is 1/2 u' (2H) u - (2 H u*)' u + const.
         self._d_inv = (0.5 / H[0], 0.5 / H[1], 0.5 / H[2], 1.0)
@@ -366,6 +384,11 @@ class FovCbf(RelaxationSteps):
                 cbf_rows.append(row)
                 cbf_g.append(rhs)
                 prox.append(j)
+        return self._solve_rows(start, u_star, cbf_rows, cbf_g, used, h_report, k_fov, prox)
+
+    def _solve_rows(self, start, u_star, cbf_rows, cbf_g, used, h_report, k_fov, prox) -> CbfResult:
+        """Steps 0-4 on the CBF rows built by :meth:`solve` or :meth:`solve_robust`."""
+        p = self.params
         H = p.H
         q = [-2.0 * H[0] * u_star[0], -2.0 * H[1] * u_star[1], -2.0 * H[2] * u_star[2]]
         k = len(cbf_rows)
@@ -408,6 +431,118 @@ class FovCbf(RelaxationSteps):
         if relaxed is None:
             return self._hold(start, qp, h_report)
         return self._result(relaxed[0], "relaxed", qp, h_report, start, "active-set", relaxed[1:])
+
+    def select_robust(self, inputs: Sequence[NeighborInput]) -> list[tuple[float, NeighborInput]]:
+        """The at most ``max_neighbors`` inputs of lowest margin over their discs
+        (:func:`~swarm_runtime.control.robust_rows.margin_over_disc`; with the range row, h4 counts too),
+        ties broken by id: ``[(margin, input), ...]``.
+
+        Raises
+        ------
+        ValueError
+            If an input has a non-finite position, radius, velocity or bound, or a negative radius or bound.
+        """
+        t, D = self._tan_half, self.params.safe_distance
+        R = self._range_of_rows()
+        scored = []
+        for n in inputs:
+            values = (n.x, n.y, n.r, n.vx, n.vy, 0.0 if n.e is None else n.e)
+            if not all(math.isfinite(v) for v in values) or n.r < 0 or (n.e is not None and n.e < 0):
+                raise ValueError(f"neighbour {n.id} has a non-finite or negative input")
+            h = fov_barrier(n.x, n.y, t, D)
+            norms = barrier_gradient_norms(n.x, n.y, t)
+            margin = fov_margin(h, norms)
+            if R is not None:
+                h4 = R * R - (n.x * n.x + n.y * n.y)
+                margin = min(margin, h4 / max(norms[2], 1e-12))
+            scored.append((margin_over_disc(margin, n.r), n))
+        scored.sort(key=lambda s: (s[0], s[1].id))
+        return scored[: self.params.max_neighbors]
+
+    def solve_robust(
+        self,
+        inputs: Sequence[NeighborInput],
+        u_des: Sequence[float],
+        proximity: Sequence[tuple[int, float, float, float]] = (),
+    ) -> CbfResult:
+        """The QP with each FOV neighbour's rows robust over its disc, worst-case or estimated
+        (:mod:`~swarm_runtime.control.robust_rows`): what tracks and the estimated model feed.
+
+        Parameters
+        ----------
+        inputs : sequence of NeighborInput
+            Per FOV neighbour: body-frame position, disc radius, body-frame velocity estimate and bound
+            (``e = None``: the worst case).
+        u_des : (vx, vy, omega)
+            The task controller's body-frame command u*.
+        proximity : sequence of (id, x, y, r), optional
+            Sensed drones with their discs: those not among the used FOV neighbours get the robust distance
+            row, lowest h3 over the disc first.
+
+        Returns
+        -------
+        CbfResult
+            As :meth:`solve`; ``inputs`` holds ``[id, x, y, r, vx, vy, e]`` of each used neighbour (``e =
+            v_max`` for the worst case), in the order of ``used``.
+        """
+        start = time.perf_counter_ns()
+        p = self.params
+        try:
+            u_star = [float(v) for v in u_des]
+            chosen = self.select_robust(inputs)
+        except (ValueError, TypeError, IndexError, AttributeError):
+            return self._hold(start)
+        if len(u_star) != 3 or not all(math.isfinite(v) for v in u_star):
+            return self._hold(start)
+        c = self._row_constants
+        t, D, R = self._tan_half, p.safe_distance, self._range_of_rows()
+        cbf_rows, cbf_g, used, h_report, report = [], [], [], [], []
+        for _, n in chosen:
+            x, y, r, vx, vy, e = n.x, n.y, n.r, n.vx, n.vy, n.e
+            row1, g1 = robust_rows.fov_side_row(x, y, r, 1, c, vx, vy, e)
+            row2, g2 = robust_rows.fov_side_row(x, y, r, -1, c, vx, vy, e)
+            row3, g3 = robust_rows.distance_row(x, y, r, c)
+            cbf_rows += (row1, row2, row3)
+            cbf_g += (g1, g2, g3)
+            h = fov_barrier(x, y, t, D)
+            if R is not None:
+                row4, g4 = robust_rows.range_row(x, y, r, c, vx, vy, e)
+                cbf_rows.append(row4)
+                cbf_g.append(g4)
+                h = (*h, R * R - (x * x + y * y))
+            used.append(n.id)
+            h_report.append((n.id, *h))
+            report.append(n.as_list(p.v_max))
+        k_fov = len(cbf_rows)
+        prox: list[int] = []
+        if proximity and p.max_proximity:
+            taken = set(used)
+            ranked = []
+            try:
+                for item in proximity:
+                    j, x, y, r = int(item[0]), float(item[1]), float(item[2]), float(item[3])
+                    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(r) and r >= 0):
+                        raise ValueError(f"sensed drone {j} has a non-finite position or radius")
+                    if j not in taken:
+                        lo = max((x * x + y * y) ** 0.5 - r, 0.0) if r else None
+                        h3 = distance_barrier(x, y, D) if lo is None else lo * lo - D * D
+                        ranked.append((h3, j, x, y, r))
+            except (ValueError, TypeError, IndexError):
+                return self._hold(start)
+            ranked.sort(key=lambda s: (s[0], s[1]))
+            for _, j, x, y, r in ranked[: p.max_proximity]:
+                row, rhs = robust_rows.distance_row(x, y, r, c)
+                cbf_rows.append(row)
+                cbf_g.append(rhs)
+                prox.append(j)
+        res = self._solve_rows(start, u_star, cbf_rows, cbf_g, used, h_report, k_fov, prox)
+        res.__dict__["inputs"] = tuple(report)
+        return res
+
+    def _range_of_rows(self) -> float | None:
+        """R when the range row is on (DESIGN.md), else None."""
+        p = self.params
+        return p.detection_range if getattr(p, "range_row", False) else None
 
     def _norms(self, qp: HardQp) -> list[float]:
         return [active_set.row_norm(r, self._d_inv) for r in qp.rows[: qp.k]] + self._limit_norms
@@ -507,4 +642,5 @@ def _fill_result(res: CbfResult, u, status, used, h, solve_us, solver, proximity
         proximity=proximity,
         slack_fov=slack_fov,
         slack_distance=slack_distance,
+        inputs=(),
     )

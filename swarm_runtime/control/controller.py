@@ -12,15 +12,21 @@ from collections.abc import Sequence
 from typing import Any
 
 from swarm_runtime.control.cbf import CbfParams, FovCbf
+from swarm_runtime.control.neighbor_inputs import NeighborInputs
 from swarm_runtime.control.tasks import desired_input
+from swarm_runtime.control.tracking import TrackingParams
 from swarm_runtime.control.types import Command, Detections, QpReport
 
 
 class DroneController:
     """The controller of one drone.
 
-    It keeps no state about other drones: each :meth:`step` sees only the current detections. The only
-    state is the QP solver's warm start.
+    Without tracks and with the worst-case neighbour model (the paper) it keeps no state about other
+    drones: each :meth:`step` sees only the current detections, and the only state is the QP solver's
+    warm start. With ``tracking.enabled`` or ``cbf.neighbor_model = "estimated"`` it owns a
+    :class:`~swarm_runtime.control.neighbor_inputs.NeighborInputs` (tracks and velocity estimates, fed by
+    the detections alone, deterministic) and solves :meth:`~swarm_runtime.control.cbf.FovCbf.solve_robust`;
+    each command's report then carries the rows' ``inputs``.
 
     Parameters
     ----------
@@ -33,25 +39,59 @@ class DroneController:
         The FOV CBF's parameters (``max_proximity = 0`` for a drone without a proximity sensor).
     cbf_enabled : bool
         False: the task's u* held to the speed limits only (the paper's Fig. 9).
+    tracking : TrackingParams, optional
+        The ``[tracking]`` table (None: off).
+    dt : float
+        The tick length, s (what a frame's age in ticks is in seconds).
     """
 
     def __init__(
-        self, task: Any, bounds: Sequence[tuple[float, float]], cbf: CbfParams, *, cbf_enabled: bool = True
+        self,
+        task: Any,
+        bounds: Sequence[tuple[float, float]],
+        cbf: CbfParams,
+        *,
+        cbf_enabled: bool = True,
+        tracking: TrackingParams | None = None,
+        dt: float = 0.02,
     ) -> None:
         self.task = task
         self.bounds = bounds
         self.cbf_enabled = cbf_enabled
         self.cbf = FovCbf(cbf)
+        estimated = getattr(cbf, "neighbor_model", "worst-case") == "estimated"
+        tracked = tracking is not None and tracking.enabled
+        self.inputs: NeighborInputs | None = None
+        if tracked or estimated:
+            self.inputs = NeighborInputs(
+                tracking if tracking is not None else TrackingParams(),
+                cbf.v_max,
+                cbf.omega_max,
+                dt,
+                estimated=estimated,
+            )
 
     def step(self, det: Detections) -> Command:
         """Compute the command for one detections message (always finite)."""
         u_des = desired_input(self.task, det.pose, det.neighbors, self.bounds)
+        inputs = None
         # Without the CBF the drone still obeys its own speed limits: the QP with no neighbour rows.
-        if self.cbf_enabled:
-            res = self.cbf.solve(det.neighbors, u_des, det.proximity)
-        else:
+        if not self.cbf_enabled:
             res = self.cbf.solve((), u_des)
+        elif self.inputs is not None:
+            neighbors, proximity = self.inputs.step(det)
+            res = self.cbf.solve_robust(neighbors, u_des, proximity)
+            inputs = res.inputs
+        else:
+            res = self.cbf.solve(det.neighbors, u_des, det.proximity)
         report = QpReport(
-            res.status, res.solve_us, res.used, res.h, res.proximity, res.slack_fov, res.slack_distance
+            res.status,
+            res.solve_us,
+            res.used,
+            res.h,
+            res.proximity,
+            res.slack_fov,
+            res.slack_distance,
+            inputs,
         )
         return Command(det.tick, det.t, res.u, u_des, report)

@@ -32,7 +32,9 @@ class QpReport:
     ``used``: the FOV neighbours that entered with their three rows (``h`` their eq. (3) values);
     ``proximity``: the sensed drones that entered with the distance row only; ``slack_fov`` /
     ``slack_distance``: how much the FOV and the distance rows were loosened (``qp.slack``; 0 unless
-    relaxed, and when an older message lacks the fields).
+    relaxed, and when an older message lacks the fields). ``inputs``: with tracks or the estimated
+    neighbour model, ``[id, x, y, r, vx, vy, e]`` per used neighbour, what its rows were built from
+    (``qp.inputs``; None, absent from the message, otherwise).
     """
 
     status: str
@@ -42,6 +44,7 @@ class QpReport:
     proximity: tuple[int, ...] = ()
     slack_fov: float = 0.0
     slack_distance: float = 0.0
+    inputs: tuple[tuple[int, float, float, float, float, float, float], ...] | None = None
 
 
 @dataclass(frozen=True)

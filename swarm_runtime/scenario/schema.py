@@ -11,6 +11,7 @@ from typing import Any
 
 from swarm_runtime.control.cbf import CbfParams
 from swarm_runtime.control.controller import DroneController
+from swarm_runtime.control.tracking import TrackingParams
 
 from .toml_io import dumps_toml, plain
 
@@ -205,6 +206,8 @@ class Scenario:
         The drones, in file order.
     description : str
         Free one-line description.
+    tracking : TrackingParams or None
+        The ``[tracking]`` table; None (absent) is off, and :meth:`to_map` then has no ``tracking``.
     """
 
     name: str
@@ -218,6 +221,7 @@ class Scenario:
     task: TaskConfig
     drones: tuple[DroneConfig, ...]
     description: str = ""
+    tracking: TrackingParams | None = None
 
     @property
     def ticks(self) -> int:
@@ -262,7 +266,12 @@ class Scenario:
         if self.world.proximity_range <= 0.0:
             params = dataclasses.replace(params, max_proximity=0)
         return DroneController(
-            self.drone(drone_id).task, self.world.bounds, params, cbf_enabled=self.cbf_enabled
+            self.drone(drone_id).task,
+            self.world.bounds,
+            params,
+            cbf_enabled=self.cbf_enabled,
+            tracking=self.tracking,
+            dt=self.dt,
         )
 
     def to_map(self) -> dict[str, Any]:
@@ -278,6 +287,8 @@ class Scenario:
         """
         cbf: dict[str, Any] = {"enabled": bool(self.cbf_enabled)}
         for f in dataclasses.fields(CbfParams):
+            if f.name == "neighbor_model" and self.cbf.neighbor_model == f.default:
+                continue  # the paper's model: the TOML a scenario always resolved to
             cbf[f.name] = plain(getattr(self.cbf, f.name))
         global_task = self.task.to_map()
         drones = []
@@ -287,7 +298,7 @@ class Scenario:
             if override:
                 entry["task"] = override
             drones.append(entry)
-        return {
+        out: dict[str, Any] = {
             "name": self.name,
             "description": self.description,
             "dt": self.dt,
@@ -299,6 +310,11 @@ class Scenario:
             "task": global_task,
             "drones": drones,
         }
+        if self.tracking is not None:
+            out["tracking"] = {
+                f.name: plain(getattr(self.tracking, f.name)) for f in dataclasses.fields(TrackingParams)
+            }
+        return out
 
     def to_toml(self) -> str:
         """The scenario as TOML text (:meth:`to_map` written compactly; parses back to the same map).

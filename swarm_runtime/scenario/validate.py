@@ -11,7 +11,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from swarm_runtime.control.cbf import RELAXATIONS, CbfParams
+from swarm_runtime.control.cbf import NEIGHBOR_MODELS, RELAXATIONS, CbfParams
+from swarm_runtime.control.tracking import TrackingParams
 from swarm_runtime.errors import ParameterError, ScenarioError
 
 from . import fields
@@ -34,6 +35,8 @@ from .toml_io import loads_toml
 __all__ = ["scenario_from_map", "scenario_from_toml"]
 
 _TOP_FIELDS = ("name", "description", "dt", "duration", "seed", "mode", "world", "cbf", "task", "drones")
+_TOP_FIELDS += ("tracking",)  # the [tracking] table (control/tracking.py)
+_TRACKING_FIELDS = tuple(f.name for f in dataclasses.fields(TrackingParams))
 _WORLD_FIELDS = ("bounds", "detection_range", "stale_after", "agent_timeout", "proximity_range")
 _TASK_FIELDS = ("kind", "k_prop", "sensing_radius", "density", "goal")
 _DRONE_FIELDS = ("id", "pose", "task")
@@ -132,6 +135,8 @@ def _cbf_value(key: str, raw: Any) -> Any:
         return fields.integer(raw, name, 3)
     if key == "relaxation":
         return fields.choice(raw, name, RELAXATIONS)
+    if key == "neighbor_model":
+        return fields.choice(raw, name, NEIGHBOR_MODELS)
     if key == "H":
         H = fields.vector(raw, name, 3, "the diagonal [h_vx, h_vy, h_omega]")
         if not all(h > 0.0 for h in H):
@@ -154,6 +159,28 @@ def _parse_cbf(value: Any) -> tuple[bool, CbfParams]:
     except TypeError as exc:
         raise ScenarioError("cbf", str(exc)) from None
     return enabled, params
+
+
+def _parse_tracking(value: Any) -> TrackingParams:
+    """The ``[tracking]`` table: each field checked and named (``enabled`` defaults to true when present)."""
+    table = fields.table(value, "tracking", _TRACKING_FIELDS)
+    kwargs: dict[str, Any] = {"enabled": fields.boolean(table.get("enabled", True), "tracking.enabled")}
+    for key in ("timeout", "epsilon0", "accel_max", "velocity_floor"):
+        if key in table:
+            kwargs[key] = fields.non_negative(table[key], f"tracking.{key}")
+    if "epsilon1" in table:
+        e1 = fields.non_negative(table["epsilon1"], "tracking.epsilon1")
+        if not e1 < 1.0:
+            raise ScenarioError("tracking.epsilon1", f"must be a fraction of the range in [0, 1), got {e1}")
+        kwargs["epsilon1"] = e1
+    if "velocity_window" in table:
+        kwargs["velocity_window"] = fields.positive(
+            table["velocity_window"], "tracking.velocity_window", " s"
+        )
+    try:
+        return TrackingParams(**kwargs)
+    except ParameterError as exc:
+        raise ScenarioError(fields.join("tracking", str(exc).split()[0]), str(exc)) from None
 
 
 def _parse_density(value: Any, field_name: str) -> DensityConfig:
@@ -285,4 +312,5 @@ def _parse_scenario(data: Mapping[str, Any], default_name: str | None) -> Scenar
         task=task,
         drones=_parse_drones(data, world, cbf, task_raw, task),
         description=description,
+        tracking=_parse_tracking(data["tracking"]) if "tracking" in data else None,
     )

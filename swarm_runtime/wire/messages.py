@@ -61,8 +61,8 @@ def encode_detections(msg: Detections) -> bytes:
 
 
 def cmd_to_map(msg: Command) -> dict[str, Any]:
-    """The cmd message as a plain map (what goes on the wire)."""
-    return {
+    """The cmd message as a plain map (what goes on the wire); ``qp.inputs`` only with tracks."""
+    out = {
         "tick": int(msg.tick),
         "t": _f(msg.t),
         "u": [_f(v) for v in msg.u],
@@ -76,6 +76,9 @@ def cmd_to_map(msg: Command) -> dict[str, Any]:
             "slack": {"fov": _f(msg.qp.slack_fov), "distance": _f(msg.qp.slack_distance)},
         },
     }
+    if msg.qp.inputs is not None:
+        out["qp"]["inputs"] = [[int(row[0]), *(_f(v) for v in row[1:])] for row in msg.qp.inputs]
+    return out
 
 
 def encode_cmd(msg: Command) -> bytes:
@@ -246,6 +249,8 @@ def _fast_cmd(obj: dict[str, Any]) -> Command | None:
     used, h = qp.get("used"), qp.get("h")
     if u is None or u_des is None or solve_us is None or type(status) is not str or status not in QP_STATUSES:
         return None
+    if "inputs" in qp:  # tracks' row inputs: the checked path
+        return None
     if type(used) is not list or type(h) is not list or len(used) > MAX_ITEMS or len(h) > MAX_ITEMS:
         return None
     if not all(_fast_id(j) for j in used):
@@ -314,8 +319,23 @@ def _checked_cmd_from_map(obj: dict[str, Any]) -> Command:
         if value < 0.0:
             raise DecodeError(kind, f"must be >= 0, got {value}", f"qp.slack.{name}")
         slacks.append(value)
-    report = QpReport(status, solve_us, used, tuple(h), proximity, slacks[0], slacks[1])  # type: ignore[arg-type]
+    inputs = _qp_inputs(kind, qp["inputs"]) if "inputs" in qp else None
+    report = QpReport(status, solve_us, used, tuple(h), proximity, slacks[0], slacks[1], inputs)  # type: ignore[arg-type]
     return Command(tick, t, u, u_des, report)
+
+
+def _qp_inputs(kind: str, value: Any) -> tuple[tuple[int, float, float, float, float, float, float], ...]:
+    """``qp.inputs``: ``[id, x, y, r, vx, vy, e]`` rows, finite, ``r >= 0`` and ``e >= 0``."""
+    rows = []
+    for n, item in enumerate(_list(kind, value, "qp.inputs")):
+        row = _list(kind, item, f"qp.inputs[{n}]", 7)
+        j = _int(kind, row[0], f"qp.inputs[{n}][0]", minimum=0)
+        x, y, r, vx, vy, e = (_float(kind, v, f"qp.inputs[{n}][{k + 1}]") for k, v in enumerate(row[1:]))
+        for k, v in ((3, r), (6, e)):
+            if v < 0.0:
+                raise DecodeError(kind, f"must be >= 0, got {v}", f"qp.inputs[{n}][{k}]")
+        rows.append((j, x, y, r, vx, vy, e))
+    return tuple(rows)
 
 
 def world_state_from_map(obj: dict[str, Any]) -> WorldState:
@@ -424,6 +444,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                     "used": {"type": "array", "items": _ID},
                     "h": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM, _NUM)},
                     "proximity": {"type": "array", "items": _ID},
+                    "inputs": {
+                        "description": "with tracks: [id, x, y, r, vx, vy, e] per used neighbour, body frame",
+                        "type": "array",
+                        "items": _tuple_schema(_ID, _NUM, _NUM, _NUM, _NUM, _NUM, _NUM),
+                    },
                     "slack": {
                         "type": "object",
                         "required": ["fov", "distance"],

@@ -71,6 +71,9 @@ class DroneController:
                 estimated=estimated,
             )
 
+    def _choose(self, inputs):
+        return [n for _, n in self.cbf.select_robust(inputs)]
+
     def step(self, det: Detections) -> Command:
         """Compute the command for one detections message (always finite)."""
         u_des = desired_input(self.task, det.pose, det.neighbors, self.bounds)
@@ -79,7 +82,8 @@ class DroneController:
         if not self.cbf_enabled:
             res = self.cbf.solve((), u_des)
         elif self.inputs is not None:
-            neighbors, proximity = self.inputs.step(det)
+            # Only the neighbours that enter the QP need a velocity estimate (the selection uses positions).
+            neighbors, proximity = self.inputs.step(det, self._choose)
             res = self.cbf.solve_robust(neighbors, u_des, proximity)
             inputs = res.inputs
         else:

@@ -90,6 +90,9 @@ class VelocityEstimator:
         if samples and t <= samples[-1][0]:
             return
         samples.append((float(t), float(world[0]), float(world[1]), float(eps)))
+        start = t - self.window - 1e-9
+        while samples[0][0] < start:  # out of the window for good (frames only get newer)
+            samples.popleft()
 
     def forget(self, neighbor: int) -> None:
         """Drop a neighbour's frames (its track was dropped)."""
@@ -107,11 +110,12 @@ class VelocityEstimator:
         n = len(samples)
         if n < MIN_SAMPLES or samples[-1][0] - samples[0][0] < MIN_SPAN:
             return worst
-        fit = self._fit(list(samples), now)
+        frames = list(samples)
+        fit = self._fit(frames, now)
         if n > RECENT:
             # The model check: the fit of the last RECENT frames bounds v(now) too; if the two discs are
             # apart, the neighbour's velocity changed faster than accel_max allows: keep only those frames.
-            recent = self._fit(list(samples)[-RECENT:], now)
+            recent = self._fit(frames[-RECENT:], now)
             if (
                 recent[2] < self.v_max
                 and math.hypot(fit[0] - recent[0], fit[1] - recent[1]) > fit[2] + recent[2]
@@ -128,22 +132,38 @@ class VelocityEstimator:
         return VelocityEstimate(vx, vy, max(self.floor, e), len(samples))
 
     def _fit(self, samples: list, now: float) -> tuple[float, float, float]:
-        """The least-squares slope of ``samples`` and its bound ``e_meas + e_model + e_fit`` (module text)."""
+        """The least-squares slope of ``samples`` and its bound ``e_meas + e_model + e_fit`` (module text).
+
+        Sums over times and positions shifted to the last sample (round-off), one pass for the fit and
+        one for the two bound sums that need the mean time.
+        """
         n = len(samples)
-        t_bar = sum(s[0] for s in samples) / n
-        S = sum((s[0] - t_bar) ** 2 for s in samples)
-        x_bar = sum(s[1] for s in samples) / n
-        y_bar = sum(s[2] for s in samples) / n
-        vx = sum((s[0] - t_bar) * (s[1] - x_bar) for s in samples) / S
-        vy = sum((s[0] - t_bar) * (s[2] - y_bar) for s in samples) / S
-        e_meas = e_model = sq = 0.0
-        half_a = 0.5 * self.accel_max
-        for ts, xs, ys, eps in samples:
-            w = abs(ts - t_bar) / S
-            e_meas += w * eps
-            e_model += w * half_a * (now - ts) ** 2
-            dt = ts - t_bar
-            rx, ry = xs - x_bar - vx * dt, ys - y_bar - vy * dt
-            sq += rx * rx + ry * ry
-        e_fit = 3.0 * math.sqrt(sq / (2.0 * (n - 2)) / S)
+        t0, x0, y0 = samples[-1][0], samples[-1][1], samples[-1][2]
+        st = stt = sx = sy = stx = sty = sxx = syy = 0.0
+        for ts, xs, ys, _ in samples:
+            a, bx, by = ts - t0, xs - x0, ys - y0
+            st += a
+            stt += a * a
+            sx += bx
+            sy += by
+            stx += a * bx
+            sty += a * by
+            sxx += bx * bx
+            syy += by * by
+        t_bar = st / n
+        S = stt - st * t_bar
+        vx = (stx - t_bar * sx) / S
+        vy = (sty - t_bar * sy) / S
+        # Residual sum of squares of each axis: S_pp - S v^2.
+        ssr = max((sxx - sx * sx / n) - S * vx * vx, 0.0) + max((syy - sy * sy / n) - S * vy * vy, 0.0)
+        t_mean = t0 + t_bar
+        weighted_eps = weighted_age2 = 0.0
+        for ts, _, _, eps in samples:
+            w = abs(ts - t_mean)
+            weighted_eps += w * eps
+            age = now - ts
+            weighted_age2 += w * age * age
+        e_meas = weighted_eps / S
+        e_model = 0.5 * self.accel_max * weighted_age2 / S
+        e_fit = 3.0 * math.sqrt(ssr / (2.0 * (n - 2)) / S)
         return vx, vy, e_meas + e_model + e_fit

@@ -53,13 +53,16 @@ class NeighborInputs:
             else None
         )
 
-    def step(self, det) -> tuple[list[NeighborInput], list[tuple[int, float, float, float]]]:
+    def step(self, det, choose=None) -> tuple[list[NeighborInput], list[tuple[int, float, float, float]]]:
         """The inputs of one detections message.
 
         Parameters
         ----------
         det : Detections
             ``captured`` / ``proximity_captured`` (when the message has them) give the frames' ticks.
+        choose : callable, optional
+            Given the inputs with positions and radii only, returns those that enter the QP (the selection
+            does not depend on velocities): only they are estimated and returned. None: all of them.
 
         Returns
         -------
@@ -78,12 +81,15 @@ class NeighborInputs:
                     est.add(j, t - (tick - tr.captured) * self.dt, tr.world, tr.eps)
             for j in before.keys() - self.tracker.tracks.keys():
                 est.forget(j)
+        positions = [NeighborInput(j, x, y, r) for j, x, y, r, _, _ in entries]
+        if choose is not None:
+            positions = list(choose(positions))
+        if est is None:
+            return positions, self._proximity(det)
         theta = det.pose[2]
         inputs = []
-        for j, x, y, r, _, _ in entries:
-            if est is None:
-                inputs.append(NeighborInput(j, x, y, r))
-                continue
+        for n in positions:
+            j, x, y, r = n.id, n.x, n.y, n.r
             v = est.estimate(j, t)
             if v.samples == 0:
                 inputs.append(NeighborInput(j, x, y, r))

@@ -73,6 +73,7 @@ _START_FIELDS = (
 )
 #: Scenario keys a variant may override (the drones, name and seed are the sweep's).
 _VARIANT_FIELDS = ("dt", "duration", "mode", "world", "cbf", "task")
+_VARIANT_FIELDS += ("tracking",)  # the [tracking] table (control/tracking.py)
 #: Largest number of runs one sweep file may ask for.
 MAX_RUNS = 100_000
 

@@ -37,30 +37,37 @@ class RefParams:
     H: tuple[float, float, float] = (1.0, 1.0, 0.05)
     sides: int = 8
     max_proximity: int = 5
+    range_row: bool = False
+    gamma_r: float = 2.0
+    detection_range: float = 6.0
 
     @property
     def t(self) -> float:
         return math.tan(math.radians(self.beta_deg) / 2.0)
 
 
-def barrier(x: float, y: float, p: RefParams) -> tuple[float, float, float]:
-    """Eq. (3)."""
+def barrier(x: float, y: float, p: RefParams) -> tuple[float, ...]:
+    """Eq. (3), and with the range row ``h4 = R^2 - x^2 - y^2`` (DESIGN.md)."""
     t = p.t
-    return (t * x + y, t * x - y, x * x + y * y - p.safe_distance**2)
+    h = (t * x + y, t * x - y, x * x + y * y - p.safe_distance**2)
+    return (*h, p.detection_range**2 - x * x - y * y) if p.range_row else h
 
 
 def barrier_grad(x: float, y: float, p: RefParams) -> np.ndarray:
     """d h_k / d p (rows), p the neighbour's body-frame position."""
     t = p.t
-    return np.array([[t, 1.0], [t, -1.0], [2.0 * x, 2.0 * y]])
+    rows = [[t, 1.0], [t, -1.0], [2.0 * x, 2.0 * y]]
+    return np.array(rows + [[-2.0 * x, -2.0 * y]] if p.range_row else rows)
 
 
 def margin(x: float, y: float, p: RefParams) -> float:
-    """min_k h_k / ||grad h_k||."""
+    """min_k h_k / ||grad h_k|| (k = 1..4 with the range row)."""
     h = barrier(x, y, p)
     side = math.sqrt(p.t**2 + 1.0)
     r = math.hypot(x, y)
     m3 = h[2] / (2.0 * r) if r > 0 else -math.inf
+    if p.range_row:
+        return min(h[0] / side, h[1] / side, m3, h[3] / (2.0 * r) if r > 0 else math.inf)
     return min(h[0] / side, h[1] / side, m3)
 
 
@@ -71,26 +78,32 @@ def select(neighbors: Sequence[tuple[int, float, float]], p: RefParams) -> list[
 
 
 def cbf_rows(x: float, y: float, p: RefParams) -> tuple[np.ndarray, np.ndarray]:
-    """The three rows ``G u >= b`` of one neighbour, derived by hand.
+    """The three rows ``G u >= b`` of one neighbour (four with the range row), derived by hand.
 
     Relative kinematics in the body frame: ``p_dot = -(vx, vy) + omega (y, -x) + v_j``. Then
     ``d/dt (t x + y) = -t vx - vy + omega (t y - x)``, ``d/dt (t x - y) = -t vx + vy + omega (t y + x)``,
     ``d/dt (x^2 + y^2 - D^2) = -2 x vx - 2 y vy``, each plus ``grad h_k . v_j`` whose worst case is
     ``-v_max ||grad h_k||``. The condition ``h_dot >= -alpha(h)`` for the worst neighbour becomes
     ``G u >= -alpha + v_max ||grad h_k||``.
+
+    The range row: ``d/dt (R^2 - x^2 - y^2) = -2 x x_dot - 2 y y_dot = 2 x vx + 2 y vy`` (the omega terms
+    cancel: ``-2x omega y + 2y omega x``), plus ``-2 p . v_j`` whose worst case is ``-2 v_max ||p||``;
+    class-K ``gamma_R h4``.
     """
     t = p.t
-    G = np.array(
-        [
-            [-t, -1.0, t * y - x],
-            [-t, 1.0, t * y + x],
-            [-2.0 * x, -2.0 * y, 0.0],
-        ]
-    )
-    h1, h2, h3 = barrier(x, y, p)
-    alpha = np.array([p.gamma_f * h1**3, p.gamma_f * h2**3, p.gamma_s * h3])
-    gnorm = np.array([math.sqrt(t * t + 1.0), math.sqrt(t * t + 1.0), 2.0 * math.hypot(x, y)])
-    return G, -alpha + p.v_max * gnorm
+    rows = [
+        [-t, -1.0, t * y - x],
+        [-t, 1.0, t * y + x],
+        [-2.0 * x, -2.0 * y, 0.0],
+    ]
+    h = barrier(x, y, p)
+    alpha = [p.gamma_f * h[0] ** 3, p.gamma_f * h[1] ** 3, p.gamma_s * h[2]]
+    gnorm = [math.sqrt(t * t + 1.0), math.sqrt(t * t + 1.0), 2.0 * math.hypot(x, y)]
+    if p.range_row:
+        rows.append([2.0 * x, 2.0 * y, 0.0])
+        alpha.append(p.gamma_r * h[3])
+        gnorm.append(2.0 * math.hypot(x, y))
+    return np.array(rows), -np.array(alpha) + p.v_max * np.array(gnorm)
 
 
 def limit_rows(p: RefParams) -> tuple[np.ndarray, np.ndarray]:
@@ -221,8 +234,9 @@ def select_proximity(
 
 @dataclass(frozen=True)
 class ContractRows:
-    """Every row ``G u >= b`` of the hard QP, with its sort: ``fov`` (h1, h2), ``distance`` (h3 of a FOV
-    neighbour or of a sensed drone), ``limit`` (speed polygon, yaw rate)."""
+    """Every row ``G u >= b`` of the hard QP, with its sort: ``fov`` (the visibility rows h1, h2, and h4
+    with the range row), ``distance`` (h3 of a FOV neighbour or of a sensed drone), ``limit`` (speed
+    polygon, yaw rate)."""
 
     G: np.ndarray
     b: np.ndarray
@@ -241,7 +255,7 @@ def contract_rows(neighbors, proximity, p: RefParams) -> ContractRows:
         G, b = cbf_rows(x, y, p)
         Gs.append(G)
         bs.append(b)
-        kinds += ["fov", "fov", "distance"]
+        kinds += ["fov", "fov", "distance"] + (["fov"] if p.range_row else [])
     for _, x, y in extra:
         G, b = cbf_rows(x, y, p)
         Gs.append(G[2:3])
@@ -300,6 +314,8 @@ def reference_contract(
         status = "optimal" if len(rows.used) + len(rows.proximity) else "unconstrained"
         return ContractAnswer(u, status, 0.0, 0.0, rows.used, rows.proximity)
     fov, dist, lim = kind == "fov", kind == "distance", kind == "limit"
+    if relaxation == "fewest-edges":
+        return _fewest_edges(rows, u_des, p, margin)
     if relaxation == "uniform":
         delta_f = delta_d = least_loosening(G, b, fov | dist, lim)
     else:
@@ -308,3 +324,89 @@ def reference_contract(
     loose = b - (delta_f + margin) * fov - (delta_d + margin) * dist
     u, feasible = solve_qp(G, loose, p.H, u_des)
     return ContractAnswer(u if feasible else None, "relaxed", delta_f, delta_d, rows.used, rows.proximity)
+
+
+# ----------------------------------------------------------------- the fewest-edges relaxation
+
+
+def least_weighted_l1(G, b, soft, hard, w):
+    """``min sum_i w_i s_i`` over (u, s >= 0) with ``G[soft] u + s >= b[soft]``, ``G[hard] u >= b[hard]``,
+    by HiGHS (an LP in 3 + #soft variables); inf when the hard rows hold nowhere."""
+    from scipy.optimize import linprog
+
+    ns = int(soft.sum())
+    Gs, Gh = G[soft], G[hard]
+    A = np.vstack([np.hstack([Gs, np.eye(ns)]), np.hstack([Gh, np.zeros((int(hard.sum()), ns))])])
+    rhs = np.concatenate([b[soft], b[hard]])
+    res = linprog(
+        np.concatenate([np.zeros(3), w]),
+        A_ub=-A,
+        b_ub=-rhs,
+        bounds=[(None, None)] * 3 + [(0.0, None)] * ns,
+        method="highs",
+    )
+    return float(res.fun) if res.status == 0 else math.inf
+
+
+def _arrangement_vertices(P: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Every point where three linearly independent planes ``P_i u = c_i`` meet (a loop, plainly)."""
+    out = []
+    for i, j, k in itertools.combinations(range(len(c)), 3):
+        M = P[[i, j, k]]
+        if abs(np.linalg.det(M)) <= 1e-12 * np.prod(np.linalg.norm(M, axis=1)):
+            continue
+        out.append(np.linalg.solve(M, c[[i, j, k]]))
+    return np.array(out).reshape(-1, 3)
+
+
+def _fewest_edges(rows: ContractRows, u_des, p: RefParams, margin: float) -> ContractAnswer:
+    """DESIGN-level rule of ``relaxation = "fewest-edges"``, written from its documentation: delta_d as in
+    safety-first; then per visibility row a slack ``s_i >= 0``, least in ``sum s_i / ||grad h_i||`` with the
+    distance rows held at delta_d (plus half the margin when delta_d = 0, so the final QP has room) and
+    the limits hard; the minimising vertex nearest u* (metric H) when several are optimal; with
+    delta_d > 0 (vx, vy) held at safety-first's first LP optimum, which is unique there, and omega
+    searched; then the exact QP with the visibility rows loosened by s_i + margin, the distance rows by
+    delta_d + margin."""
+    from scipy.optimize import linprog
+
+    G, b, kind = rows.G, rows.b, rows.kind
+    fov, dist, lim = kind == "fov", kind == "distance", kind == "limit"
+    delta_d = least_loosening(G, b, dist, lim)
+    w = 1.0 / np.linalg.norm(G[fov][:, :2], axis=1)
+    us = np.asarray(u_des, dtype=float)
+    if delta_d > 1e-9:
+        # (vx, vy) where the distance rows at delta_d and the polygon meet: the LP's unique optimum in v.
+        keep = dist | lim
+        A = np.hstack([G[keep], dist[keep, None].astype(float)])
+        lp = linprog(
+            [0, 0, 0, 1], A_ub=-A, b_ub=-b[keep], bounds=[(None, None)] * 3 + [(0, None)], method="highs"
+        )
+        vx, vy = lp.x[0], lp.x[1]
+        cand = []
+        for Gi, bi in zip(np.vstack([G[fov], G[lim]]), np.concatenate([b[fov], b[lim]]), strict=True):
+            if Gi[2] != 0.0:
+                cand.append((bi - Gi[0] * vx - Gi[1] * vy) / Gi[2])
+        U = np.array([[vx, vy, om] for om in cand]).reshape(-1, 3)
+        U = U[np.abs(U[:, 2]) <= p.omega_max * (1 + 1e-9)]
+    else:
+        hard_b = b - (0.5 * margin) * dist
+        hard = dist | lim
+        U = _arrangement_vertices(np.vstack([G[hard], G[fov]]), np.concatenate([hard_b[hard], b[fov]]))
+        ok = np.all(U @ G[hard].T - hard_b[hard] >= -1e-9 * (1 + np.abs(hard_b[hard])), axis=1)
+        U = U[ok]
+    s = np.maximum(b[fov][None, :] - U @ G[fov].T, 0.0)
+    f = s @ w
+    best = f.min()
+    if delta_d <= 1e-9:  # the enumeration's optimum is the LP's (HiGHS, an independent solver)
+        want = least_weighted_l1(G, b - (0.5 * margin) * dist, fov, dist | lim, w)
+        assert abs(best - want) <= 1e-7 * (1 + want), (best, want)
+    near = f <= best + 1e-9 * (1 + best)
+    d = U[near] - us
+    pick = int(np.argmin((d * d) @ np.asarray(p.H)))
+    slacks = s[near][pick]
+    loose = b.copy()
+    loose[fov] -= slacks + margin
+    loose[dist] -= delta_d + margin
+    u, feasible = solve_qp(G, loose, p.H, u_des)
+    top = float(slacks.max()) if slacks.size else 0.0
+    return ContractAnswer(u if feasible else None, "relaxed", top, delta_d, rows.used, rows.proximity)

@@ -72,6 +72,24 @@ def test_control_imports_only_control_and_the_errors() -> None:
             assert not bad, f"{module} imports {sorted(bad)}"
 
 
+def test_no_import_cycle_among_the_control_modules() -> None:
+    """No two control modules import each other, directly or through others (issue 17: barrier and cbf
+    did, over CbfParams, which now has its own module)."""
+    control = {
+        m: {d for d in deps if _part(d) == "swarm_runtime.control" and d != m}
+        for m, deps in GRAPH.items()
+        if _part(m) == "swarm_runtime.control"
+    }
+    for start in control:
+        seen, todo = set(), list(control[start])
+        while todo:
+            m = todo.pop()
+            assert m != start, f"{start} imports itself through {sorted(seen)}"
+            if m not in seen:
+                seen.add(m)
+                todo.extend(control.get(m, ()))
+
+
 @pytest.mark.parametrize("part", ["swarm_runtime.control", "swarm_runtime.wire"])
 def test_no_transport_or_file_library_where_it_does_not_belong(part: str) -> None:
     banned = {"zenoh", "mcap"} if part == "swarm_runtime.control" else {"mcap"}

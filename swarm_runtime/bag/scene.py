@@ -331,7 +331,7 @@ class SceneBuilder:
         h: dict[str, Any] = {
             "tick": cmd.tick,
             "t": cmd.t,
-            "neighbors": [{"id": j, "h1": a, "h2": b, "h3": c} for j, a, b, c in cmd.qp.h],
+            "neighbors": [{"id": j, "h1": a, "h2": b, "h3": c} for j, a, b, c, *_ in cmd.qp.h],
         }
         if cmd.qp.h:
             for k in (1, 2, 3):

@@ -1,4 +1,4 @@
-"""The CBF rows of the paper: eqs. (3), (5), (8)-(10) and (11)'s rows, and the own speed polygon.
+"""The CBF rows of the paper: eqs. (3), (5), (8)-(10) and (11)'s rows, the range row, and the own speed polygon.
 
 Each equation is one function, written with plain arithmetic so that it takes a neighbour's coordinates as
 floats (what :meth:`~swarm_runtime.control.cbf.FovCbf.solve` does, per neighbour, in scalar Python: faster
@@ -9,12 +9,10 @@ once): both paths go through the same expression. :func:`neighbor_rows` stacks t
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:  # the rows only read its fields; cbf.py imports this module
-    from swarm_runtime.control.cbf import CbfParams
+from swarm_runtime.control.params import CbfParams
 
 # x, y: a neighbour's position in the body frame (x forward, y left), m; floats or arrays of one shape.
 
@@ -90,11 +88,56 @@ def distance_row(x: float, y: float, params: CbfParams) -> tuple[tuple[float, fl
 
 
 def fov_margin(h: tuple, grad_norms: tuple):
-    """A neighbour's margin: ``min_k h_k / ||grad h_k||``, its distance to the nearest border of the safe set."""
-    (h1, h2, h3), (g1, g2, g3) = h, grad_norms
+    """A neighbour's margin: ``min_k h_k / ||grad h_k||``, its distance to the nearest border of the safe set.
+
+    ``h`` and ``grad_norms`` hold three entries (eq. 3) or four (with the range row's h4,
+    :func:`range_barrier` and :func:`range_gradient_norm`).
+    """
+    (h1, h2, h3), (g1, g2, g3) = h[:3], grad_norms[:3]
     if isinstance(h3, np.ndarray):
-        return np.minimum(np.minimum(h1 / g1, h2 / g2), h3 / np.maximum(g3, 1e-12))
-    return min(h1 / g1, h2 / g2, h3 / max(g3, 1e-12))
+        margin = np.minimum(np.minimum(h1 / g1, h2 / g2), h3 / np.maximum(g3, 1e-12))
+        return margin if len(h) == 3 else np.minimum(margin, h[3] / np.maximum(grad_norms[3], 1e-12))
+    if len(h) == 3:
+        return min(h1 / g1, h2 / g2, h3 / max(g3, 1e-12))
+    return min(h1 / g1, h2 / g2, h3 / max(g3, 1e-12), h[3] / max(grad_norms[3], 1e-12))
+
+
+# The range row (DESIGN.md "The QP, precisely"; not in the paper, whose rows guard only the sector and D):
+# the camera sees a neighbour only within R = detection_range, so h4 = R^2 - ||p||^2 >= 0 keeps it in range.
+
+
+def range_barrier(x, y, detection_range: float):
+    """The range barrier ``h4 = R^2 - x^2 - y^2``: ``h4 >= 0`` keeps the neighbour within the camera's range R."""
+    return detection_range * detection_range - (x * x + y * y)
+
+
+def range_gradient_norm(x, y):
+    """``||grad h4|| = 2 ||p||`` with respect to the neighbour position (``grad h4 = -2 p``)."""
+    return 2.0 * (x * x + y * y) ** 0.5
+
+
+def range_constraint_row(x, y) -> tuple:
+    """The range row's ``A_c`` row: ``h4_dot = (2x, 2y, 0) . u + grad h4 . v_j``.
+
+    With ``p_dot = -[vx, vy] - omega J p + v_j`` (eqs. 7-8), ``h4_dot = -2 p . p_dot = 2x vx + 2y vy - 2 p . v_j``:
+    turning does not change the range (``p . J p = 0``), so the omega entry is 0.
+    """
+    return (2.0 * x, 2.0 * y, 0.0)
+
+
+def range_rhs(h4, grad_norm, params: CbfParams):
+    """The range row's right-hand side: ``(2x, 2y, 0) u >= -gamma_R h4 + v_max ||grad h4||``.
+
+    Linear class-K ``alpha = gamma_R h4``, and the worst-case neighbour term of eqs. (8)-(9): a neighbour
+    moving straight away at ``v_max`` takes ``v_max ||grad h4|| = 2 v_max ||p||`` from ``h4_dot``.
+    """
+    return params.v_max * grad_norm - params.gamma_r * h4
+
+
+def range_row(x: float, y: float, params: CbfParams) -> tuple[tuple[float, float, float], float]:
+    """The range row of one FOV neighbour: ``(row, rhs)`` with ``row . u >= rhs`` (R = ``params.detection_range``)."""
+    h4 = range_barrier(x, y, params.detection_range)
+    return range_constraint_row(x, y), range_rhs(h4, range_gradient_norm(x, y), params)
 
 
 def speed_polygon(v_max: float, sides: int) -> tuple[np.ndarray, float]:
@@ -119,12 +162,12 @@ def neighbor_rows(xs, ys, params: CbfParams) -> tuple[np.ndarray, np.ndarray, np
 
     Returns
     -------
-    A : (n, 3, 3) array
-        Eq. (10) rows per neighbour.
-    b : (n, 3) array
-        Eq. (11) right-hand sides.
-    h : (n, 3) array
-        Eq. (3) values.
+    A : (n, r, 3) array
+        Eq. (10) rows per neighbour; r = 4 with ``params.range_row`` (the range row last), else 3.
+    b : (n, r) array
+        Eq. (11) right-hand sides (and :func:`range_rhs`).
+    h : (n, r) array
+        Eq. (3) values (and :func:`range_barrier`).
     """
     xs, ys = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
     t = params.half_fov_tan
@@ -134,5 +177,10 @@ def neighbor_rows(xs, ys, params: CbfParams) -> tuple[np.ndarray, np.ndarray, np
 
     h = fov_barrier(xs, ys, t, params.safe_distance)
     b = constraint_rhs(h, barrier_gradient_norms(xs, ys, t), params)
-    A = np.stack([stack(row) for row in constraint_matrix(xs, ys, t)], axis=-2)
+    rows = constraint_matrix(xs, ys, t)
+    if params.range_row:
+        h4 = range_barrier(xs, ys, params.detection_range)
+        h, b = (*h, h4), (*b, range_rhs(h4, range_gradient_norm(xs, ys), params))
+        rows = (*rows, range_constraint_row(xs, ys))
+    A = np.stack([stack(row) for row in rows], axis=-2)
     return A, stack(b), stack(h)

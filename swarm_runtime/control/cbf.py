@@ -26,12 +26,17 @@ from swarm_runtime.control.barrier import (
     fov_barrier,
     fov_margin,
     neighbor_rows,
+    range_barrier,
+    range_constraint_row,
+    range_gradient_norm,
+    range_rhs,
+    range_row,
     speed_polygon,
     worst_case_neighbor_term,
 )
 from swarm_runtime.control.cbf_qp import OSQP_SETTINGS, HardQp, _PersistentQp, row_names, rows_of
+from swarm_runtime.control.params import RELAXATIONS, CbfParams
 from swarm_runtime.control.relaxation import RELAX_MARGIN, RelaxationSteps
-from swarm_runtime.errors import ParameterError
 
 __all__ = [
     "OSQP_SETTINGS",
@@ -49,99 +54,14 @@ __all__ = [
     "fov_barrier",
     "fov_margin",
     "neighbor_rows",
+    "range_barrier",
+    "range_constraint_row",
+    "range_gradient_norm",
+    "range_rhs",
+    "range_row",
     "speed_polygon",
     "worst_case_neighbor_term",
 ]
-
-#: The relaxations of an infeasible hard QP (:class:`CbfParams` ``relaxation``; DESIGN.md).
-RELAXATIONS = ("safety-first", "uniform")
-
-
-@dataclass(frozen=True)
-class CbfParams:
-    """Parameters of the FOV CBF; the defaults are the paper's experimental values (Sec. VI-A).
-
-    Parameters
-    ----------
-    beta_deg : float
-        Field-of-view angle beta, degrees, in (0, 180).
-    safe_distance : float
-        Minimum distance D between drones, m (> 0).
-    v_max : float
-        Speed bound of every drone, m/s: the worst-case speed of a neighbour and the own planar speed limit.
-    omega_max : float
-        Bound on the own yaw rate |omega|, rad/s.
-    gamma_f : float
-        Gain of the FOV rows, alpha = gamma_f h^3 (eq. 5).
-    gamma_s : float
-        Gain of the distance row, alpha = gamma_s h (eq. 5).
-    max_neighbors : int
-        At most this many neighbours (lowest margin first) enter the QP.
-    H : tuple of 3 floats
-        Diagonal of the cost matrix of eq. (4), on (vx, vy, omega).
-    speed_polygon_sides : int
-        Sides of the regular polygon inscribed in the disc of radius v_max that bounds the planar speed.
-    max_proximity : int
-        At most this many drones sensed by the all-round proximity sensor (and not already in the QP as FOV
-        neighbours) get a distance row, lowest h3 first.
-    relaxation : str
-        What gives way when the hard QP is infeasible: ``"safety-first"`` (the distance rows as little as
-        the speed limits allow, then the FOV rows) or ``"uniform"`` (every CBF row by one least amount).
-    """
-
-    beta_deg: float = 100.0
-    safe_distance: float = 0.5
-    v_max: float = 0.1
-    omega_max: float = 1.0
-    gamma_f: float = 1.0
-    gamma_s: float = 2.0
-    max_neighbors: int = 5
-    H: tuple[float, float, float] = (1.0, 1.0, 0.05)
-    speed_polygon_sides: int = 8
-    max_proximity: int = 5
-    relaxation: str = "safety-first"
-
-    def __post_init__(self) -> None:
-        def positive(name: str) -> None:
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ParameterError(f"{name} must be a finite number > 0, got {value!r}")
-
-        if not (isinstance(self.beta_deg, int | float) and 0.0 < self.beta_deg < 180.0):
-            raise ParameterError(f"beta_deg must be in (0, 180) degrees, got {self.beta_deg!r}")
-        for name in ("safe_distance", "v_max", "omega_max", "gamma_f", "gamma_s"):
-            positive(name)
-        if (
-            isinstance(self.max_neighbors, bool)
-            or not isinstance(self.max_neighbors, int)
-            or self.max_neighbors < 0
-        ):
-            raise ParameterError(f"max_neighbors must be an int >= 0, got {self.max_neighbors!r}")
-        if (
-            isinstance(self.speed_polygon_sides, bool)
-            or not isinstance(self.speed_polygon_sides, int)
-            or self.speed_polygon_sides < 3
-        ):
-            raise ParameterError(f"speed_polygon_sides must be an int >= 3, got {self.speed_polygon_sides!r}")
-        if (
-            isinstance(self.max_proximity, bool)
-            or not isinstance(self.max_proximity, int)
-            or self.max_proximity < 0
-        ):
-            raise ParameterError(f"max_proximity must be an int >= 0, got {self.max_proximity!r}")
-        if self.relaxation not in RELAXATIONS:
-            raise ParameterError(
-                f"relaxation must be one of {', '.join(RELAXATIONS)}, got {self.relaxation!r}"
-            )
-        H = tuple(self.H)
-        if len(H) != 3 or not all(isinstance(v, int | float) and math.isfinite(v) and v > 0 for v in H):
-            raise ParameterError(f"H must be 3 finite numbers > 0, got {self.H!r}")
-        object.__setattr__(self, "H", tuple(float(v) for v in H))
-
-    @property
-    def half_fov_tan(self) -> float:
-        """t = tan(beta / 2)."""
-        return math.tan(math.radians(self.beta_deg) / 2.0)
 
 
 @dataclass(frozen=True)
@@ -157,9 +77,10 @@ class CbfResult:
         infeasible: the loosened QP of ``CbfParams.relaxation`` was solved), ``hold`` (the solver failed:
         u = 0).
     used : tuple of int
-        Ids of the FOV neighbours that entered the QP with their three rows, lowest margin first.
-    h : tuple of (id, h1, h2, h3)
-        Eq. (3) values of the used neighbours.
+        Ids of the FOV neighbours that entered the QP with their three rows (four with the range row),
+        lowest margin first.
+    h : tuple of (id, h1, h2, h3) or (id, h1, h2, h3, h4)
+        Eq. (3) values of the used neighbours, and the range barrier h4 with ``CbfParams.range_row``.
     solve_us : float
         Wall time of the whole call, microseconds.
     max_slack : float
@@ -174,7 +95,8 @@ class CbfResult:
         Ids of the sensed drones that entered with the distance row only (not among ``used``), lowest h3
         first.
     slack_fov : float
-        How much the FOV rows (h1, h2 of the used neighbours) were loosened (0 unless ``relaxed``).
+        How much the visibility rows (h1, h2, and h4 with the range row, of the used neighbours) were
+        loosened (0 unless ``relaxed``); with ``relaxation = "fewest-edges"`` the largest of their slacks.
     slack_distance : float
         How much the distance rows (h3 of the used neighbours and every proximity row) were loosened.
         With ``relaxation = "uniform"`` both slacks are the one uniform loosening.
@@ -183,7 +105,7 @@ class CbfResult:
     u: tuple[float, float, float]
     status: str
     used: tuple[int, ...]
-    h: tuple[tuple[int, float, float, float], ...]
+    h: tuple[tuple[float, ...], ...]
     solve_us: float
     max_slack: float = 0.0
     solver: str = "osqp"
@@ -201,7 +123,8 @@ class FovCbf(RelaxationSteps):
     """The FOV CBF safety filter of one drone: neighbours in, the closest safe command out (eq. 11).
 
     The hard QP: ``min (u - u*)' H (u - u*)`` over u = (vx, vy, omega) subject to eq. (11) for each used
-    neighbour (3 rows each), the distance row alone (:func:`distance_row`) for each sensed drone that is
+    neighbour (3 rows each; with ``range_row`` a fourth, :func:`range_row`, that keeps the neighbour within
+    the camera's range), the distance row alone (:func:`distance_row`) for each sensed drone that is
     not a used neighbour (at most ``max_proximity``, lowest h3 first), the own speed polygon and
     ``|omega| <= omega_max``. How it is solved:
 
@@ -211,7 +134,8 @@ class FovCbf(RelaxationSteps):
        Else, u* held to the speed limits alone (exactly, by the method of step 3 on those rows): if that
        satisfies every CBF row, it is the optimum, since the CBF rows only shrink the feasible set. The
        filter then passes the task's command through, as a safety filter should when it is safe.
-    1. Otherwise OSQP, set up once for ``3 max_neighbors + max_proximity`` CBF rows and updated in place
+    1. Otherwise OSQP, set up once for ``r max_neighbors + max_proximity`` CBF rows (r = 3, or 4 with the
+       range row) and updated in place
        when it runs, runs
        ADMM from its last iterate, or from the last exact answer when steps 0 or 3 found it (warm start).
     2. The certified polish holds the rows OSQP's multipliers mark as active tight, exactly, and keeps
@@ -225,7 +149,10 @@ class FovCbf(RelaxationSteps):
        ``delta_f`` for the FOV rows (h1, h2). ``"uniform"``: one least ``delta`` for every CBF row. Each
        is a 4-variable LP, solved as a regularised QP by the method of step 3 and certified by LP
        duality. Then the QP with each row loosened by its delta + ``RELAX_MARGIN``. The speed limits are
-       never relaxed; the deltas are ``slack_fov`` and ``slack_distance``. When the last answer was
+       never relaxed; the deltas are ``slack_fov`` and ``slack_distance``. ``"fewest-edges"``: delta_d as
+       safety-first's, then one slack per visibility row (h1, h2, h4), least in weighted sum
+       (:func:`~swarm_runtime.control.relaxation.least_l1_slacks`, exact by enumeration), then the QP with
+       those slacks; ``slack_fov`` is the largest of them. When the last answer was
        relaxed too, its LPs' optima and loosened active set are certified again first (a relaxed hot
        start, like step 0).
 
@@ -243,7 +170,7 @@ class FovCbf(RelaxationSteps):
         # The cost (u - u*)' H (u - u*) is 1/2 u' (2H) u - (2 H u*)' u + const.
         self._d_inv = (0.5 / H[0], 0.5 / H[1], 0.5 / H[2], 1.0)
         normals, offset = speed_polygon(p.v_max, p.speed_polygon_sides)
-        m_cbf = 3 * p.max_neighbors + p.max_proximity
+        m_cbf = p.rows_per_neighbor * p.max_neighbors + p.max_proximity
         self._qp = _PersistentQp(2.0 * np.array(H), m_cbf, normals, offset, p.omega_max)
         # The speed limits as rows G u >= g (4-tuples: the active-set solver's form; the 4th entry is the
         # loosening delta of the relaxation LP, which they do not take).
@@ -277,6 +204,7 @@ class FovCbf(RelaxationSteps):
 
     def _select(self, neighbors):
         t, D = self._tan_half, self.params.safe_distance
+        R = self.params.detection_range if self.params.range_row else None
         scored = []
         for item in neighbors:
             j, x, y = int(item[0]), float(item[1]), float(item[2])
@@ -284,6 +212,8 @@ class FovCbf(RelaxationSteps):
                 raise ValueError(f"neighbour {j} has a non-finite position")
             h = fov_barrier(x, y, t, D)
             norms = barrier_gradient_norms(x, y, t)
+            if R is not None:  # the range row's h4 and ||grad h4|| (= ||grad h3||) join the margin
+                h, norms = (*h, range_barrier(x, y, R)), (*norms, norms[2])
             scored.append((fov_margin(h, norms), j, x, y, h, norms))
         scored.sort(key=lambda s: (s[0], s[1]))
         return scored[: self.params.max_neighbors]
@@ -350,8 +280,12 @@ class FovCbf(RelaxationSteps):
         t = self._tan_half
         cbf_rows, cbf_g, used, h_report = [], [], [], []
         for _, j, x, y, h, norms in chosen:
-            cbf_rows += constraint_matrix(x, y, t)
-            cbf_g += constraint_rhs(h, norms, p)
+            if len(h) == 4:  # the range row after the paper's three
+                cbf_rows += (*constraint_matrix(x, y, t), range_constraint_row(x, y))
+                cbf_g += (*constraint_rhs(h[:3], norms[:3], p), range_rhs(h[3], norms[3], p))
+            else:
+                cbf_rows += constraint_matrix(x, y, t)
+                cbf_g += constraint_rhs(h, norms, p)
             used.append(j)
             h_report.append((j, *h))
         k_fov = len(cbf_rows)
@@ -379,6 +313,7 @@ class FovCbf(RelaxationSteps):
             cbf_g + self._limit_g,
             prox,
             k_fov,
+            p.rows_per_neighbor,
         )
         status = "optimal" if k else "unconstrained"
 

@@ -31,8 +31,8 @@ OSQP_SETTINGS: dict[str, object] = {
 class _PersistentQp:
     """One OSQP instance with FovCbf's fixed sparsity pattern, updated in place whenever it runs (warm start).
 
-    Rows: ``3 max_neighbors + max_proximity`` CBF rows (``A_c u >= b``: the FOV neighbours' three rows,
-    then the proximity rows; unused slots are all-zero rows with no bound),
+    Rows: ``r max_neighbors + max_proximity`` CBF rows (``A_c u >= b``: the FOV neighbours' r rows, r = 3,
+    or 4 with the range row, then the proximity rows; unused slots are all-zero rows with no bound),
     the speed polygon's sides (``n . v <= offset``) and the yaw-rate row (``|omega| <= omega_max``).
     Only the CBF part of A and of the lower bounds, and q, change from call to call.
     """
@@ -109,30 +109,32 @@ class _PersistentQp:
 class HardQp:
     """One call's hard QP in the active-set solver's form."""
 
-    used: list[int]  # FOV neighbour ids in the QP, rows 3i..3i+2 are neighbour used[i]'s
+    used: list[int]  # FOV neighbour ids in the QP, rows r i .. r i + r - 1 are neighbour used[i]'s
     k: int  # number of CBF rows
     q4: tuple[float, float, float, float]
     rows: list[tuple[float, float, float, float]]  # CBF rows, then the speed limits
     g: list[float]
     prox: list[int] = field(default_factory=list)  # proximity ids, row k_fov + i is prox[i]'s distance row
-    k_fov: int = 0  # 3 len(used): the FOV neighbours' rows come first
+    k_fov: int = 0  # r len(used): the FOV neighbours' rows come first
+    per: int = 3  # r, rows per FOV neighbour: h1, h2, h3 (and h4, the range row, with it on)
 
     def is_distance(self, i: int) -> bool:
-        """Whether CBF row i is a distance row (a FOV neighbour's h3 or a proximity row)."""
-        return i >= self.k_fov or i % 3 == 2
+        """Whether CBF row i is a distance row (a FOV neighbour's h3 or a proximity row); the others
+        (h1, h2, h4) are visibility rows."""
+        return i >= self.k_fov or i % self.per == 2
 
 
 # An active set is kept by row names, so that it carries over whatever the neighbours' order:
-# (neighbour id, 0-2) for a CBF row (a proximity row is its drone's row 2, h3), (None, index) for the
+# (neighbour id, 0-3) for a CBF row (3: the range row) (a proximity row is its drone's row 2, h3), (None, index) for the
 # other rows in their order (polygon sides, omega >= -omega_max, omega <= omega_max); in a relaxation
 # LP, (None, -1) is delta >= 0.
 
 
 def row_names(qp: HardQp, active) -> tuple[tuple[int | None, int], ...]:
     """The names of the rows ``active`` (row indices of this call's ``qp``)."""
-    k, k_fov, used = qp.k, qp.k_fov, qp.used
+    k, k_fov, used, per = qp.k, qp.k_fov, qp.used, qp.per
     return tuple(
-        (used[i // 3], i % 3) if i < k_fov else (qp.prox[i - k_fov], 2) if i < k else (None, i - k)
+        (used[i // per], i % per) if i < k_fov else (qp.prox[i - k_fov], 2) if i < k else (None, i - k)
         for i in active
     )
 
@@ -145,7 +147,8 @@ def rows_of(names, qp: HardQp) -> list[int]:
         if j is None:
             out.append(k + r)
         elif j in used:
-            out.append(3 * used.index(j) + r)
+            if r < qp.per:
+                out.append(qp.per * used.index(j) + r)
         elif r == 2 and j in qp.prox:
             out.append(qp.k_fov + qp.prox.index(j))
     return out

@@ -1,14 +1,19 @@
 """Step 4 of :class:`~swarm_runtime.control.cbf.FovCbf`: the relaxation of an infeasible hard QP.
 
 ``"uniform"`` loosens every CBF row by one least amount; ``"safety-first"`` first the distance rows as little
-as the speed limits allow, then the FOV rows. Each stage is a 4-variable LP, solved as a regularised QP by the
-exact dual active-set method and certified by LP duality; then the loosened QP is solved.
+as the speed limits allow, then the visibility rows (h1, h2, h4). Each stage is a 4-variable LP, solved as a
+regularised QP by the exact dual active-set method and certified by LP duality; then the loosened QP is solved.
+``"fewest-edges"``: the distance rows as in safety-first, then one slack per visibility row, least in weighted
+sum (:func:`least_l1_slacks`, exact by enumeration of the vertices), then the QP with those slacks.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from itertools import combinations
+
+import numpy as np
 
 from swarm_runtime.control import active_set
 from swarm_runtime.control.cbf_qp import HardQp, row_names, rows_of
@@ -144,6 +149,8 @@ class RelaxationSteps:
         found = self._lp_optimum(lp, guess if len(guess) == len(proof) else [])
         if found is None:
             return None
+        if self.params.relaxation == "fewest-edges":
+            return self._fewest_edges(qp, found)
         lp_names = [self._lp_names(qp, lp, found[1])]
         delta_d = delta_f = found[0]
         tight = lp.qp_rows(found[1])
@@ -175,6 +182,57 @@ class RelaxationSteps:
             return None
         self._last_relaxed = (tuple(lp_names), row_names(qp, active), hold)
         return x, delta_f, delta_d
+
+    def _fewest_edges(self, qp: HardQp, first) -> tuple[tuple[float, ...], float, float] | None:
+        """``"fewest-edges"`` after LP 1's optimum ``first`` (delta_d, active, x): one slack ``s_i >= 0``
+        per visibility row, least in weighted sum with the distance rows held at delta_d and the speed
+        limits hard (:func:`least_l1_slacks`), then the exact QP with each visibility row loosened by
+        its ``s_i`` and each distance row by delta_d (both + ``RELAX_MARGIN``): ``(x, max s_i, delta_d)``.
+
+        A row's weight is ``1 / ||grad h_i||``: its slack in m/s of the neighbour's speed towards that
+        border (the norm of the row's (vx, vy) part, since the relative velocity carries ``-[vx, vy]``).
+        When delta_d > 0 the distance rows and the polygon held there leave only LP 1's (vx, vy) (see
+        above), and the slacks are found on omega alone.
+        """
+        delta_d = first[0]
+        k, rows, g = qp.k, qp.rows, qp.g
+        vis = [i for i in range(k) if not qp.is_distance(i)]
+        hard_rows, hard_g = [], []
+        fixed = delta_d > _INFEASIBLE_DELTA
+        if not fixed:  # the distance rows feasible: held with half the margin, so that the final QP has room
+            for i in range(k):
+                if qp.is_distance(i):
+                    hard_rows.append(rows[i][:3])
+                    hard_g.append(g[i] - delta_d - 0.5 * RELAX_MARGIN)
+            hard_rows += [r[:3] for r in self._limit_rows]
+            hard_g += self._limit_g
+        else:  # (vx, vy) fixed at LP 1's optimum: omega's bounds are the only hard rows left
+            hard_rows = [(0.0, 0.0, 1.0), (0.0, 0.0, -1.0)]
+            hard_g = [-self.params.omega_max, -self.params.omega_max]
+        weights = [1.0 / max(math.hypot(rows[i][0], rows[i][1]), 1e-12) for i in vis]
+        H = self.params.H
+        u_star = (-qp.q4[0] / (2.0 * H[0]), -qp.q4[1] / (2.0 * H[1]), -qp.q4[2] / (2.0 * H[2]))
+        found = least_l1_slacks(
+            hard_rows,
+            hard_g,
+            [rows[i][:3] for i in vis],
+            [g[i] for i in vis],
+            weights,
+            u_star,
+            H,
+            (first[2][0], first[2][1]) if fixed else None,
+        )
+        if found is None:
+            return None
+        slacks = found[0]
+        loosened = [v - delta_d - RELAX_MARGIN for v in g[:k]] + self._limit_g
+        for i, s_i in zip(vis, slacks, strict=True):
+            loosened[i] = g[i] - s_i - RELAX_MARGIN
+        solved = active_set.solve_prepared(self._d_inv, qp.q4, rows, loosened, self._norms(qp), n=3)
+        if solved.x is None:
+            return None
+        self._last_relaxed = None  # no relaxed hot start: the slacks are found afresh each call
+        return solved.x, max(slacks, default=0.0), delta_d
 
     @staticmethod
     def _certified_lp(lp: _Lp, guess: list[int]):
@@ -245,3 +303,93 @@ class RelaxationSteps:
         if (None, -1) in names:
             rows.append(len(lp.rows) - 1)
         return rows
+
+
+_TRIPLES: dict[int, np.ndarray] = {}
+
+
+def _triples(m: int) -> np.ndarray:
+    """Every set of three of m row indices, as an (C(m, 3), 3) array (cached per m)."""
+    if m not in _TRIPLES:
+        _TRIPLES[m] = np.array(list(combinations(range(m), 3)), dtype=np.intp).reshape(-1, 3)
+    return _TRIPLES[m]
+
+
+def least_l1_slacks(
+    hard_rows,
+    hard_g,
+    soft_rows,
+    soft_g,
+    weights,
+    u_star,
+    H,
+    v_fixed: tuple[float, float] | None = None,
+) -> tuple[list[float], tuple[float, float, float]] | None:
+    """The least weighted sum of per-row slacks: ``min sum_i w_i s_i`` over u = (vx, vy, omega) and
+    ``s >= 0`` subject to ``soft_i . u + s_i >= soft_g_i`` and ``hard_j . u >= hard_g_j``.
+
+    With ``s_i = max(0, soft_g_i - soft_i . u)`` this is the minimum of a convex piecewise-linear
+    function over the polytope of the hard rows (bounded: the speed limits are among them). Such a
+    minimum is reached at a vertex of the polytope cut by the soft rows' planes, that is at a point where
+    three independent planes of the hard and soft rows meet. All of them are enumerated (vectorised),
+    so the minimum is exact, not iterated towards; among the optimal vertices (within 1e-9 relative) the
+    one nearest ``u_star`` in the metric ``diag(H)`` is taken, so the answer is defined whatever the
+    degeneracy. With ``v_fixed`` the hard rows are on omega alone ((vx, vy) held there): the vertices
+    are then the soft rows' breakpoints in omega and omega's bounds.
+
+    Parameters
+    ----------
+    hard_rows, hard_g : rows of 3 floats and their right-hand sides
+        The rows that must hold (with ``v_fixed``: rows on omega alone, ``(0, 0, c)``).
+    soft_rows, soft_g : rows of 3 floats and their right-hand sides
+        The rows that may be loosened, each by its own slack.
+    weights : floats > 0, one per soft row
+    u_star : (vx, vy, omega)
+        Where ties between optimal vertices are broken (the nearest).
+    H : 3 floats > 0
+    v_fixed : (vx, vy), optional
+
+    Returns
+    -------
+    (slacks, u) or None
+        The slacks at the chosen vertex u; None when the hard rows hold nowhere.
+    """
+    S = np.array(soft_rows, dtype=float).reshape(-1, 3)
+    sg = np.array(soft_g, dtype=float)
+    w = np.array(weights, dtype=float)
+    A = np.array(hard_rows, dtype=float).reshape(-1, 3)
+    ag = np.array(hard_g, dtype=float)
+    if v_fixed is not None:
+        vx, vy = v_fixed
+        # Row i in omega: c_i omega >= rhs_i; its plane meets the omega axis at rhs_i / c_i.
+        rhs_s = sg - S[:, 0] * vx - S[:, 1] * vy
+        rhs_h = ag - A[:, 0] * vx - A[:, 1] * vy
+        cs, ch = S[:, 2], A[:, 2]
+        breaks = [rhs_s[cs != 0.0] / cs[cs != 0.0], rhs_h[ch != 0.0] / ch[ch != 0.0]]
+        om = np.concatenate(breaks)
+        U = np.column_stack((np.full(om.shape, vx), np.full(om.shape, vy), om))
+    else:
+        planes = np.vstack((A, S))
+        offsets = np.concatenate((ag, sg))
+        idx = _triples(planes.shape[0])
+        M = planes[idx]  # (N, 3, 3)
+        with np.errstate(all="ignore"):  # the dependent triples are filtered out just below
+            det = np.linalg.det(M)
+        scale = np.prod(np.linalg.norm(M, axis=2), axis=1)
+        ok = np.abs(det) > 1e-12 * scale
+        if not ok.any():
+            return None
+        U = np.linalg.solve(M[ok], offsets[idx[ok]][..., None])[..., 0]
+    feasible = np.all(U @ A.T - ag >= -1e-9 * (1.0 + np.abs(ag)), axis=1)
+    if not feasible.any():
+        return None
+    U = U[feasible]
+    short = np.maximum(sg - U @ S.T, 0.0)  # (N, m_soft): each vertex's slacks
+    f = short @ w
+    best = f.min()
+    near = f <= best + 1e-9 * (1.0 + best)
+    U, short = U[near], short[near]
+    d = U - np.asarray(u_star, dtype=float)
+    pick = int(np.argmin(d * d @ np.asarray(H, dtype=float)))
+    u = U[pick]
+    return [float(v) for v in short[pick]], (float(u[0]), float(u[1]), float(u[2]))

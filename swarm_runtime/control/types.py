@@ -29,7 +29,8 @@ class Detections:
 class QpReport:
     """Diagnostics of one CBF QP solve, as carried in the cmd message.
 
-    ``used``: the FOV neighbours that entered with their three rows (``h`` their eq. (3) values);
+    ``used``: the FOV neighbours that entered with their three rows, four with the range row (``h`` their
+    eq. (3) values ``(id, h1, h2, h3)``, and the range barrier h4 with the range row);
     ``proximity``: the sensed drones that entered with the distance row only; ``slack_fov`` /
     ``slack_distance``: how much the FOV and the distance rows were loosened (``qp.slack``; 0 unless
     relaxed, and when an older message lacks the fields).
@@ -38,7 +39,7 @@ class QpReport:
     status: str
     solve_us: float
     used: tuple[int, ...] = ()
-    h: tuple[tuple[int, float, float, float], ...] = ()
+    h: tuple[tuple[float, ...], ...] = ()
     proximity: tuple[int, ...] = ()
     slack_fov: float = 0.0
     slack_distance: float = 0.0

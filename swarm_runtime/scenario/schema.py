@@ -14,6 +14,9 @@ from swarm_runtime.control.controller import DroneController
 
 from .toml_io import dumps_toml, plain
 
+#: The [cbf] fields of the range row (DESIGN.md), left out of ``to_map`` while it is off and they are default.
+_RANGE_ROW_FIELDS = ("range_row", "gamma_r")
+
 __all__ = [
     "DENSITY_KINDS",
     "MODES",
@@ -261,6 +264,8 @@ class Scenario:
         params = self.cbf
         if self.world.proximity_range <= 0.0:
             params = dataclasses.replace(params, max_proximity=0)
+        if params.range_row:  # the range row keeps neighbours within the camera's range
+            params = dataclasses.replace(params, detection_range=self.world.detection_range)
         return DroneController(
             self.drone(drone_id).task, self.world.bounds, params, cbf_enabled=self.cbf_enabled
         )
@@ -278,6 +283,14 @@ class Scenario:
         """
         cbf: dict[str, Any] = {"enabled": bool(self.cbf_enabled)}
         for f in dataclasses.fields(CbfParams):
+            # detection_range is the world's; the range row's fields are written when it is on or they
+            # were set, so that a scenario without it resolves to the TOML it always did.
+            if f.name == "detection_range" or (
+                f.name in _RANGE_ROW_FIELDS
+                and not self.cbf.range_row
+                and getattr(self.cbf, f.name) == f.default
+            ):
+                continue
             cbf[f.name] = plain(getattr(self.cbf, f.name))
         global_task = self.task.to_map()
         drones = []

@@ -37,7 +37,8 @@ _TOP_FIELDS = ("name", "description", "dt", "duration", "seed", "mode", "world",
 _WORLD_FIELDS = ("bounds", "detection_range", "stale_after", "agent_timeout", "proximity_range")
 _TASK_FIELDS = ("kind", "k_prop", "sensing_radius", "density", "goal")
 _DRONE_FIELDS = ("id", "pose", "task")
-_CBF_PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(CbfParams))
+# detection_range is world.detection_range, handed to the CBF by Scenario.drone_controller: not a [cbf] field.
+_CBF_PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(CbfParams) if f.name != "detection_range")
 _CBF_FIELDS = ("enabled", *_CBF_PARAM_FIELDS)
 
 Bounds = tuple[fields.Point, ...]
@@ -124,8 +125,10 @@ def _cbf_value(key: str, raw: Any) -> Any:
         if not 0.0 < beta < 180.0:
             raise ScenarioError(name, f"must be in (0, 180) degrees, got {fields.show(raw)}")
         return beta
-    if key in ("safe_distance", "v_max", "omega_max", "gamma_f", "gamma_s"):
+    if key in ("safe_distance", "v_max", "omega_max", "gamma_f", "gamma_s", "gamma_r"):
         return fields.positive(raw, name)
+    if key == "range_row":
+        return fields.boolean(raw, name)
     if key in ("max_neighbors", "max_proximity"):
         return fields.integer(raw, name, 0)
     if key == "speed_polygon_sides":

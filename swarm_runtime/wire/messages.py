@@ -71,7 +71,7 @@ def cmd_to_map(msg: Command) -> dict[str, Any]:
             "status": str(msg.qp.status),
             "solve_us": _f(msg.qp.solve_us),
             "used": [int(j) for j in msg.qp.used],
-            "h": [[int(j), _f(a), _f(b), _f(c)] for j, a, b, c in msg.qp.h],
+            "h": [[int(row[0]), *map(_f, row[1:])] for row in msg.qp.h],  # h1-h3, and h4 with the range row
             "proximity": [int(j) for j in msg.qp.proximity],
             "slack": {"fov": _f(msg.qp.slack_fov), "distance": _f(msg.qp.slack_distance)},
         },
@@ -252,12 +252,12 @@ def _fast_cmd(obj: dict[str, Any]) -> Command | None:
         return None
     rows = []
     for row in h:
-        if type(row) is not list or len(row) != 4 or not _fast_id(row[0]):
+        if type(row) is not list or not 4 <= len(row) <= 5 or not _fast_id(row[0]):
             return None
-        h1, h2, h3 = _fast_float(row[1]), _fast_float(row[2]), _fast_float(row[3])
-        if h1 is None or h2 is None or h3 is None:
+        values = tuple(_fast_float(v) for v in row[1:])  # h1, h2, h3 (and h4 with the range row)
+        if None in values:
             return None
-        rows.append((row[0], h1, h2, h3))
+        rows.append((row[0], *values))
     # The proximity sensor's fields: absent in older recordings (nothing sensed, nothing loosened).
     proximity, slack = qp.get("proximity", []), qp.get("slack", _NO_SLACK)
     if type(proximity) is not list or len(proximity) > MAX_ITEMS or not all(_fast_id(j) for j in proximity):
@@ -295,7 +295,9 @@ def _checked_cmd_from_map(obj: dict[str, Any]) -> Command:
     )
     h = []
     for n, item in enumerate(_list(kind, _get(kind, qp, "h", "qp.h"), "qp.h")):
-        row = _list(kind, item, f"qp.h[{n}]", 4)
+        row = _list(kind, item, f"qp.h[{n}]")
+        if not 4 <= len(row) <= 5:  # [id, h1, h2, h3], and h4 with the range row
+            raise DecodeError(kind, f"expected 4 or 5 items, got {len(row)}", f"qp.h[{n}]")
         h.append(
             (_int(kind, row[0], f"qp.h[{n}][0]", minimum=0),)
             + tuple(_float(kind, v, f"qp.h[{n}][{k + 1}]") for k, v in enumerate(row[1:]))
@@ -422,7 +424,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                     "status": {"type": "string", "enum": list(QP_STATUSES)},
                     "solve_us": _NUM,
                     "used": {"type": "array", "items": _ID},
-                    "h": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM, _NUM)},
+                    "h": {
+                        "type": "array",
+                        "items": {**_tuple_schema(_ID, _NUM, _NUM, _NUM, _NUM), "minItems": 4},
+                    },
                     "proximity": {"type": "array", "items": _ID},
                     "slack": {
                         "type": "object",

@@ -50,7 +50,7 @@ def barrier_data(rec: Recording) -> dict[int, dict[int, HSeries]]:
     for drone, cmds in rec.commands().items():
         rows: dict[int, list[tuple[int, float, float, float, float]]] = {}
         for tick, cmd in cmds:
-            for j, h1, h2, h3 in cmd.qp.h:
+            for j, h1, h2, h3, *_ in cmd.qp.h:  # h4 (the range row) is not plotted
                 rows.setdefault(int(j), []).append((tick, cmd.t, h1, h2, h3))
         out[drone] = {j: _h_series(rows[j]) for j in sorted(rows)}
     return out

@@ -65,12 +65,13 @@ def _random_case(rng, n: int, p: CbfParams, radii: bool, estimates: bool):
     return inputs, prox, u_des
 
 
-@pytest.mark.parametrize("relaxation", ["safety-first", "uniform"])
-def test_zero_radius_worst_case_inputs_are_the_paper_bit_for_bit(relaxation):
+@pytest.mark.parametrize("range_row", [False, True])
+@pytest.mark.parametrize("relaxation", ["safety-first", "uniform", "fewest-edges"])
+def test_zero_radius_worst_case_inputs_are_the_paper_bit_for_bit(relaxation, range_row):
     """solve_robust on exact detections with the worst case is solve(): same u, same report, bit for bit,
     along a warm-started sequence (both paths share the solver state the same way)."""
     rng = np.random.default_rng(0)
-    p = CbfParams(relaxation=relaxation)
+    p = CbfParams(relaxation=relaxation, range_row=range_row, detection_range=4.0)
     a, b = FovCbf(p), FovCbf(p)
     for _ in range(300):
         inputs, prox, u_des = _random_case(rng, int(rng.integers(0, 7)), p, False, False)
@@ -89,10 +90,12 @@ def test_zero_radius_worst_case_inputs_are_the_paper_bit_for_bit(relaxation):
         )
 
 
+@pytest.mark.parametrize("range_row", [False, True])
 @pytest.mark.parametrize("relaxation", ["safety-first", "uniform"])
-def test_robust_and_estimated_qp_match_the_independent_reference(relaxation):
+def test_robust_and_estimated_qp_match_the_independent_reference(relaxation, range_row):
     rng = np.random.default_rng(1)
-    p = CbfParams(relaxation=relaxation)
+    p = CbfParams(relaxation=relaxation, range_row=range_row, detection_range=4.0, gamma_r=1.5)
+    range_kw = {"range_row": True, "R": 4.0, "gamma_r": 1.5} if range_row else {}
     rp = _ref_params(p)
     cbf = FovCbf(p)
     statuses = {"optimal": 0, "relaxed": 0}
@@ -102,7 +105,7 @@ def test_robust_and_estimated_qp_match_the_independent_reference(relaxation):
         assert res.found
         # Rebuilt from what the result reports: the used inputs and the proximity drones that entered.
         used_prox = [(x, y, r) for j in res.proximity for (jj, x, y, r) in prox if jj == j]
-        u, status, df, dd = tref.solve(res.inputs, used_prox, u_des, rp, relaxation)
+        u, status, df, dd = tref.solve(res.inputs, used_prox, u_des, rp, relaxation, **range_kw)
         assert status == res.status
         assert u is not None
         assert np.allclose(res.u, u, atol=2e-6), (res.u, u)
@@ -111,8 +114,15 @@ def test_robust_and_estimated_qp_match_the_independent_reference(relaxation):
                 dd, abs=1e-6
             )
         statuses[status] += 1
+
         # The used neighbours are those of lowest margin over their disc.
-        margins = sorted((ref.margin(n.x, n.y, rp) - n.r, n.id) for n in inputs)
+        def margin(n):
+            m = ref.margin(n.x, n.y, rp)
+            if range_row:
+                m = min(m, (16.0 - n.x**2 - n.y**2) / (2 * math.hypot(n.x, n.y)))
+            return m - n.r
+
+        margins = sorted((margin(n), n.id) for n in inputs)
         assert list(res.used) == [j for _, j in margins[: p.max_neighbors]]
     assert statuses["optimal"] > 20 and statuses["relaxed"] > 20
 

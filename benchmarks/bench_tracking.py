@@ -13,9 +13,10 @@ with fresh instances per repeat, interleaved within a repeat so that the machine
 * ``estimated``: the same with the velocity estimator (``neighbor_model = "estimated"``);
 * ``inputs only``: the tracker and the estimator alone (``NeighborInputs.step``), no QP.
 
-Per pipeline and stream: p50 / p99 of the wall time per call (microseconds, ``perf_counter_ns``), per
-repeat; printed as the median over repeats with the min-max spread. The machine may be shared: the load
-average is printed.
+Per pipeline and stream: p50 / p99 of the wall time per call (microseconds, ``perf_counter_ns``) and of
+the thread's CPU time per call (``thread_time_ns``: on a loaded machine the wall p99 measures preemption,
+the CPU p99 does not), per repeat; printed as the median over repeats with the min-max spread. The
+machine may be shared: the load average is printed.
 """
 
 from __future__ import annotations
@@ -76,16 +77,22 @@ def with_dropouts(streams, p: float, seed: int):
     return out
 
 
-def _time(pipeline, params: CbfParams, dt: float, streams) -> list[int]:
-    samples: list[int] = []
-    clock = time.perf_counter_ns
+def _time(pipeline, params: CbfParams, dt: float, streams) -> tuple[list[int], list[int]]:
+    """Per call: wall time (perf_counter) and this thread's CPU time (thread_time: what preemption on a
+    loaded machine does not inflate), ns."""
+    wall: list[int] = []
+    cpu: list[int] = []
+    clock, cpu_clock = time.perf_counter_ns, time.thread_time_ns
     for stream in streams.values():
         step = pipeline(params, dt)
         for det, u_des in stream:
+            c0 = cpu_clock()
             t0 = clock()
             step(det, u_des)
-            samples.append(clock() - t0)
-    return samples
+            t1 = clock()
+            cpu.append(cpu_clock() - c0)
+            wall.append(t1 - t0)
+    return wall, cpu
 
 
 def worst_case(params: CbfParams, dt: float):
@@ -144,26 +151,30 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{args.drones} drones, {args.duration:g} s: {calls} calls per pipeline and stream, {args.repeats} repeats"
     )
-    results: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    results: dict[tuple[str, str, str], list[tuple[float, float]]] = {}
     for _ in range(args.repeats):
         for sname, stream in streams.items():
             for pname, pipeline in PIPELINES.items():
-                results.setdefault((sname, pname), []).append(_pct(_time(pipeline, params, s.dt, stream)))
-    print(
-        f"\n{'stream':<14} {'pipeline':<34} {'p50 us (spread)':>22} {'p99 us (spread)':>22} {'p50 vs worst':>13}"
-    )
-    for sname in streams:
-        base = statistics.median(v[0] for v in results[(sname, "worst-case")])
-        for pname in PIPELINES:
-            rows = results[(sname, pname)]
-            p50 = [v[0] for v in rows]
-            p99 = [v[1] for v in rows]
-            print(
-                f"{sname:<14} {pname:<34} "
-                f"{statistics.median(p50):8.1f} ({min(p50):6.1f}-{max(p50):6.1f}) "
-                f"{statistics.median(p99):8.1f} ({min(p99):6.1f}-{max(p99):6.1f}) "
-                f"{statistics.median(p50) / base:12.2f}x"
-            )
+                wall, cpu = _time(pipeline, params, s.dt, stream)
+                results.setdefault(("wall", sname, pname), []).append(_pct(wall))
+                results.setdefault(("cpu", sname, pname), []).append(_pct(cpu))
+    for clock in ("wall", "cpu"):
+        print(f"\n{clock} time per call")
+        print(
+            f"{'stream':<14} {'pipeline':<34} {'p50 us (spread)':>22} {'p99 us (spread)':>22} {'p50 vs worst':>13}"
+        )
+        for sname in streams:
+            base = statistics.median(v[0] for v in results[(clock, sname, "worst-case")])
+            for pname in PIPELINES:
+                rows = results[(clock, sname, pname)]
+                p50 = [v[0] for v in rows]
+                p99 = [v[1] for v in rows]
+                print(
+                    f"{sname:<14} {pname:<34} "
+                    f"{statistics.median(p50):8.1f} ({min(p50):6.1f}-{max(p50):6.1f}) "
+                    f"{statistics.median(p99):8.1f} ({min(p99):6.1f}-{max(p99):6.1f}) "
+                    f"{statistics.median(p50) / base:12.2f}x"
+                )
     print(f"load avg after: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     return 0
 

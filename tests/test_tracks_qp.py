@@ -192,11 +192,17 @@ def test_qp_inputs_round_trip_and_are_absent_when_off():
     off = run_lockstep(_scenario({}, 1.0))
     _, cmd = off.cmds[0][0]
     assert cmd.qp.inputs is None and "inputs" not in messages.cmd_to_map(cmd)["qp"]
+    # The cmd's JSON Schema describes qp.inputs (and rejects a negative radius, as the decoder does).
+    from test_messages import satisfies
+
+    _, tracked_cmd = next(c for c in run.cmds[0] if c[1].qp.inputs)
+    assert satisfies(messages.SCHEMAS["cmd"], messages.cmd_to_map(tracked_cmd)) == []
     # A malformed entry is a decode error naming the field.
     bad = messages.cmd_to_map(cmd)
     bad["qp"]["inputs"] = [[1, 0.0, 0.0, -1.0, 0.0, 0.0, 0.1]]
     with pytest.raises(DecodeError, match=r"qp.inputs\[0\]\[3\]"):
         messages.cmd_from_map(bad)
+    assert satisfies(messages.SCHEMAS["cmd"], bad) != []
 
 
 def test_tracks_keep_missed_neighbours_in_the_qp_and_the_swarm_safe():

@@ -404,6 +404,9 @@ _ID = {"type": "integer", "minimum": 0}
 _STAMP = {"tick": {"type": "integer", "minimum": 0}, "t": {"type": "number", "minimum": 0}}
 
 
+_NON_NEG = {"type": "number", "minimum": 0}
+
+
 def _vec_schema(n: int, items: dict[str, Any] = _NUM) -> dict[str, Any]:
     return {"type": "array", "items": items, "minItems": n, "maxItems": n}
 
@@ -452,7 +455,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                     "inputs": {
                         "description": "with tracks: [id, x, y, r, vx, vy, e] per used neighbour, body frame",
                         "type": "array",
-                        "items": _tuple_schema(_ID, _NUM, _NUM, _NUM, _NUM, _NUM, _NUM),
+                        "items": _tuple_schema(_ID, _NUM, _NUM, _NON_NEG, _NUM, _NUM, _NON_NEG),
                     },
                     "slack": {
                         "type": "object",

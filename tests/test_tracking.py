@@ -218,3 +218,26 @@ def test_inputs_are_deterministic():
     a = [NeighborInputs(params, V_MAX, W_MAX, DT, estimated=True) for _ in range(2)]
     for det in dets:
         assert a[0].step(det) == a[1].step(det)
+
+
+def test_late_proximity_frames_are_placed_with_their_capture_pose():
+    """With tracking on, a proximity frame 3 ticks late is moved into the current body frame (the own motion
+    since its capture taken out) and gets the disc eps + v_max * age; with tracking off it passes as is."""
+    poses = _own_path(10)
+    other = (2.4, 3.3)
+    params = TrackingParams(enabled=True, epsilon0=0.01)
+    ni = NeighborInputs(params, V_MAX, W_MAX, DT, estimated=False)
+    for k in range(7):
+        ni.step(Detections(k, k * DT, poses[k], ()))
+    late = world_to_body(poses[4], other)
+
+    class LateDetections:  # a detections message with the sensor model's frame ticks
+        tick, t, pose, neighbors, proximity = 7, 7 * DT, poses[7], (), ((3, *late),)
+        captured, proximity_captured = None, 4
+
+    _, prox = ni.step(LateDetections)
+    ((j, x, y, r),) = prox
+    assert j == 3 and (x, y) == pytest.approx(world_to_body(poses[7], other), abs=1e-12)
+    assert r == pytest.approx(0.01 + V_MAX * 3 * DT)
+    off = NeighborInputs(TrackingParams(), V_MAX, W_MAX, DT, estimated=True)
+    assert off.step(LateDetections)[1] == [(3, late[0], late[1], 0.0)]

@@ -142,3 +142,53 @@ class SupervisorLimits:
     altitude_tolerance: float = 0.15
     link_timeout: float = 1.0
     max_speed: float | None = None
+
+
+class DryRunSink:
+    """A :class:`CommandSink` that sends nothing and counts what it was asked (``swarm fly --dry-run``).
+
+    Every link counts as up (there is none to lose); every call is counted in :attr:`calls` by method
+    name, and the newest velocity asked of each drone is kept in :attr:`last_velocity`.
+
+    Parameters
+    ----------
+    drones : iterable of int
+        The scenario's drone ids.
+    """
+
+    name = "dry-run"
+
+    def __init__(self, drones: Iterable[int]) -> None:
+        from collections import Counter
+
+        self.drones = tuple(drones)
+        self.calls: Counter[str] = Counter()
+        self.last_velocity: dict[int, tuple[float, float, float]] = {}
+
+    def start(self) -> None:
+        self.calls["start"] += 1
+
+    def links_up(self) -> dict[int, bool]:
+        return dict.fromkeys(self.drones, True)
+
+    def forward_poses(self, poses: Mapping[int, PoseSample]) -> None:
+        self.calls["forward_poses"] += 1
+
+    def arm_and_takeoff(self, drones: Iterable[int], altitude: float, duration: float) -> None:
+        self.calls["arm_and_takeoff"] += 1
+
+    def send_velocity(self, drone: int, vx: float, vy: float, omega: float) -> None:
+        self.calls["send_velocity"] += 1
+        self.last_velocity[drone] = (vx, vy, omega)
+
+    def hover(self, drone: int) -> None:
+        self.calls["hover"] += 1
+
+    def land(self, drone: int) -> None:
+        self.calls["land"] += 1
+
+    def estop(self, drone: int) -> None:
+        self.calls["estop"] += 1
+
+    def close(self) -> None:
+        self.calls["close"] += 1

@@ -1,0 +1,572 @@
+"""The hardware file: where a flight's poses come from, where its commands go, and which vehicle each
+scenario drone is.
+
+A hardware file is TOML, validated like a scenario: the first bad field raises
+:class:`~swarm_runtime.errors.ScenarioError` naming its dotted path (``sink.kind``, ``drones[1].endpoint``,
+``supervisor.pose_timeout``...); the CLI exits 2 on it. Built-in files ship as package data
+(``swarm_runtime/hardware/files/*.toml``) and are named without a path (``fake-mavlink``).
+
+File format::
+
+    name = "my-lab"                 # defaults to the file stem
+    description = "one line"
+
+    [source]                        # where poses come from
+    kind = "mocap"                  # "mocap" | "mavlink" (the vehicles' own estimates)
+    system = "optitrack"            # mocap: a motioncapture backend: vicon | optitrack | qualisys | vrpn | mock
+    options = { hostname = "192.168.1.10" }   # mocap: strings, passed to motioncapture.connect
+
+    [sink]                          # where commands go
+    kind = "crazyflie"              # "crazyflie" | "mavlink"
+    extpos = true                   # crazyflie: forward each mocap pose to the drone (extpos.send_extpose)
+
+    [mavlink]                       # a mavlink source or sink (one connection per endpoint serves both)
+    autopilot = "px4"               # "px4" (OFFBOARD) | "ardupilot" (GUIDED)
+    gcs_system_id = 255             # our own MAVLink system id
+
+    [mocap_to_room]                 # mocap source: p_room = Rz(yaw) A p_mocap + translation
+    yaw_deg = 0.0                   # room angle of the mocap x axis, deg counter-clockwise
+    translation = [0.0, 0.0, 0.0]   # room position of the mocap origin, m
+    axes = "z-up"                   # or "y-up" (OptiTrack Motive's default)
+
+    [supervisor]                    # SupervisorLimits; every field optional
+    pose_timeout = 0.3
+
+    [[drones]]                      # one per scenario drone, every one of them
+    id = 0                          # the scenario's drone id
+    body = "cf1"                    # mocap source: the rigid body's name
+    uri = "radio://0/80/2M/E7E7E7E7E7"   # crazyflie sink: the link URI
+    system_id = 1                   # mavlink: the vehicle's MAVLink system id
+    endpoint = "udpout:127.0.0.1:14600"  # mavlink: the pymavlink connection string we open
+    origin = [0.0, 0.0]             # mavlink source: room position of the vehicle's NED origin, m
+    north_deg = 0.0                 # mavlink source: room angle of north, deg counter-clockwise
+
+A field a drone's backends do not use (a ``uri`` with a mavlink sink) is an error: a file says only what
+is flown.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from importlib import resources
+from typing import TYPE_CHECKING, Any
+
+from swarm_runtime.errors import ScenarioError
+from swarm_runtime.scenario import fields
+from swarm_runtime.scenario.toml_io import loads_toml
+
+from .base import CommandSink, DryRunSink, PoseSource, SupervisorLimits
+from .conversions import AXES, NedOrigin, RoomTransform
+
+if TYPE_CHECKING:
+    from swarm_runtime.scenario import Scenario
+
+__all__ = [
+    "AUTOPILOTS",
+    "MOCAP_SYSTEMS",
+    "SINK_KINDS",
+    "SOURCE_KINDS",
+    "DroneHardware",
+    "HardwareConfig",
+    "MavlinkConfig",
+    "SinkConfig",
+    "SourceConfig",
+    "build_sink",
+    "build_source",
+    "builtin_hardware_names",
+    "hardware_from_map",
+    "hardware_from_toml",
+    "load_hardware",
+]
+
+SOURCE_KINDS = ("mocap", "mavlink")
+SINK_KINDS = ("mavlink", "crazyflie")
+AUTOPILOTS = ("px4", "ardupilot")
+#: The motioncapture backends built into its wheel.
+MOCAP_SYSTEMS = ("vicon", "optitrack", "qualisys", "vrpn", "mock")
+#: pymavlink connection strings accepted as an endpoint: ``udpin:HOST:PORT`` and the like, or a serial
+#: device ``/dev/ttyACM0`` with an optional ``,BAUD``.
+ENDPOINT_KINDS = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
+
+_MAX_FILE_BYTES = 1024 * 1024
+_TOP_FIELDS = ("name", "description", "source", "sink", "mavlink", "mocap_to_room", "supervisor", "drones")
+_SOURCE_FIELDS = ("kind", "system", "options")
+_SINK_FIELDS = ("kind", "extpos")
+_MAVLINK_FIELDS = ("autopilot", "gcs_system_id")
+_TRANSFORM_FIELDS = ("yaw_deg", "translation", "axes")
+_SUPERVISOR_FIELDS = tuple(f.name for f in dataclasses.fields(SupervisorLimits))
+_DRONE_FIELDS = ("id", "body", "uri", "system_id", "endpoint", "origin", "north_deg")
+
+
+@dataclass(frozen=True)
+class SourceConfig:
+    """The ``[source]`` table.
+
+    Attributes
+    ----------
+    kind : str
+        ``"mocap"`` or ``"mavlink"``.
+    system : str or None
+        mocap: the motioncapture backend (``"optitrack"``...).
+    options : tuple of (str, str)
+        mocap: the options passed to ``motioncapture.connect``, as sorted pairs (see :attr:`options_map`).
+    """
+
+    kind: str
+    system: str | None = None
+    options: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def options_map(self) -> dict[str, str]:
+        """:attr:`options` as a dict."""
+        return dict(self.options)
+
+
+@dataclass(frozen=True)
+class SinkConfig:
+    """The ``[sink]`` table.
+
+    Attributes
+    ----------
+    kind : str
+        ``"mavlink"`` or ``"crazyflie"``.
+    extpos : bool
+        crazyflie: forward each drone's mocap pose to its estimator.
+    """
+
+    kind: str
+    extpos: bool = True
+
+
+@dataclass(frozen=True)
+class MavlinkConfig:
+    """The ``[mavlink]`` table.
+
+    Attributes
+    ----------
+    autopilot : str
+        ``"px4"`` (OFFBOARD) or ``"ardupilot"`` (GUIDED).
+    gcs_system_id : int
+        Our MAVLink system id (1-255).
+    """
+
+    autopilot: str = "px4"
+    gcs_system_id: int = 255
+
+
+@dataclass(frozen=True)
+class DroneHardware:
+    """One ``[[drones]]`` entry: which vehicle a scenario drone is.
+
+    Attributes
+    ----------
+    id : int
+        The scenario's drone id.
+    body : str or None
+        mocap source: the rigid body's name.
+    uri : str or None
+        crazyflie sink: the link URI.
+    system_id : int or None
+        mavlink: the vehicle's system id.
+    endpoint : str or None
+        mavlink: the pymavlink connection string opened to reach it.
+    origin : NedOrigin
+        mavlink source: where its local NED origin sits in the room.
+    """
+
+    id: int
+    body: str | None = None
+    uri: str | None = None
+    system_id: int | None = None
+    endpoint: str | None = None
+    origin: NedOrigin = NedOrigin()
+
+
+@dataclass(frozen=True)
+class HardwareConfig:
+    """A validated hardware file. Build one with :func:`load_hardware` or :func:`hardware_from_map`.
+
+    Attributes
+    ----------
+    name, description : str
+    source : SourceConfig
+    sink : SinkConfig
+    mavlink : MavlinkConfig
+    mocap_to_room : RoomTransform
+    drones : tuple of DroneHardware
+        In file order.
+    supervisor : SupervisorLimits
+    """
+
+    name: str
+    source: SourceConfig
+    sink: SinkConfig
+    drones: tuple[DroneHardware, ...]
+    mavlink: MavlinkConfig = MavlinkConfig()
+    mocap_to_room: RoomTransform = RoomTransform()
+    supervisor: SupervisorLimits = SupervisorLimits()
+    description: str = ""
+
+    @property
+    def drone_ids(self) -> tuple[int, ...]:
+        """The mapped drone ids, in file order."""
+        return tuple(d.id for d in self.drones)
+
+    def drone(self, drone_id: int) -> DroneHardware:
+        """The mapping of drone ``drone_id``; KeyError if it has none."""
+        for d in self.drones:
+            if d.id == drone_id:
+                return d
+        raise KeyError(drone_id)
+
+    def check_against(self, scenario: Scenario) -> None:
+        """Check that this file maps exactly the scenario's drones.
+
+        Raises
+        ------
+        ScenarioError
+            ``field="drones"`` naming the first scenario drone without a mapping, or
+            ``field="drones[i].id"`` for an entry that is not a drone of the scenario.
+        """
+        mapped = set(self.drone_ids)
+        for drone_id in scenario.drone_ids:
+            if drone_id not in mapped:
+                raise ScenarioError(
+                    "drones",
+                    f"scenario {scenario.name!r} has drone {drone_id} but hardware file {self.name!r} maps "
+                    f"no vehicle to it (mapped: {sorted(mapped)})",
+                )
+        wanted = set(scenario.drone_ids)
+        for i, d in enumerate(self.drones):
+            if d.id not in wanted:
+                raise ScenarioError(
+                    f"drones[{i}].id",
+                    f"drone {d.id} is not in scenario {scenario.name!r} (its drones: {sorted(wanted)})",
+                )
+
+
+# ---------------------------------------------------------------------------------------------- loading
+
+
+def builtin_hardware_names() -> list[str]:
+    """Names of the built-in hardware files, sorted."""
+    directory = resources.files("swarm_runtime.hardware").joinpath("files")
+    if not directory.is_dir():
+        return []
+    return sorted(p.name[: -len(".toml")] for p in directory.iterdir() if p.name.endswith(".toml"))
+
+
+def load_hardware(name_or_path: str) -> HardwareConfig:
+    """Load a built-in hardware file by name or a hardware file by path.
+
+    A string without a path separator that does not end in ``.toml`` and names a built-in is that
+    built-in; anything else is a path. A file without ``name`` is named after its stem.
+
+    Raises
+    ------
+    ScenarioError
+        ``field="hardware"`` if no such built-in or file exists or it cannot be read; else naming the
+        first bad field.
+    """
+    text = str(name_or_path)
+    looks_like_path = "/" in text or "\\" in text or text.endswith(".toml")
+    names = builtin_hardware_names()
+    if not looks_like_path and text in names and re.fullmatch(r"[A-Za-z0-9_.-]+", text):
+        resource = resources.files("swarm_runtime.hardware").joinpath("files", f"{text}.toml")
+        return hardware_from_toml(resource.read_text(encoding="utf-8"), f"built-in {text}", default_name=text)
+    path = pathlib.Path(text)
+    if not path.is_file():
+        if looks_like_path or path.exists():
+            reason = f"no hardware file {text!r}" + (" (not a regular file)" if path.exists() else "")
+        else:
+            reason = f"no built-in hardware file or file named {text!r}; built-ins: {', '.join(names)}"
+        raise ScenarioError("hardware", reason)
+    try:
+        if path.stat().st_size > _MAX_FILE_BYTES:
+            raise ScenarioError("hardware", f"{text}: file larger than {_MAX_FILE_BYTES} bytes")
+        content = path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise ScenarioError("hardware", f"cannot read {text}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("hardware", f"{text} is not UTF-8 text: {exc}") from None
+    return hardware_from_toml(content, str(path), default_name=path.stem)
+
+
+def hardware_from_toml(
+    text: str, source: str = "<string>", *, default_name: str | None = None
+) -> HardwareConfig:
+    """Parse and validate a hardware file's TOML text (see :func:`hardware_from_map`)."""
+    return hardware_from_map(loads_toml(text, source), source, default_name=default_name)
+
+
+def hardware_from_map(
+    data: Mapping[str, Any], source: str = "<map>", *, default_name: str | None = None
+) -> HardwareConfig:
+    """Validate a hardware map (the TOML structure) and build the :class:`HardwareConfig`.
+
+    Raises
+    ------
+    ScenarioError
+        On the first invalid, unknown or missing field, naming it (a real file's name is appended to
+        the reason).
+    """
+    try:
+        return _parse(data, default_name)
+    except ScenarioError as exc:
+        if source and not source.startswith("<"):
+            raise ScenarioError(exc.field, f"{exc.reason} (in {source})") from None
+        raise
+
+
+def _parse(data: Mapping[str, Any], default_name: str | None) -> HardwareConfig:
+    fields.table(data, "", _TOP_FIELDS)
+    if "name" in data:
+        name = fields.string(data["name"], "name")
+        if not name.strip():
+            raise ScenarioError("name", "must not be empty")
+    elif default_name is not None:
+        name = default_name
+    else:
+        raise ScenarioError("name", "missing")
+    description = fields.string(data.get("description", ""), "description")
+    for required in ("source", "sink", "drones"):
+        if required not in data:
+            raise ScenarioError(required, "missing")
+    source = _source(data["source"])
+    sink = _sink(data["sink"])
+    if sink.kind == "crazyflie" and source.kind != "mocap":
+        raise ScenarioError("sink.kind", 'a "crazyflie" sink needs source.kind = "mocap"')
+    uses_mavlink = "mavlink" in (source.kind, sink.kind)
+    if "mavlink" in data and not uses_mavlink:
+        raise ScenarioError("mavlink", "only used with a mavlink source or sink")
+    mavlink = _mavlink(data.get("mavlink", {}))
+    if "mocap_to_room" in data and source.kind != "mocap":
+        raise ScenarioError("mocap_to_room", 'only used with source.kind = "mocap"')
+    transform = _transform(data.get("mocap_to_room", {}))
+    supervisor = _supervisor(data.get("supervisor", {}))
+    drones = _drones(data["drones"], source, sink)
+    return HardwareConfig(
+        name=name,
+        description=description,
+        source=source,
+        sink=sink,
+        mavlink=mavlink,
+        mocap_to_room=transform,
+        supervisor=supervisor,
+        drones=drones,
+    )
+
+
+def _source(value: Any) -> SourceConfig:
+    fields.table(value, "source", _SOURCE_FIELDS)
+    if "kind" not in value:
+        raise ScenarioError("source.kind", "missing")
+    kind = fields.choice(value["kind"], "source.kind", SOURCE_KINDS)
+    if kind != "mocap":
+        for key in ("system", "options"):
+            if key in value:
+                raise ScenarioError(f"source.{key}", 'only used with source.kind = "mocap"')
+        return SourceConfig(kind=kind)
+    if "system" not in value:
+        raise ScenarioError("source.system", f"missing; one of {', '.join(MOCAP_SYSTEMS)}")
+    system = fields.choice(value["system"], "source.system", MOCAP_SYSTEMS)
+    options = fields.mapping(value.get("options", {}), "source.options")
+    pairs = []
+    for key, option in options.items():
+        pairs.append((key, fields.string(option, fields.join("source.options", key))))
+    return SourceConfig(kind=kind, system=system, options=tuple(sorted(pairs)))
+
+
+def _sink(value: Any) -> SinkConfig:
+    fields.table(value, "sink", _SINK_FIELDS)
+    if "kind" not in value:
+        raise ScenarioError("sink.kind", "missing")
+    kind = fields.choice(value["kind"], "sink.kind", SINK_KINDS)
+    if "extpos" in value and kind != "crazyflie":
+        raise ScenarioError("sink.extpos", 'only used with sink.kind = "crazyflie"')
+    extpos = fields.boolean(value.get("extpos", True), "sink.extpos")
+    return SinkConfig(kind=kind, extpos=extpos)
+
+
+def _mavlink(value: Any) -> MavlinkConfig:
+    fields.table(value, "mavlink", _MAVLINK_FIELDS)
+    autopilot = fields.choice(value.get("autopilot", "px4"), "mavlink.autopilot", AUTOPILOTS)
+    gcs = fields.integer(value.get("gcs_system_id", 255), "mavlink.gcs_system_id", 1)
+    if gcs > 255:
+        raise ScenarioError("mavlink.gcs_system_id", f"must be <= 255, got {gcs}")
+    return MavlinkConfig(autopilot=autopilot, gcs_system_id=gcs)
+
+
+def _transform(value: Any) -> RoomTransform:
+    fields.table(value, "mocap_to_room", _TRANSFORM_FIELDS)
+    yaw = math.radians(fields.number(value.get("yaw_deg", 0.0), "mocap_to_room.yaw_deg"))
+    translation = fields.vector(
+        value.get("translation", [0.0, 0.0, 0.0]), "mocap_to_room.translation", 3, "a vector [x, y, z]"
+    )
+    axes = fields.choice(value.get("axes", "z-up"), "mocap_to_room.axes", AXES)
+    return RoomTransform(yaw=yaw, translation=(translation[0], translation[1], translation[2]), axes=axes)
+
+
+def _supervisor(value: Any) -> SupervisorLimits:
+    fields.table(value, "supervisor", _SUPERVISOR_FIELDS)
+    values: dict[str, Any] = {}
+    for key in _SUPERVISOR_FIELDS:
+        if key not in value:
+            continue
+        name = f"supervisor.{key}"
+        if key == "geofence_margin":
+            values[key] = fields.non_negative(value[key], name, " m")
+        else:
+            values[key] = fields.positive(value[key], name, " m/s" if key == "max_speed" else "")
+    limits = SupervisorLimits(**values)
+    if limits.altitude_tolerance >= limits.takeoff_altitude:
+        raise ScenarioError(
+            "supervisor.altitude_tolerance",
+            f"must be < takeoff_altitude ({limits.takeoff_altitude}), got {limits.altitude_tolerance}",
+        )
+    return limits
+
+
+def _endpoint(value: Any, name: str) -> str:
+    text = fields.string(value, name)
+    if text.startswith("/dev/"):
+        device, _, baud = text.partition(",")
+        if baud and not baud.isdigit():
+            raise ScenarioError(name, f"serial baud rate must be an integer, got {baud!r}")
+        return text
+    kind, _, rest = text.partition(":")
+    host, _, port = rest.rpartition(":")
+    host_ok = re.fullmatch(r"[A-Za-z0-9_.-]+", host) is not None
+    if kind not in ENDPOINT_KINDS or not host_ok or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ScenarioError(
+            name,
+            f"expected a pymavlink connection string KIND:HOST:PORT (KIND one of {', '.join(ENDPOINT_KINDS)})"
+            f" or a serial device /dev/...[,BAUD]; got {text!r}",
+        )
+    return text
+
+
+def _drones(value: Any, source: SourceConfig, sink: SinkConfig) -> tuple[DroneHardware, ...]:
+    if not isinstance(value, list) or not value:
+        raise ScenarioError("drones", f"expected a non-empty array of tables, got {fields.show(value)}")
+    uses_mavlink = "mavlink" in (source.kind, sink.kind)
+    used = {
+        "body": source.kind == "mocap",
+        "uri": sink.kind == "crazyflie",
+        "system_id": uses_mavlink,
+        "endpoint": uses_mavlink,
+        "origin": source.kind == "mavlink",
+        "north_deg": source.kind == "mavlink",
+    }
+    why = {
+        "body": 'source.kind = "mocap"',
+        "uri": 'sink.kind = "crazyflie"',
+        "system_id": "a mavlink source or sink",
+        "endpoint": "a mavlink source or sink",
+        "origin": 'source.kind = "mavlink"',
+        "north_deg": 'source.kind = "mavlink"',
+    }
+    required = ("body", "uri", "system_id", "endpoint")
+    out: list[DroneHardware] = []
+    seen: dict[str, dict[Any, int]] = {"id": {}, "body": {}, "uri": {}, "vehicle": {}}
+    for i, entry in enumerate(value):
+        prefix = f"drones[{i}]"
+        fields.table(entry, prefix, _DRONE_FIELDS)
+        for key in entry:
+            if key != "id" and not used[key]:
+                raise ScenarioError(f"{prefix}.{key}", f"only used with {why[key]}")
+        if "id" not in entry:
+            raise ScenarioError(f"{prefix}.id", "missing")
+        for key in required:
+            if used[key] and key not in entry:
+                raise ScenarioError(f"{prefix}.{key}", f"missing (needed with {why[key]})")
+        drone_id = fields.integer(entry["id"], f"{prefix}.id", 0)
+        body = fields.string(entry["body"], f"{prefix}.body") if "body" in entry else None
+        if body is not None and not body:
+            raise ScenarioError(f"{prefix}.body", "must not be empty")
+        uri = fields.string(entry["uri"], f"{prefix}.uri") if "uri" in entry else None
+        if uri is not None and not re.fullmatch(r"(radio|usb|udp|debug)://\S+", uri):
+            raise ScenarioError(
+                f"{prefix}.uri",
+                f"expected a Crazyflie link URI (radio://..., usb://..., udp://...), got {uri!r}",
+            )
+        system_id = None
+        if "system_id" in entry:
+            system_id = fields.integer(entry["system_id"], f"{prefix}.system_id", 1)
+            if system_id > 255:
+                raise ScenarioError(f"{prefix}.system_id", f"must be <= 255, got {system_id}")
+        endpoint = _endpoint(entry["endpoint"], f"{prefix}.endpoint") if "endpoint" in entry else None
+        origin_xy = fields.point(entry.get("origin", [0.0, 0.0]), f"{prefix}.origin")
+        north = math.radians(fields.number(entry.get("north_deg", 0.0), f"{prefix}.north_deg"))
+        for group, key, name in (
+            ("id", drone_id, "id"),
+            ("body", body, "body"),
+            ("uri", uri, "uri"),
+            ("vehicle", (endpoint, system_id) if endpoint else None, "system_id"),
+        ):
+            if key is None:
+                continue
+            if key in seen[group]:
+                what = "endpoint and system_id" if group == "vehicle" else name
+                raise ScenarioError(f"{prefix}.{name}", f"same {what} as drones[{seen[group][key]}]")
+            seen[group][key] = i
+        out.append(
+            DroneHardware(
+                id=drone_id,
+                body=body,
+                uri=uri,
+                system_id=system_id,
+                endpoint=endpoint,
+                origin=NedOrigin(x=origin_xy[0], y=origin_xy[1], north=north),
+            )
+        )
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------------------------- backends
+
+
+def build_source(hw: HardwareConfig, scenario: Scenario) -> PoseSource:
+    """The pose source the file names, for the scenario's drones (not started).
+
+    Raises
+    ------
+    ScenarioError
+        As :meth:`HardwareConfig.check_against`.
+    """
+    hw.check_against(scenario)
+    if hw.source.kind == "mocap":
+        from .mocap import MocapSource
+
+        return MocapSource.from_config(hw)
+    from .mavlink import MavlinkVehicles
+
+    return MavlinkVehicles.from_config(hw)
+
+
+def build_sink(
+    hw: HardwareConfig, scenario: Scenario, source: PoseSource | None = None, *, dry_run: bool = False
+) -> CommandSink:
+    """The command sink the file names (not started).
+
+    With a mavlink source and a mavlink sink, the source object itself is returned: one connection per
+    vehicle serves both. With ``dry_run`` a :class:`~swarm_runtime.hardware.base.DryRunSink` (nothing is
+    sent; a mavlink source still sends its ground-station HEARTBEAT, which it needs to hear the vehicles).
+    """
+    hw.check_against(scenario)
+    if dry_run:
+        return DryRunSink(hw.drone_ids)
+    if hw.sink.kind == "mavlink":
+        from .mavlink import MavlinkVehicles
+
+        if isinstance(source, MavlinkVehicles):
+            return source
+        return MavlinkVehicles.from_config(hw)
+    from .crazyflie import CrazyflieSink
+
+    return CrazyflieSink.from_config(hw)

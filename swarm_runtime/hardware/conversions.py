@@ -1,0 +1,217 @@
+"""Every frame conversion of the hardware wing, once.
+
+The project's frames (DESIGN.md): the room frame has x, y on the floor and z up, yaw ``theta``
+counter-clockwise from the room's x axis; the body frame has x forward, y left and ``omega``
+counter-clockwise. Each vendor frame enters or leaves through one function here:
+
+- motion capture: a rigid body's quaternion -> planar yaw (:func:`quaternion_yaw`); the mocap frame ->
+  the room (:class:`RoomTransform`, :func:`mocap_to_room`), with an optional y-up axis convention.
+- MAVLink (NED: x north, y east, z down, yaw clockwise seen from above): :func:`ned_to_room` /
+  :func:`room_to_ned` through each vehicle's local-origin placement (:class:`NedOrigin`), and the body
+  command to ``MAV_FRAME_BODY_NED`` (:func:`body_to_mavlink_body_ned`).
+- Crazyflie: the body command to a hover setpoint (:func:`body_to_crazyflie_hover`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from swarm_runtime.control.frames import wrap_angle
+
+__all__ = [
+    "AXES",
+    "NedOrigin",
+    "RoomTransform",
+    "body_to_crazyflie_hover",
+    "body_to_mavlink_body_ned",
+    "mocap_to_room",
+    "ned_to_room",
+    "quaternion_multiply",
+    "quaternion_yaw",
+    "room_to_ned",
+    "room_velocity_to_ned",
+    "yaw_quaternion",
+]
+
+#: Axis conventions of a motion-capture frame: ``z-up`` (Vicon, Qualisys, OptiTrack set to z up) or
+#: ``y-up`` (OptiTrack Motive's default: x, y up, z; turned into z-up by +90 deg about x).
+AXES = ("z-up", "y-up")
+
+Quaternion = tuple[float, float, float, float]  # (w, x, y, z)
+
+# +90 deg about x: (x, y, z)_y-up -> (x, -z, y)_z-up, so the y-up vertical becomes z.
+_Y_UP_TO_Z_UP: Quaternion = (math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0)
+
+
+def quaternion_multiply(a: Quaternion, b: Quaternion) -> Quaternion:
+    """The Hamilton product ``a * b`` of two ``(w, x, y, z)`` quaternions (``b`` applied first)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def quaternion_yaw(w: float, x: float, y: float, z: float) -> float:
+    """The planar yaw of a z-up orientation quaternion: the heading of its body x axis projected on the
+    floor, counter-clockwise from the frame's x axis, in (-pi, pi].
+
+    ``atan2(2 (w z + x y), 1 - 2 (y^2 + z^2))``: the z-y-x (yaw-pitch-roll) Euler yaw. The quaternion need
+    not be normalised (both arguments scale alike).
+    """
+    return wrap_angle(math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z))
+
+
+def yaw_quaternion(yaw: float) -> Quaternion:
+    """The ``(w, x, y, z)`` quaternion of a pure rotation by ``yaw`` about z."""
+    return (math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0))
+
+
+@dataclass(frozen=True)
+class RoomTransform:
+    """Where the motion-capture frame sits in the room: ``p_room = Rz(yaw) A p_mocap + translation``.
+
+    ``A`` is the axis convention (identity for ``z-up``; +90 deg about x for ``y-up``).
+
+    Attributes
+    ----------
+    yaw : float
+        Rotation of the (z-up) mocap frame about the vertical, rad counter-clockwise: the room angle of the
+        mocap x axis.
+    translation : tuple of 3 floats
+        The room position of the mocap origin, m.
+    axes : str
+        ``"z-up"`` or ``"y-up"``.
+    """
+
+    yaw: float = 0.0
+    translation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    axes: str = "z-up"
+
+
+def mocap_to_room(
+    transform: RoomTransform,
+    position: tuple[float, float, float],
+    rotation: Quaternion,
+) -> tuple[float, float, float, float]:
+    """A rigid body's mocap pose as a room pose.
+
+    Parameters
+    ----------
+    transform : RoomTransform
+    position : (x, y, z)
+        In the mocap frame, m.
+    rotation : (w, x, y, z)
+        The body's orientation in the mocap frame (its x axis is the drone's forward).
+
+    Returns
+    -------
+    (x, y, theta, z)
+        Room position (m), planar yaw (rad, counter-clockwise, in (-pi, pi]) and height (m).
+    """
+    px, py, pz = position
+    q = rotation
+    if transform.axes == "y-up":
+        px, py, pz = px, -pz, py
+        q = quaternion_multiply(_Y_UP_TO_Z_UP, q)
+    c, s = math.cos(transform.yaw), math.sin(transform.yaw)
+    tx, ty, tz = transform.translation
+    theta = wrap_angle(quaternion_yaw(*q) + transform.yaw)
+    return (c * px - s * py + tx, s * px + c * py + ty, theta, pz + tz)
+
+
+@dataclass(frozen=True)
+class NedOrigin:
+    """Where a MAVLink vehicle's local NED origin sits in the room.
+
+    Attributes
+    ----------
+    x, y : float
+        Room position of the NED origin, m.
+    north : float
+        Room angle of north (the NED x axis), rad counter-clockwise from the room's x axis. With ``0``
+        north is along room x and east along room -y.
+    """
+
+    x: float = 0.0
+    y: float = 0.0
+    north: float = 0.0
+
+
+def ned_to_room(origin: NedOrigin, north: float, east: float, down: float, yaw_ned: float) -> tuple:
+    """A NED pose (m, m, m, yaw rad clockwise from north) as a room pose ``(x, y, theta, z)``.
+
+    With north along room x: room x = north, room y = -east, z = -down, theta = -yaw_ned; then rotated by
+    ``origin.north`` and shifted to ``(origin.x, origin.y)``.
+    """
+    fx, fy = north, -east  # the z-up frame at the origin, x along north
+    c, s = math.cos(origin.north), math.sin(origin.north)
+    return (
+        origin.x + c * fx - s * fy,
+        origin.y + s * fx + c * fy,
+        wrap_angle(origin.north - yaw_ned),
+        -down,
+    )
+
+
+def room_to_ned(origin: NedOrigin, x: float, y: float, theta: float, z: float = 0.0) -> tuple:
+    """The inverse of :func:`ned_to_room`: a room pose as ``(north, east, down, yaw_ned)``."""
+    dx, dy = x - origin.x, y - origin.y
+    c, s = math.cos(origin.north), math.sin(origin.north)
+    fx, fy = c * dx + s * dy, -s * dx + c * dy
+    return (fx, -fy, -z, wrap_angle(origin.north - theta))
+
+
+def room_velocity_to_ned(origin: NedOrigin, vx: float, vy: float) -> tuple[float, float]:
+    """A room-frame planar velocity as NED ``(v_north, v_east)`` of the vehicle placed by ``origin``."""
+    c, s = math.cos(origin.north), math.sin(origin.north)
+    return (c * vx + s * vy, -(-s * vx + c * vy))
+
+
+def body_to_mavlink_body_ned(vx: float, vy: float, omega: float) -> tuple[float, float, float]:
+    """The project's body command as a ``MAV_FRAME_BODY_NED`` (8) velocity + yaw rate.
+
+    BODY_NED is x forward, y right, z down, yaw rate clockwise seen from above (PX4 and ArduPilot both
+    rotate its velocity by the current heading only). From x forward / y left / omega counter-clockwise:
+    ``(vx, -vy, -omega)``.
+
+    Returns
+    -------
+    (vx_forward, vy_right, yaw_rate_clockwise)
+        m/s, m/s, rad/s.
+    """
+    return (vx, -vy, -omega)
+
+
+def body_to_crazyflie_hover(vx: float, vy: float, omega: float) -> tuple[float, float, float]:
+    """The project's body command as a Crazyflie hover setpoint's ``(vx, vy, yawrate)``.
+
+    The sign of the yaw rate, read from the sources (December 2026):
+
+    - cflib 0.1.34 ``Commander.send_hover_setpoint(vx, vy, yawrate, zdistance)``: "vx, vy in m/s [body
+      frame], yawrate in degrees/s". For a firmware of CRTP protocol version >= 9 it packs
+      ``TYPE_HOVER`` (10) with ``yawrate`` unchanged; for an older one ``TYPE_HOVER_LEGACY`` (5) with
+      ``-yawrate``.
+    - crazyflie-firmware ``crtp_commander_generic.c``: ``hoverDecoder`` (type 10) sets
+      ``setpoint->attitudeRate.yaw = values->yawrate``; ``legacyHoverDecoder`` (type 5) sets
+      ``= -values->yawrate``. So cflib's double negation cancels out on old firmware: either way the
+      firmware gets ``attitudeRate.yaw = +yawrate``, which ``controller_pid.c`` integrates into the
+      desired yaw (``attitudeDesired.yaw += attitudeRate.yaw * dt``), and the firmware's yaw is
+      counter-clockwise positive (z up). cflib's own ``MotionCommander.start_turn_left(rate)`` sends
+      ``+rate``: positive is a left (counter-clockwise) turn.
+    - Crazyswarm2 negates the yaw rate in its backends, matching the legacy decoder's negation; with the
+      installed cflib and a current firmware that would turn the drone the wrong way.
+
+    The sign chosen: **yawrate = +degrees(omega)** (counter-clockwise positive, as the project's omega);
+    vx, vy pass unchanged (both body frames are x forward, y left).
+
+    Returns
+    -------
+    (vx, vy, yawrate_deg)
+        m/s, m/s, deg/s counter-clockwise.
+    """
+    return (vx, vy, math.degrees(omega))

@@ -1,0 +1,264 @@
+"""MavlinkVehicles against the fake PX4 vehicle over loopback UDP (free ports): heartbeat, OFFBOARD refused
+before setpoints stream then accepted, arming, the climb to altitude, each sign of a body velocity in the room
+frame, land, estop, and the offboard-loss failsafe."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from helpers import wait_for
+
+from swarm_runtime.hardware.base import HardwareError
+from swarm_runtime.hardware.config import build_sink, build_source, load_hardware
+from swarm_runtime.hardware.conversions import NedOrigin
+from swarm_runtime.hardware.fake_vehicle import FakeVehicle, fake_endpoint
+from swarm_runtime.hardware.mavlink import MavlinkVehicles, VehicleLink
+from swarm_runtime.process import parse_status
+from swarm_runtime.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def pair():
+    """One fake vehicle (sysid 7) at room pose (1, 2, 90 deg) and the MavlinkVehicles that reach it."""
+    port = _free_udp_port()
+    world_side = f"udpout:127.0.0.1:{port}"
+    fake = FakeVehicle(7, fake_endpoint(world_side), (1.0, 2.0, math.pi / 2), drone=0, seed=1)
+    fake.start()
+    vehicles = MavlinkVehicles([VehicleLink(0, 7, world_side)], link_timeout=1.0)
+    vehicles.start()
+    try:
+        yield fake, vehicles
+    finally:
+        vehicles.close()
+        fake.stop()
+
+
+def _pose(vehicles: MavlinkVehicles):
+    return vehicles.latest().get(0)
+
+
+def _fly_up(fake: FakeVehicle, vehicles: MavlinkVehicles, altitude: float = 1.0) -> None:
+    vehicles.arm_and_takeoff([0], altitude, 2.0)
+    assert fake.armed and fake.mode == "OFFBOARD"
+
+    def there():
+        vehicles.hover(0)
+        time.sleep(0.02)
+        p = _pose(vehicles)
+        return p is not None and abs(p.z - altitude) < 0.05
+
+    wait_for(there, 10.0, f"the climb to {altitude} m")
+
+
+def test_heartbeat_pose_and_link(pair) -> None:
+    fake, vehicles = pair
+    wait_for(lambda: vehicles.links_up() == {0: True}, 5.0, "the fake's heartbeat")
+    pose = wait_for(lambda: _pose(vehicles), 5.0, "a pose")
+    # NED origin at the room origin, north along room x: the fake reports where it stands
+    assert (pose.x, pose.y, pose.theta) == pytest.approx((1.0, 2.0, math.pi / 2), abs=0.02)
+    assert pose.z == pytest.approx(0.0, abs=0.02) and pose.source == "mavlink"
+    assert time.monotonic() - pose.stamp < 0.5
+    state = vehicles.state(0)
+    assert state.mode == "AUTO.LOITER" and not state.armed and state.heartbeat_age < 1.5
+
+
+def test_offboard_is_refused_before_setpoints_stream(pair) -> None:
+    fake, vehicles = pair
+    wait_for(lambda: vehicles.links_up()[0], 5.0, "the fake's heartbeat")
+    with pytest.raises(HardwareError, match="TEMPORARILY_REJECTED"):
+        vehicles._command_blocking(0, 176, 1, 6, 0, keep_streaming=[], timeout=1.0)
+    assert fake.mode == "AUTO.LOITER" and fake.setpoints == 0
+    # arm_and_takeoff streams first: then OFFBOARD and arming are accepted
+    vehicles.arm_and_takeoff([0], 1.0, 2.0)
+    assert fake.mode == "OFFBOARD" and fake.armed
+    assert fake.setpoints >= 10 and vehicles.setpoints_sent(0) == fake.setpoints
+    wait_for(
+        lambda: vehicles.state(0).armed and vehicles.state(0).mode == "OFFBOARD", 3.0, "the armed heartbeat"
+    )
+
+
+def test_takeoff_then_each_sign_of_a_body_velocity_in_the_room(pair) -> None:
+    fake, vehicles = pair
+    wait_for(lambda: _pose(vehicles), 5.0, "a pose")
+    _fly_up(fake, vehicles, 1.0)
+    # heading +90 deg (room +y): body forward is room +y, body left is room -x, CCW turns the yaw up
+    for (vx, vy, omega), axis, sign in [
+        ((0.4, 0.0, 0.0), "y", +1),
+        ((0.0, 0.4, 0.0), "x", -1),
+        ((0.0, 0.0, 0.5), "theta", +1),
+        ((0.0, 0.0, -0.5), "theta", -1),
+    ]:
+        before = _pose(vehicles)
+        t_end = time.monotonic() + 0.8
+        while time.monotonic() < t_end:
+            vehicles.send_velocity(0, vx, vy, omega)
+            time.sleep(0.02)
+        after = _pose(vehicles)
+        delta = {
+            "x": after.x - before.x,
+            "y": after.y - before.y,
+            "theta": math.remainder(after.theta - before.theta, 2 * math.pi),
+        }
+        assert sign * delta[axis] > 0.15, (vx, vy, omega, delta)
+        others = [k for k in ("x", "y") if k != axis]
+        for k in others:
+            if axis != "theta":
+                assert abs(delta[k]) < 0.1, (vx, vy, omega, delta)
+        assert after.z == pytest.approx(1.0, abs=0.1)  # height held through it
+        # stop (the lag settles) and re-point to +90 deg for the next one
+        t_end = time.monotonic() + 0.5
+        while time.monotonic() < t_end:
+            vehicles.hover(0)
+            time.sleep(0.02)
+
+
+def test_land_descends_and_disarms(pair) -> None:
+    fake, vehicles = pair
+    wait_for(lambda: _pose(vehicles), 5.0, "a pose")
+    _fly_up(fake, vehicles, 0.8)
+    vehicles.land(0)
+    sent = vehicles.setpoints_sent(0)
+    vehicles.hover(0)  # dropped: the autopilot flies the landing
+    assert vehicles.setpoints_sent(0) == sent
+    wait_for(lambda: fake.mode == "AUTO.LAND", 2.0, "AUTO.LAND")
+    wait_for(lambda: not vehicles.state(0).armed and _pose(vehicles).z < 0.03, 6.0, "landed and disarmed")
+    assert fake.failsafes == 0 and fake.landed
+
+
+def test_estop_stops_the_motors_in_the_air(pair) -> None:
+    fake, vehicles = pair
+    wait_for(lambda: _pose(vehicles), 5.0, "a pose")
+    _fly_up(fake, vehicles, 1.0)
+    vehicles.estop(0)
+    wait_for(lambda: not fake.armed, 2.0, "the force disarm")
+    assert fake.commands[400] >= 2  # the arm, then the forced disarm
+    wait_for(lambda: fake.landed, 2.0, "the fall")  # motors off: it falls (0.45 s from 1 m)
+    assert fake.mode != "AUTO.LAND"
+
+
+def test_offboard_loss_failsafe_lands(pair) -> None:
+    fake, vehicles = pair
+    wait_for(lambda: _pose(vehicles), 5.0, "a pose")
+    _fly_up(fake, vehicles, 1.0)
+    stopped = time.monotonic()  # the world "dies": no more setpoints
+    wait_for(lambda: fake.mode == "AUTO.LAND", 3.0, "the offboard-loss failsafe")
+    assert time.monotonic() - stopped >= 0.9  # COM_OF_LOSS_T = 1 s
+    assert fake.failsafes == 1
+    wait_for(lambda: fake.landed and not fake.armed, 6.0, "landed and disarmed by the failsafe")
+
+
+def test_a_link_goes_down_when_the_vehicle_stops_answering(pair) -> None:
+    fake, vehicles = pair
+    wait_for(lambda: vehicles.links_up()[0], 5.0, "the fake's heartbeat")
+    fake.stop()
+    wait_for(lambda: not vehicles.links_up()[0], 3.0, "the link to go down")
+
+
+def test_odometry_is_read_too() -> None:
+    from pymavlink import mavutil
+
+    port = _free_udp_port()
+    vehicles = MavlinkVehicles(
+        [VehicleLink(3, 9, f"udpout:127.0.0.1:{port}", NedOrigin(x=1.0, north=math.pi))]
+    )
+    fake = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=9, source_component=1)
+    vehicles.start()
+    try:
+        wait_for(lambda: fake.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2), 5.0, "our heartbeat")
+        yaw = 0.5  # NED, clockwise
+        q = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+        def sent():
+            fake.mav.odometry_send(
+                0, 1, 12, 2.0, 1.0, -1.5, q, 0, 0, 0, 0, 0, 0, [math.nan] * 21, [math.nan] * 21
+            )
+            return vehicles.latest().get(3)
+
+        pose = wait_for(sent, 5.0, "an ODOMETRY pose")
+        # north along room -x from (1, 0): 2 m north -> x = -1; 1 m east -> room +y; yaw: pi - 0.5
+        assert (pose.x, pose.y, pose.z) == pytest.approx((-1.0, 1.0, 1.5), abs=1e-5)
+        assert pose.theta == pytest.approx(math.pi - 0.5, abs=1e-5)
+    finally:
+        vehicles.close()
+        fake.close()
+
+
+def test_mavlink_source_and_sink_share_one_object() -> None:
+    hw = load_hardware("fake-mavlink")
+    scenario = load_scenario("paper-validation")
+    source = build_source(hw, scenario)
+    try:
+        assert isinstance(source, MavlinkVehicles) and build_sink(hw, scenario, source) is source
+    finally:
+        source.close()
+
+
+def test_fake_vehicle_process_reports_and_stops_on_sigterm(tmp_path: Path) -> None:
+    """``python -m swarm_runtime.hardware.fake_vehicle`` as its own process, one drone of the scenario."""
+    port = _free_udp_port()
+    hw_file = tmp_path / "hw.toml"
+    hw_file.write_text(
+        '[source]\nkind = "mavlink"\n[sink]\nkind = "mavlink"\n'
+        + "".join(
+            f'[[drones]]\nid = {i}\nsystem_id = {i + 1}\nendpoint = "udpout:127.0.0.1:{port + i if i else port}"\n'
+            for i in range(1)
+        )
+    )
+    scenario_file = tmp_path / "one.toml"
+    scenario_file.write_text("[[drones]]\nid = 0\npose = [2.0, 3.0, 0.0]\n")
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarm_runtime.hardware.fake_vehicle",
+            str(scenario_file),
+            "--hardware",
+            str(hw_file),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    vehicles = MavlinkVehicles([VehicleLink(0, 1, f"udpout:127.0.0.1:{port}")])
+    try:
+        ready = parse_status(proc.stdout.readline())
+        assert ready and ready["event"] == "fake_ready"
+        vehicles.start()
+        pose = wait_for(lambda: vehicles.latest().get(0), 5.0, "the fake process's pose")
+        assert (pose.x, pose.y) == pytest.approx((2.0, 3.0), abs=0.02)
+        for _ in range(5):
+            vehicles.hover(0)
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGUSR1)
+        asked = parse_status(proc.stdout.readline())
+        assert asked["event"] == "fake_status" and asked["vehicles"][0]["setpoints"] == 5
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=10)
+        final = parse_status(out.strip().splitlines()[-1])
+        assert final["event"] == "fake_status" and final["final"] is True
+        (status,) = final["vehicles"]
+        assert status["drone"] == 0 and status["setpoints"] == 5 and status["moved"] == 0.0
+        assert proc.returncode == 0
+    finally:
+        vehicles.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=5)

@@ -41,6 +41,9 @@ class PoseSample:
         ``time.monotonic()`` when the sample was received: its age is ``now - stamp``.
     source : str
         The source that produced it (``"mocap"``, ``"mavlink"``, ``"fake"``...).
+    orientation : (w, x, y, z) or None
+        The full 3-D orientation in the room frame (z up) as a unit quaternion, when the source measures
+        it (motion capture does; a Crazyflie's external pose needs it), else None.
     """
 
     drone: int
@@ -50,6 +53,7 @@ class PoseSample:
     z: float
     stamp: float
     source: str
+    orientation: tuple[float, float, float, float] | None = None
 
 
 @runtime_checkable

@@ -334,11 +334,13 @@ def _parse(data: Mapping[str, Any], default_name: str | None) -> HardwareConfig:
     else:
         raise ScenarioError("name", "missing")
     description = fields.string(data.get("description", ""), "description")
-    for required in ("source", "sink", "drones"):
+    for required in ("source", "sink"):
         if required not in data:
             raise ScenarioError(required, "missing")
     source = _source(data["source"])
     sink = _sink(data["sink"])
+    if "drones" not in data:
+        raise ScenarioError("drones", "missing")
     if sink.kind == "crazyflie" and source.kind != "mocap":
         raise ScenarioError("sink.kind", 'a "crazyflie" sink needs source.kind = "mocap"')
     uses_mavlink = "mavlink" in (source.kind, sink.kind)
@@ -531,15 +533,16 @@ def _drones(value: Any, source: SourceConfig, sink: SinkConfig) -> tuple[DroneHa
 # --------------------------------------------------------------------------------------------- backends
 
 
-def build_source(hw: HardwareConfig, scenario: Scenario) -> PoseSource:
-    """The pose source the file names, for the scenario's drones (not started).
+def build_source(hw: HardwareConfig, scenario: Scenario | None = None) -> PoseSource:
+    """The pose source the file names, for its drones (not started).
 
     Raises
     ------
     ScenarioError
-        As :meth:`HardwareConfig.check_against`.
+        As :meth:`HardwareConfig.check_against`, when a scenario is given.
     """
-    hw.check_against(scenario)
+    if scenario is not None:
+        hw.check_against(scenario)
     if hw.source.kind == "mocap":
         from .mocap import MocapSource
 
@@ -550,15 +553,25 @@ def build_source(hw: HardwareConfig, scenario: Scenario) -> PoseSource:
 
 
 def build_sink(
-    hw: HardwareConfig, scenario: Scenario, source: PoseSource | None = None, *, dry_run: bool = False
+    hw: HardwareConfig,
+    scenario: Scenario | None = None,
+    source: PoseSource | None = None,
+    *,
+    dry_run: bool = False,
 ) -> CommandSink:
     """The command sink the file names (not started).
 
     With a mavlink source and a mavlink sink, the source object itself is returned: one connection per
     vehicle serves both. With ``dry_run`` a :class:`~swarm_runtime.hardware.base.DryRunSink` (nothing is
     sent; a mavlink source still sends its ground-station HEARTBEAT, which it needs to hear the vehicles).
+
+    Raises
+    ------
+    ScenarioError
+        As :meth:`HardwareConfig.check_against`, when a scenario is given.
     """
-    hw.check_against(scenario)
+    if scenario is not None:
+        hw.check_against(scenario)
     if dry_run:
         return DryRunSink(hw.drone_ids)
     if hw.sink.kind == "mavlink":

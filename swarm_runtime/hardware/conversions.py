@@ -25,6 +25,7 @@ __all__ = [
     "RoomTransform",
     "body_to_crazyflie_hover",
     "body_to_mavlink_body_ned",
+    "mocap_rotation_to_room",
     "mocap_to_room",
     "ned_to_room",
     "quaternion_multiply",
@@ -93,6 +94,12 @@ class RoomTransform:
     axes: str = "z-up"
 
 
+def mocap_rotation_to_room(transform: RoomTransform, rotation: Quaternion) -> Quaternion:
+    """A rigid body's mocap orientation ``(w, x, y, z)`` as a room-frame (z-up) orientation: ``Rz(yaw) A q``."""
+    q = quaternion_multiply(_Y_UP_TO_Z_UP, rotation) if transform.axes == "y-up" else tuple(rotation)
+    return quaternion_multiply(yaw_quaternion(transform.yaw), q)  # type: ignore[arg-type]
+
+
 def mocap_to_room(
     transform: RoomTransform,
     position: tuple[float, float, float],
@@ -114,13 +121,11 @@ def mocap_to_room(
         Room position (m), planar yaw (rad, counter-clockwise, in (-pi, pi]) and height (m).
     """
     px, py, pz = position
-    q = rotation
     if transform.axes == "y-up":
         px, py, pz = px, -pz, py
-        q = quaternion_multiply(_Y_UP_TO_Z_UP, q)
     c, s = math.cos(transform.yaw), math.sin(transform.yaw)
     tx, ty, tz = transform.translation
-    theta = wrap_angle(quaternion_yaw(*q) + transform.yaw)
+    theta = quaternion_yaw(*mocap_rotation_to_room(transform, rotation))
     return (c * px - s * py + tx, s * px + c * py + ty, theta, pz + tz)
 
 

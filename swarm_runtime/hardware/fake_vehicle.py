@@ -545,7 +545,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from swarm_runtime.scenario import load_scenario
 
-    from .config import load_hardware
+    from .commands import hardware_fake
 
     parser = argparse.ArgumentParser(prog="python -m swarm_runtime.hardware.fake_vehicle")
     parser.add_argument("scenario")
@@ -553,7 +553,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", type=int, nargs="+")
     args = parser.parse_args(argv)
     try:
-        return run_fakes(load_scenario(args.scenario), load_hardware(args.hardware), args.only)
+        return hardware_fake(load_scenario(args.scenario), args.hardware, args.only)
     except ScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

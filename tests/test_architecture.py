@@ -99,7 +99,9 @@ def test_no_cycle_between_the_parts() -> None:
     for module, deps in GRAPH.items():
         parts.setdefault(_part(module), set()).update(_part(d) for d in deps if _part(d) != _part(module))
     subpackages = {
-        p for p in parts if p.count(".") == 1 and p.split(".")[1] in ("control", "wire", "bag", "sweep")
+        p
+        for p in parts
+        if p.count(".") == 1 and p.split(".")[1] in ("control", "wire", "bag", "sweep", "hardware")
     }
     for a in subpackages:
         seen, stack = set(), [d for d in parts[a] if d in subpackages]
@@ -109,6 +111,40 @@ def test_no_cycle_between_the_parts() -> None:
             if b not in seen:
                 seen.add(b)
                 stack.extend(d for d in parts.get(b, ()) if d in subpackages)
+
+
+HARDWARE_MAY_IMPORT = (
+    "swarm_runtime.hardware",
+    "swarm_runtime.control",
+    "swarm_runtime.errors",
+    "swarm_runtime.scenario",
+    "swarm_runtime.process",
+)
+
+
+def test_the_hardware_wing_imports_only_control_errors_scenario_and_process() -> None:
+    assert "swarm_runtime.hardware.mavlink" in GRAPH and "swarm_runtime.hardware.crazyflie" in GRAPH
+    for module, deps in GRAPH.items():
+        if _part(module) == "swarm_runtime.hardware":
+            bad = {d for d in deps if _part(d) not in HARDWARE_MAY_IMPORT}
+            bad.discard("swarm_runtime")
+            assert not bad, f"{module} imports {sorted(bad)}"
+
+
+def test_cflib_is_imported_only_by_the_crazyflie_backend() -> None:
+    """cflib is GPL and an optional extra: nothing else may need it."""
+    importers = {m for m, p in _paths().items() if "cflib" in {i.split(".")[0] for i in _imports(p)}}
+    assert importers == {"swarm_runtime.hardware.crazyflie"}
+
+
+def test_the_crazyflie_backend_imports_cflib_lazily() -> None:
+    """Importing the module (as build_sink does) must not need cflib: every cflib import is in a function."""
+    path = _paths()["swarm_runtime.hardware.crazyflie"]
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    for node in tree.body:
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
+            assert not any(n.split(".")[0] == "cflib" for n in names), ast.dump(node)
 
 
 def _paths() -> dict[str, Path]:

@@ -261,7 +261,7 @@ class FakeVehicle:
                 "landed": self.landed,
                 "failsafes": self.failsafes,
                 "pose": [x, y, theta],
-                "z": z,
+                "z": z + 0.0,  # no "-0.0" on the ground
                 "moved": self.max_moved,
             }
 

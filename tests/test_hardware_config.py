@@ -110,6 +110,7 @@ def _drones_with(i: int, **entry):
         (_mavlink_map(sink={"kind": "crazyflie"}), "sink.kind"),
         (_mavlink_map(mavlink={"autopilot": "inav"}), "mavlink.autopilot"),
         (_mavlink_map(mavlink={"gcs_system_id": 256}), "mavlink.gcs_system_id"),
+        (_mavlink_map(mavlink={"frame": "body_offset_ned"}), "mavlink.frame"),
         (_mocap_map(mavlink={"autopilot": "px4"}), "mavlink"),
         (_mavlink_map(mocap_to_room={"yaw_deg": 3}), "mocap_to_room"),
         (_mocap_map(mocap_to_room={"yaw_deg": "north"}), "mocap_to_room.yaw_deg"),

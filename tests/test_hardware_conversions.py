@@ -9,6 +9,7 @@ import pytest
 from swarm_runtime.hardware.conversions import (
     NedOrigin,
     RoomTransform,
+    body_ned_to_local_ned,
     body_to_crazyflie_hover,
     body_to_mavlink_body_ned,
     mocap_to_room,
@@ -87,6 +88,14 @@ def test_body_to_mavlink_body_ned_signs() -> None:
     assert body_to_mavlink_body_ned(1.0, 0.0, 0.0) == (1.0, -0.0, -0.0)  # forward stays forward
     assert body_to_mavlink_body_ned(0.0, 1.0, 0.0)[1] == -1.0  # left is -right
     assert body_to_mavlink_body_ned(0.0, 0.0, 0.5)[2] == -0.5  # CCW is -CW
+
+
+def test_body_ned_to_local_ned_by_the_heading() -> None:
+    assert body_ned_to_local_ned(0.0, 1.0, 0.0) == pytest.approx((1.0, 0.0))  # facing north: forward is north
+    assert body_ned_to_local_ned(math.pi / 2, 1.0, 0.0) == pytest.approx((0.0, 1.0))  # facing east
+    assert body_ned_to_local_ned(math.pi / 2, 0.0, 1.0) == pytest.approx(
+        (-1.0, 0.0)
+    )  # right of east is south
 
 
 def test_body_to_crazyflie_hover_signs_and_units() -> None:

@@ -128,6 +128,42 @@ def test_takeoff_then_each_sign_of_a_body_velocity_in_the_room(pair) -> None:
             time.sleep(0.02)
 
 
+def test_local_ned_frame_is_rotated_by_the_vehicles_yaw() -> None:
+    port = _free_udp_port()
+    fake = FakeVehicle(2, f"udpin:127.0.0.1:{port}", (0.0, 0.0, math.pi / 2), seed=2)
+    fake.start()
+    vehicles = MavlinkVehicles([VehicleLink(0, 2, f"udpout:127.0.0.1:{port}")], frame="local_ned")
+    vehicles.start()
+    try:
+        wait_for(lambda: _pose(vehicles), 5.0, "a pose")
+        _fly_up(fake, vehicles, 0.6)
+        before = _pose(vehicles)
+        t_end = time.monotonic() + 0.8
+        while time.monotonic() < t_end:
+            vehicles.send_velocity(0, 0.4, 0.0, 0.0)  # forward, facing room +y
+            time.sleep(0.02)
+        after = _pose(vehicles)
+        assert after.y - before.y > 0.15 and abs(after.x - before.x) < 0.1
+    finally:
+        vehicles.close()
+        fake.stop()
+
+
+def test_an_unsupported_frame_does_not_keep_the_offboard_stream(pair) -> None:
+    """PX4 drops frame 9 (BODY_OFFSET_NED) before it counts as an offboard setpoint; so does the fake."""
+    fake, vehicles = pair
+    wait_for(lambda: vehicles.links_up()[0], 5.0, "the fake's heartbeat")
+    conn, lock, link = vehicles._conn_of(0)
+    t_end = time.monotonic() + 1.3
+    while time.monotonic() < t_end:
+        with lock:
+            conn.mav.set_position_target_local_ned_send(0, 7, 1, 9, 1479, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        time.sleep(0.05)
+    with pytest.raises(HardwareError, match="TEMPORARILY_REJECTED"):
+        vehicles._command_blocking(0, 176, 1, 6, 0, keep_streaming=[], timeout=1.0)
+    assert fake.setpoints >= 20 and fake.mode == "AUTO.LOITER"
+
+
 def test_land_descends_and_disarms(pair) -> None:
     fake, vehicles = pair
     wait_for(lambda: _pose(vehicles), 5.0, "a pose")

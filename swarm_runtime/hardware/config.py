@@ -23,6 +23,7 @@ File format::
     [mavlink]                       # a mavlink source or sink (one connection per endpoint serves both)
     autopilot = "px4"               # "px4" (OFFBOARD) | "ardupilot" (GUIDED)
     gcs_system_id = 255             # our own MAVLink system id
+    frame = "body_ned"              # or "local_ned" (rotated here by the vehicle's yaw; see hardware.mavlink)
 
     [mocap_to_room]                 # mocap source: p_room = Rz(yaw) A p_mocap + translation
     yaw_deg = 0.0                   # room angle of the mocap x axis, deg counter-clockwise
@@ -68,6 +69,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "AUTOPILOTS",
+    "MAVLINK_FRAMES",
     "MOCAP_SYSTEMS",
     "SINK_KINDS",
     "SOURCE_KINDS",
@@ -97,7 +99,9 @@ _MAX_FILE_BYTES = 1024 * 1024
 _TOP_FIELDS = ("name", "description", "source", "sink", "mavlink", "mocap_to_room", "supervisor", "drones")
 _SOURCE_FIELDS = ("kind", "system", "options")
 _SINK_FIELDS = ("kind", "extpos")
-_MAVLINK_FIELDS = ("autopilot", "gcs_system_id")
+_MAVLINK_FIELDS = ("autopilot", "gcs_system_id", "frame")
+#: ``[mavlink] frame``: how velocity setpoints are framed (see :mod:`swarm_runtime.hardware.mavlink`).
+MAVLINK_FRAMES = ("body_ned", "local_ned")
 _TRANSFORM_FIELDS = ("yaw_deg", "translation", "axes")
 _SUPERVISOR_FIELDS = tuple(f.name for f in dataclasses.fields(SupervisorLimits))
 _DRONE_FIELDS = ("id", "body", "uri", "system_id", "endpoint", "origin", "north_deg")
@@ -153,10 +157,14 @@ class MavlinkConfig:
         ``"px4"`` (OFFBOARD) or ``"ardupilot"`` (GUIDED).
     gcs_system_id : int
         Our MAVLink system id (1-255).
+    frame : str
+        ``"body_ned"`` (MAV_FRAME_BODY_NED, 8) or ``"local_ned"`` (MAV_FRAME_LOCAL_NED, 1, rotated by the
+        vehicle's own yaw here).
     """
 
     autopilot: str = "px4"
     gcs_system_id: int = 255
+    frame: str = "body_ned"
 
 
 @dataclass(frozen=True)
@@ -401,7 +409,8 @@ def _mavlink(value: Any) -> MavlinkConfig:
     gcs = fields.integer(value.get("gcs_system_id", 255), "mavlink.gcs_system_id", 1)
     if gcs > 255:
         raise ScenarioError("mavlink.gcs_system_id", f"must be <= 255, got {gcs}")
-    return MavlinkConfig(autopilot=autopilot, gcs_system_id=gcs)
+    frame = fields.choice(value.get("frame", "body_ned"), "mavlink.frame", MAVLINK_FRAMES)
+    return MavlinkConfig(autopilot=autopilot, gcs_system_id=gcs, frame=frame)
 
 
 def _transform(value: Any) -> RoomTransform:

@@ -21,6 +21,7 @@ from swarm_runtime.control.frames import wrap_angle
 
 __all__ = [
     "AXES",
+    "body_ned_to_local_ned",
     "NedOrigin",
     "RoomTransform",
     "body_to_crazyflie_hover",
@@ -190,6 +191,14 @@ def body_to_mavlink_body_ned(vx: float, vy: float, omega: float) -> tuple[float,
         m/s, m/s, rad/s.
     """
     return (vx, -vy, -omega)
+
+
+def body_ned_to_local_ned(yaw_ned: float, forward: float, right: float) -> tuple[float, float]:
+    """A BODY_NED planar velocity (forward, right) as LOCAL_NED (north, east), for a heading ``yaw_ned``
+    (rad clockwise from north): the yaw-only rotation ArduPilot applies to frame 8 (PX4 applies the full
+    attitude)."""
+    c, s = math.cos(yaw_ned), math.sin(yaw_ned)
+    return (c * forward - s * right, s * forward + c * right)
 
 
 def body_to_crazyflie_hover(vx: float, vy: float, omega: float) -> tuple[float, float, float]:

@@ -12,7 +12,8 @@ component 1, ``MAV_TYPE_QUADROTOR``, ``MAV_AUTOPILOT_PX4``):
   above its origin: a real PX4 reads param7 as AMSL), ``MAV_CMD_NAV_LAND`` (AUTO.LAND); others
   UNSUPPORTED;
 - in OFFBOARD it flies SET_POSITION_TARGET_LOCAL_NED velocities and yaw rate (frames LOCAL_NED 1, and
-  BODY_NED 8 / BODY_OFFSET_NED 9 rotated by its heading) through a first-order lag of time constant
+  BODY_NED 8 rotated by its heading: it never tilts, so that is PX4's attitude rotation; any other frame
+  is counted but dropped and does not keep the stream alive, as PX4 does) through a first-order lag of time constant
   ``tau``; with no setpoint for COM_OF_LOSS_T = :data:`OFFBOARD_LOSS_TIMEOUT` s it fails over to AUTO.LAND
   (PX4's COM_OBL_RC_ACT = 4, Land) and descends at 0.7 m/s; on the ground in AUTO.LAND it disarms after
   :data:`LAND_DISARM_DELAY` s;
@@ -398,7 +399,9 @@ class FakeVehicle:
         self.landed_since = now
 
     def _setpoint(self, msg: Any, now: float) -> None:
-        self.setpoints += 1
+        self.setpoints += 1  # every one that arrived, flown or not (the dry-run proof counts them)
+        if msg.coordinate_frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED):
+            return  # PX4: "coordinate frame unsupported", dropped; it does not keep the stream alive
         if now - self.last_setpoint >= STREAM_GAP:
             self.stream_start = now
         self.last_setpoint = now
@@ -407,11 +410,9 @@ class FakeVehicle:
         mask = int(msg.type_mask)
         vx, vy, vz = (0.0, 0.0, 0.0) if mask & 0b111000 == 0b111000 else (msg.vx, msg.vy, msg.vz)
         yaw_rate = 0.0 if mask & 2048 else msg.yaw_rate
-        if msg.coordinate_frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED):
+        if msg.coordinate_frame == mavlink.MAV_FRAME_BODY_NED:  # level: the heading is the attitude
             c, s = math.cos(self.yaw), math.sin(self.yaw)
             vx, vy = c * vx - s * vy, s * vx + c * vy
-        elif msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
-            return  # a frame it does not fly: the previous setpoint stays
         self.target = (vx, vy, vz, yaw_rate)
 
     def _step(self, now: float, dt: float) -> None:

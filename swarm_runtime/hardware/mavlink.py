@@ -19,10 +19,16 @@ What the autopilots do with the frames (read from their sources, December 2026):
   Auto-Guided); for 8 and 9 velocities (and positions) are rotated by the current heading
   (``rotate_body_frame_to_NE``: yaw only, not tilt), and positions in 7, 8 and 9 are offsets from the
   current position; a yaw in 8 / 9 is relative. Any other frame stops the vehicle.
-- PX4: rotates BODY_NED (8) velocities by the current heading (yaw only) into the local frame (the
-  hardware notes, and the receiver's ``velocity_frame`` hand-off to the position controller in the older
-  ``mavlink_receiver.cpp`` read here); BODY_OFFSET_NED (9) is treated like 8 for velocities. The current
-  PX4 source was too big to fetch here: rely on 8, which both treat alike.
+- PX4 (``mavlink_receiver.cpp``, ``handle_message_set_position_target_local_ned``, as stored at commit
+  d96ba2d): accepts LOCAL_NED (1) and BODY_NED (8) only; any other frame, 9 included, is logged
+  "coordinate frame unsupported" and dropped (it does not even keep the offboard stream alive). For 8 it
+  rotates the velocity by the full attitude (``R = Dcmf(vehicle_attitude.q)``: roll and pitch too), so
+  while the vehicle tilts to accelerate a little of the forward velocity becomes vertical and the
+  height-hold ``vz`` leaks into the horizontal (about sin(tilt): 3 % at 2 deg, 17 % at 10 deg).
+
+So frame 8 means the same on both only for a level vehicle. ``[mavlink] frame = "local_ned"`` sends
+LOCAL_NED (1) instead, rotated here by the vehicle's own newest ATTITUDE yaw (yaw only, the same on both
+autopilots); the default stays ``"body_ned"`` (8).
 
 Arming and modes: :meth:`MavlinkVehicles.arm_and_takeoff` streams zero setpoints for
 :data:`PRESTREAM_TIME` s (PX4 accepts OFFBOARD only once setpoints stream, at > 2 Hz), switches mode
@@ -64,7 +70,13 @@ import contextlib
 from pymavlink import mavutil  # noqa: E402
 
 from .base import HardwareError, PoseSample  # noqa: E402
-from .conversions import NedOrigin, body_to_mavlink_body_ned, ned_to_room, quaternion_yaw  # noqa: E402
+from .conversions import (  # noqa: E402
+    NedOrigin,
+    body_ned_to_local_ned,
+    body_to_mavlink_body_ned,
+    ned_to_room,
+    quaternion_yaw,
+)
 
 if TYPE_CHECKING:
     from .config import HardwareConfig
@@ -158,6 +170,9 @@ class MavlinkVehicles:
         s without a HEARTBEAT after which a link counts as down.
     max_climb_rate : float
         m/s, bound of the height hold's ``vz``.
+    frame : str
+        ``"body_ned"`` (MAV_FRAME_BODY_NED, 8) or ``"local_ned"`` (MAV_FRAME_LOCAL_NED, 1, rotated here by
+        the vehicle's own yaw).
     """
 
     name = "mavlink"
@@ -170,7 +185,11 @@ class MavlinkVehicles:
         gcs_system_id: int = 255,
         link_timeout: float = 1.0,
         max_climb_rate: float = 0.5,
+        frame: str = "body_ned",
     ) -> None:
+        if frame not in ("body_ned", "local_ned"):
+            raise ValueError(f"frame must be 'body_ned' or 'local_ned', got {frame!r}")
+        self.frame = frame
         self.links = tuple(links)
         self.autopilot = autopilot
         self.gcs_system_id = gcs_system_id
@@ -391,11 +410,24 @@ class MavlinkVehicles:
     def _setpoint(self, drone: int, fwd: float, right: float, down: float, yaw_rate: float) -> None:
         conn, lock, link = self._conn_of(drone)
         t_ms = int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
+        frame, vx, vy = mavlink.MAV_FRAME_BODY_NED, fwd, right
+        if self.frame == "local_ned":
+            with self._lock:
+                yaw = self._vehicles[drone].yaw
+            if yaw is None:
+                if fwd or right:
+                    log.warning(
+                        "drone %d: no ATTITUDE yet, a LOCAL_NED setpoint cannot be rotated: hovering", drone
+                    )
+                vx = vy = 0.0
+            else:
+                vx, vy = body_ned_to_local_ned(yaw, fwd, right)
+            frame = mavlink.MAV_FRAME_LOCAL_NED
         with lock:
             try:
                 conn.mav.set_position_target_local_ned_send(
-                    t_ms, link.system_id, 1, mavlink.MAV_FRAME_BODY_NED, TYPE_MASK_VELOCITY_YAW_RATE,
-                    0.0, 0.0, 0.0, fwd, right, down, 0.0, 0.0, 0.0, 0.0, yaw_rate,
+                    t_ms, link.system_id, 1, frame, TYPE_MASK_VELOCITY_YAW_RATE,
+                    0.0, 0.0, 0.0, vx, vy, down, 0.0, 0.0, 0.0, 0.0, yaw_rate,
                 )  # fmt: skip
             except OSError as exc:
                 log.debug("setpoint to drone %d not sent: %s", drone, exc)

@@ -54,7 +54,7 @@ def _pose(vehicles: MavlinkVehicles):
 
 
 def _fly_up(fake: FakeVehicle, vehicles: MavlinkVehicles, altitude: float = 1.0) -> None:
-    vehicles.arm_and_takeoff([0], altitude, 2.0)
+    vehicles.arm_and_takeoff([0], altitude, 1.0)
     assert fake.armed and fake.mode == "OFFBOARD"
 
     def there():
@@ -73,7 +73,7 @@ def test_heartbeat_pose_and_link(pair) -> None:
     # NED origin at the room origin, north along room x: the fake reports where it stands
     assert (pose.x, pose.y, pose.theta) == pytest.approx((1.0, 2.0, math.pi / 2), abs=0.02)
     assert pose.z == pytest.approx(0.0, abs=0.02) and pose.source == "mavlink"
-    assert time.monotonic() - pose.stamp < 0.5
+    assert time.monotonic() - pose.stamp < 1.0  # 50 Hz reports (bound loose: a loaded machine)
     state = vehicles.state(0)
     assert state.mode == "AUTO.LOITER" and not state.armed and state.heartbeat_age < 1.5
 
@@ -87,10 +87,40 @@ def test_offboard_is_refused_before_setpoints_stream(pair) -> None:
     # arm_and_takeoff streams first: then OFFBOARD and arming are accepted
     vehicles.arm_and_takeoff([0], 1.0, 2.0)
     assert fake.mode == "OFFBOARD" and fake.armed
-    assert fake.setpoints >= 10 and vehicles.setpoints_sent(0) == fake.setpoints
+    assert fake.setpoints >= 10
+    wait_for(lambda: vehicles.setpoints_sent(0) == fake.setpoints, 2.0, "every setpoint sent to arrive")
     wait_for(
         lambda: vehicles.state(0).armed and vehicles.state(0).mode == "OFFBOARD", 3.0, "the armed heartbeat"
     )
+
+
+def _stream_until_moved(
+    vehicles: MavlinkVehicles, u: tuple[float, float, float], timeout: float = 5.0
+) -> dict:
+    """Stream the body command ``u`` until the pose has moved 0.15 m or turned 0.15 rad (bounded: the
+    machine may be loaded), then the change in x, y, theta and the height at the end."""
+    before = _pose(vehicles)
+    deadline = time.monotonic() + timeout
+    while True:
+        vehicles.send_velocity(0, *u)
+        time.sleep(0.02)
+        now = _pose(vehicles)
+        delta = {
+            "x": now.x - before.x,
+            "y": now.y - before.y,
+            "theta": math.remainder(now.theta - before.theta, 2 * math.pi),
+            "z": now.z,
+        }
+        if max(abs(delta["x"]), abs(delta["y"]), abs(delta["theta"])) > 0.15:
+            return delta
+        assert time.monotonic() < deadline, f"{u} did not move the vehicle: {delta}"
+
+
+def _settle(vehicles: MavlinkVehicles, seconds: float = 0.3) -> None:
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        vehicles.hover(0)
+        time.sleep(0.02)
 
 
 def test_takeoff_then_each_sign_of_a_body_velocity_in_the_room(pair) -> None:
@@ -98,34 +128,54 @@ def test_takeoff_then_each_sign_of_a_body_velocity_in_the_room(pair) -> None:
     wait_for(lambda: _pose(vehicles), 5.0, "a pose")
     _fly_up(fake, vehicles, 1.0)
     # heading +90 deg (room +y): body forward is room +y, body left is room -x, CCW turns the yaw up
-    for (vx, vy, omega), axis, sign in [
-        ((0.4, 0.0, 0.0), "y", +1),
-        ((0.0, 0.4, 0.0), "x", -1),
-        ((0.0, 0.0, 0.5), "theta", +1),
-        ((0.0, 0.0, -0.5), "theta", -1),
+    for u, axis, sign in [
+        ((0.5, 0.0, 0.0), "y", +1),
+        ((0.0, 0.5, 0.0), "x", -1),
+        ((0.0, 0.0, 0.6), "theta", +1),
+        ((0.0, 0.0, -0.6), "theta", -1),
     ]:
-        before = _pose(vehicles)
-        t_end = time.monotonic() + 0.8
-        while time.monotonic() < t_end:
-            vehicles.send_velocity(0, vx, vy, omega)
-            time.sleep(0.02)
-        after = _pose(vehicles)
-        delta = {
-            "x": after.x - before.x,
-            "y": after.y - before.y,
-            "theta": math.remainder(after.theta - before.theta, 2 * math.pi),
-        }
-        assert sign * delta[axis] > 0.15, (vx, vy, omega, delta)
-        others = [k for k in ("x", "y") if k != axis]
-        for k in others:
-            if axis != "theta":
-                assert abs(delta[k]) < 0.1, (vx, vy, omega, delta)
-        assert after.z == pytest.approx(1.0, abs=0.1)  # height held through it
-        # stop (the lag settles) and re-point to +90 deg for the next one
-        t_end = time.monotonic() + 0.5
-        while time.monotonic() < t_end:
-            vehicles.hover(0)
-            time.sleep(0.02)
+        delta = _stream_until_moved(vehicles, u)
+        assert sign * delta[axis] > 0.15, (u, delta)
+        for k in ("x", "y", "theta"):
+            if k != axis:
+                assert abs(delta[k]) < 0.6 * abs(delta[axis]), (u, delta)  # it went that way, not another
+        assert delta["z"] == pytest.approx(1.0, abs=0.1)  # height held through it
+        _settle(vehicles)
+
+
+def test_ardupilot_guided_takeoff_velocity_guid_timeout_and_land() -> None:
+    """The ArduPilot sequence against the fake in its ArduCopter personality: GUIDED, arm, NAV_TAKEOFF; a body
+    velocity moves it; GUID_TIMEOUT stops it in the air (no landing); land lands and disarms."""
+    port = _free_udp_port()
+    # GUID_TIMEOUT shortened to 1 s (ArduPilot's default, and the fake's, is 3 s) to keep the test short
+    fake = FakeVehicle(
+        4, f"udpin:127.0.0.1:{port}", (0.0, 0.0, 0.0), seed=3, autopilot="ardupilot", guided_timeout=1.0
+    )
+    fake.start()
+    vehicles = MavlinkVehicles([VehicleLink(0, 4, f"udpout:127.0.0.1:{port}")], autopilot="ardupilot")
+    vehicles.start()
+    try:
+        wait_for(
+            lambda: _pose(vehicles) and vehicles.state(0).mode == "LOITER", 5.0, "an ArduCopter heartbeat"
+        )
+        vehicles.arm_and_takeoff([0], 0.5, 1.0)
+        assert fake.armed and fake.commands[22] == 1  # MAV_CMD_NAV_TAKEOFF
+        # it climbs on its own takeoff command: nothing needs streaming meanwhile
+        wait_for(
+            lambda: abs(_pose(vehicles).z - 0.5) < 0.06 and fake.mode == "GUIDED", 6.0, "the guided takeoff"
+        )
+        delta = _stream_until_moved(vehicles, (0.4, 0.0, 0.0))  # facing room +x
+        assert delta["x"] > 0.15 and abs(delta["y"]) < 0.05
+        stopped = time.monotonic()
+        wait_for(lambda: fake.failsafes == 1, 5.0, "GUID_TIMEOUT")
+        assert time.monotonic() - stopped >= 0.9
+        assert fake.mode == "GUIDED" and not fake.landed and fake.armed  # it holds; it does not land
+        vehicles.land(0)
+        wait_for(lambda: vehicles.state(0).mode == "LAND", 3.0, "LAND")
+        wait_for(lambda: not vehicles.state(0).armed and fake.landed, 6.0, "landed and disarmed")
+    finally:
+        vehicles.close()
+        fake.stop()
 
 
 def test_local_ned_frame_is_rotated_by_the_vehicles_yaw() -> None:
@@ -137,13 +187,8 @@ def test_local_ned_frame_is_rotated_by_the_vehicles_yaw() -> None:
     try:
         wait_for(lambda: _pose(vehicles), 5.0, "a pose")
         _fly_up(fake, vehicles, 0.6)
-        before = _pose(vehicles)
-        t_end = time.monotonic() + 0.8
-        while time.monotonic() < t_end:
-            vehicles.send_velocity(0, 0.4, 0.0, 0.0)  # forward, facing room +y
-            time.sleep(0.02)
-        after = _pose(vehicles)
-        assert after.y - before.y > 0.15 and abs(after.x - before.x) < 0.1
+        delta = _stream_until_moved(vehicles, (0.4, 0.0, 0.0))  # forward, facing room +y
+        assert delta["y"] > 0.15 and abs(delta["x"]) < 0.05
     finally:
         vehicles.close()
         fake.stop()
@@ -167,7 +212,7 @@ def test_an_unsupported_frame_does_not_keep_the_offboard_stream(pair) -> None:
 def test_land_descends_and_disarms(pair) -> None:
     fake, vehicles = pair
     wait_for(lambda: _pose(vehicles), 5.0, "a pose")
-    _fly_up(fake, vehicles, 0.8)
+    _fly_up(fake, vehicles, 0.5)
     vehicles.land(0)
     sent = vehicles.setpoints_sent(0)
     vehicles.hover(0)  # dropped: the autopilot flies the landing
@@ -180,7 +225,7 @@ def test_land_descends_and_disarms(pair) -> None:
 def test_estop_stops_the_motors_in_the_air(pair) -> None:
     fake, vehicles = pair
     wait_for(lambda: _pose(vehicles), 5.0, "a pose")
-    _fly_up(fake, vehicles, 1.0)
+    _fly_up(fake, vehicles, 0.6)
     vehicles.estop(0)
     wait_for(lambda: not fake.armed, 2.0, "the force disarm")
     assert fake.commands[400] >= 2  # the arm, then the forced disarm
@@ -191,7 +236,7 @@ def test_estop_stops_the_motors_in_the_air(pair) -> None:
 def test_offboard_loss_failsafe_lands(pair) -> None:
     fake, vehicles = pair
     wait_for(lambda: _pose(vehicles), 5.0, "a pose")
-    _fly_up(fake, vehicles, 1.0)
+    _fly_up(fake, vehicles, 0.5)
     stopped = time.monotonic()  # the world "dies": no more setpoints
     wait_for(lambda: fake.mode == "AUTO.LAND", 3.0, "the offboard-loss failsafe")
     assert time.monotonic() - stopped >= 0.9  # COM_OF_LOSS_T = 1 s

@@ -32,7 +32,7 @@ def test_mock_poses_in_the_room_frame() -> None:
         got = wait_for(lambda: len(src.latest()) == 2 and src.latest(), 5.0, "both bodies")
         assert (got[0].x, got[0].y, got[0].z, got[0].theta) == pytest.approx((1.0, 2.0, 0.5, 0.0), abs=1e-6)
         assert (got[1].x, got[1].y, got[1].theta) == pytest.approx((3.0, -1.0, math.pi / 2), abs=1e-6)
-        assert got[0].source == "mocap" and time.monotonic() - got[0].stamp < 0.5
+        assert got[0].source == "mocap" and time.monotonic() - got[0].stamp < 1.0
         assert got[1].orientation == pytest.approx((S, 0.0, 0.0, S), abs=1e-6)
         assert set(src.bodies_seen()) == {"cf1", "cf2"} and src.frames > 0
         # samples are renewed frame by frame

@@ -117,8 +117,7 @@ def hardware_check(
         print(f"error: {exc}", file=out)
         _close(source, sink)
         return 1
-    try:
-        now = time.monotonic()
+    try:  # judged at the instant the wait ended (`now`, `poses`, `links`), not after the printing
         _print_seen(hw, source, sink, drones, out)
         rows = []
         for d in drones:

@@ -65,9 +65,12 @@ __all__ = [
     "LAND_DISARM_DELAY",
     "OFFBOARD_LOSS_TIMEOUT",
     "OFFBOARD_STREAM_TIME",
+    "COPTER_MODES",
+    "GUIDED_TIMEOUT",
     "PX4_MODES",
     "FakeVehicle",
     "fake_endpoint",
+    "copter_mode_name",
     "px4_mode_name",
     "run_fakes",
 ]
@@ -113,6 +116,21 @@ STREAM_GAP = 0.5
 OFFBOARD_LOSS_TIMEOUT = 1.0
 #: s on the ground in AUTO.LAND before it disarms (PX4's COM_DISARM_LAND is 2 s; shorter for tests).
 LAND_DISARM_DELAY = 0.5
+#: ArduCopter's GUID_TIMEOUT default: s without a setpoint in GUIDED before it stops.
+GUIDED_TIMEOUT = 3.0
+#: ArduCopter mode numbers.
+COPTER_STABILIZE, COPTER_GUIDED, COPTER_LOITER, COPTER_RTL, COPTER_LAND = 0, 4, 5, 6, 9
+COPTER_MODES = {
+    0: "STABILIZE",
+    2: "ALT_HOLD",
+    3: "AUTO",
+    4: "GUIDED",
+    5: "LOITER",
+    6: "RTL",
+    9: "LAND",
+    16: "POSHOLD",
+    17: "BRAKE",
+}
 LAND_SPEED = 0.7  # m/s, PX4's MPC_LAND_SPEED
 TAKEOFF_SPEED = 1.0  # m/s, PX4's MPC_TKO_SPEED
 GRAVITY = 9.81
@@ -124,6 +142,11 @@ def px4_mode_name(custom_mode: int) -> str:
     """The PX4 mode name of a HEARTBEAT's ``custom_mode`` (``main << 16 | sub << 24``)."""
     main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
     return PX4_MODES.get((main, sub if main == MAIN_AUTO else 0), f"main{main}.sub{sub}")
+
+
+def copter_mode_name(custom_mode: int) -> str:
+    """The ArduCopter mode name of a HEARTBEAT's ``custom_mode``."""
+    return COPTER_MODES.get(custom_mode, f"mode{custom_mode}")
 
 
 def fake_endpoint(world_endpoint: str) -> str:
@@ -172,6 +195,14 @@ class FakeVehicle:
         Standard deviation, m, of the reported position's noise (and rad of its yaw's, / 2).
     rate : float
         Hz of its physics and of LOCAL_POSITION_NED / ATTITUDE.
+    autopilot : str
+        ``"px4"`` (the default, as above) or ``"ardupilot"``: an ArduCopter as far as this runtime uses
+        one (HEARTBEAT with ``MAV_AUTOPILOT_ARDUPILOTMEGA`` and Copter mode numbers; GUIDED (4) needs no
+        setpoint stream but lifts off only on ``MAV_CMD_NAV_TAKEOFF``; velocity setpoints in frames 1, 7,
+        8, 9 only in GUIDED; ``GUID_TIMEOUT`` = :data:`GUIDED_TIMEOUT` s without one stops it (it holds,
+        it does not land); LAND (9) lands and disarms).
+    guided_timeout : float
+        The ardupilot fake's GUID_TIMEOUT, s.
     """
 
     def __init__(
@@ -185,7 +216,13 @@ class FakeVehicle:
         tau: float = 0.15,
         noise: float = 0.002,
         rate: float = 50.0,
+        autopilot: str = "px4",
+        guided_timeout: float = GUIDED_TIMEOUT,
     ) -> None:
+        if autopilot not in ("px4", "ardupilot"):
+            raise ValueError(f"autopilot must be 'px4' or 'ardupilot', got {autopilot!r}")
+        self.autopilot = autopilot
+        self.guided_timeout = guided_timeout
         self.system_id = int(system_id)
         self.endpoint = endpoint
         self.drone = drone
@@ -211,6 +248,7 @@ class FakeVehicle:
         self.setpoints = 0
         self.commands: Counter[int] = Counter()
         self.failsafes = 0
+        self._guided_stopped = False
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -244,8 +282,25 @@ class FakeVehicle:
 
     @property
     def mode(self) -> str:
-        """Its PX4 mode name."""
+        """Its mode name (PX4's, or ArduCopter's for an ``ardupilot`` fake)."""
+        if self.autopilot == "ardupilot":
+            return COPTER_MODES.get(self._copter_mode(), "?")
         return PX4_MODES.get((self.main_mode, self.sub_mode if self.main_mode == MAIN_AUTO else 0), "?")
+
+    def _copter_mode(self) -> int:
+        """The ArduCopter mode number of the internal state (its PX4-named states stand for Copter's)."""
+        if self.main_mode == MAIN_OFFBOARD or (self.main_mode, self.sub_mode) == (
+            MAIN_AUTO,
+            SUB_AUTO_TAKEOFF,
+        ):
+            return COPTER_GUIDED
+        if (self.main_mode, self.sub_mode) == (MAIN_AUTO, SUB_AUTO_LAND):
+            return COPTER_LAND
+        if (self.main_mode, self.sub_mode) == (MAIN_AUTO, SUB_AUTO_RTL):
+            return COPTER_RTL
+        if self.main_mode == MAIN_STABILIZED:
+            return COPTER_STABILIZE
+        return COPTER_LOITER
 
     def status(self) -> dict[str, Any]:
         """What it received and where it is (room frame), as plain values."""
@@ -315,11 +370,13 @@ class FakeVehicle:
             base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
                 mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
             )
-            custom = (self.main_mode << 16) | ((self.sub_mode if self.main_mode == MAIN_AUTO else 0) << 24)
+            if self.autopilot == "ardupilot":
+                custom, autopilot = self._copter_mode(), mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+            else:
+                sub = self.sub_mode if self.main_mode == MAIN_AUTO else 0
+                custom, autopilot = (self.main_mode << 16) | (sub << 24), mavlink.MAV_AUTOPILOT_PX4
             state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
-        self._send(
-            "heartbeat_send", mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, custom, state
-        )
+        self._send("heartbeat_send", mavlink.MAV_TYPE_QUADROTOR, autopilot, base, custom, state)
 
     def _report(self, now: float) -> None:
         with self._lock:
@@ -344,6 +401,8 @@ class FakeVehicle:
         )
 
     def _streaming(self, now: float) -> bool:
+        if self.autopilot == "ardupilot":
+            return True  # GUIDED needs no stream before the switch
         return now - self.last_setpoint < STREAM_GAP and now - self.stream_start >= OFFBOARD_STREAM_TIME
 
     def _command(self, msg: Any, now: float) -> None:
@@ -360,6 +419,20 @@ class FakeVehicle:
                 self.armed, result = False, accepted
             else:
                 result = denied  # PX4 refuses to disarm in the air unless forced
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE and self.autopilot == "ardupilot":
+            number = int(round(msg.param2))
+            internal = {
+                COPTER_GUIDED: (MAIN_OFFBOARD, 0),
+                COPTER_LAND: (MAIN_AUTO, SUB_AUTO_LAND),
+                COPTER_LOITER: (MAIN_AUTO, SUB_AUTO_LOITER),
+                COPTER_RTL: (MAIN_AUTO, SUB_AUTO_RTL),
+                COPTER_STABILIZE: (MAIN_STABILIZED, 0),
+            }.get(number)
+            if not int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or internal is None:
+                result = mavlink.MAV_RESULT_FAILED
+            else:
+                self._set_mode(*internal, now)
+                result = accepted
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
             main, sub = int(round(msg.param2)), int(round(msg.param3))
             key = (main, sub if main == MAIN_AUTO else 0)
@@ -375,8 +448,10 @@ class FakeVehicle:
                     self.takeoff_altitude = 2.5  # MIS_TAKEOFF_ALT
                 result = accepted
         elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
-            if not self.armed:
-                result = denied
+            if not self.armed or (
+                self.autopilot == "ardupilot" and (self.main_mode != MAIN_OFFBOARD or not self.landed)
+            ):
+                result = denied  # ArduCopter: a takeoff in GUIDED, armed, from the ground
             else:
                 alt = msg.param7
                 self.takeoff_altitude = 2.5 if not math.isfinite(alt) or alt <= 0 else float(alt)
@@ -393,6 +468,7 @@ class FakeVehicle:
 
     def _set_mode(self, main: int, sub: int, now: float) -> None:
         self.main_mode, self.sub_mode = main, sub
+        self._guided_stopped = False
         if main == MAIN_OFFBOARD:
             self.target = (0.0, 0.0, 0.0, 0.0)
             self.last_setpoint = max(self.last_setpoint, now)
@@ -400,7 +476,12 @@ class FakeVehicle:
 
     def _setpoint(self, msg: Any, now: float) -> None:
         self.setpoints += 1  # every one that arrived, flown or not (the dry-run proof counts them)
-        if msg.coordinate_frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED):
+        frames = (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED)
+        if self.autopilot == "ardupilot":
+            frames += (mavlink.MAV_FRAME_LOCAL_OFFSET_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED)
+            if self.main_mode != MAIN_OFFBOARD:
+                return  # ArduCopter: only in GUIDED (and not while its takeoff climbs)
+        if msg.coordinate_frame not in frames:
             return  # PX4: "coordinate frame unsupported", dropped; it does not keep the stream alive
         if now - self.last_setpoint >= STREAM_GAP:
             self.stream_start = now
@@ -410,13 +491,24 @@ class FakeVehicle:
         mask = int(msg.type_mask)
         vx, vy, vz = (0.0, 0.0, 0.0) if mask & 0b111000 == 0b111000 else (msg.vx, msg.vy, msg.vz)
         yaw_rate = 0.0 if mask & 2048 else msg.yaw_rate
-        if msg.coordinate_frame == mavlink.MAV_FRAME_BODY_NED:  # level: the heading is the attitude
+        self._guided_stopped = False
+        if msg.coordinate_frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED):
+            # level: the heading is the attitude (PX4 rotates by the attitude, ArduPilot by the heading)
             c, s = math.cos(self.yaw), math.sin(self.yaw)
             vx, vy = c * vx - s * vy, s * vx + c * vy
         self.target = (vx, vy, vz, yaw_rate)
 
     def _step(self, now: float, dt: float) -> None:
-        if self.main_mode == MAIN_OFFBOARD and now - self.last_setpoint > OFFBOARD_LOSS_TIMEOUT:
+        if self.autopilot == "ardupilot":
+            if (
+                self.main_mode == MAIN_OFFBOARD
+                and now - self.last_setpoint > self.guided_timeout
+                and not self._guided_stopped
+            ):
+                self.failsafes += 1  # GUID_TIMEOUT: stop and hold, stay in GUIDED
+                self._guided_stopped = True
+                self.target = (0.0, 0.0, 0.0, 0.0)
+        elif self.main_mode == MAIN_OFFBOARD and now - self.last_setpoint > OFFBOARD_LOSS_TIMEOUT:
             self.failsafes += 1  # COM_OBL_RC_ACT = 4: Land
             self._set_mode(MAIN_AUTO, SUB_AUTO_LAND, now)
         if self.main_mode == MAIN_OFFBOARD:
@@ -425,14 +517,18 @@ class FakeVehicle:
             error = self.takeoff_altitude + self.pos[2]  # altitude - height
             target = (0.0, 0.0, -max(-TAKEOFF_SPEED, min(TAKEOFF_SPEED, 2.0 * error)), 0.0)
             if abs(error) < 0.05:
-                self.main_mode, self.sub_mode = MAIN_AUTO, SUB_AUTO_LOITER
+                if self.autopilot == "ardupilot":  # the guided takeoff is done: GUIDED holds there
+                    self._set_mode(MAIN_OFFBOARD, 0, now)
+                else:
+                    self.main_mode, self.sub_mode = MAIN_AUTO, SUB_AUTO_LOITER
         elif (self.main_mode, self.sub_mode) == (MAIN_AUTO, SUB_AUTO_LAND):
             target = (0.0, 0.0, LAND_SPEED, 0.0)
         else:
             target = (0.0, 0.0, 0.0, 0.0)  # a holding mode
         if self.armed:
             if self.landed:
-                if target[2] < -0.05:
+                guided = self.autopilot == "ardupilot" and self.main_mode == MAIN_OFFBOARD
+                if target[2] < -0.05 and not guided:  # ArduCopter lifts off only on its takeoff command
                     self.landed = False  # lift off
                 elif (self.main_mode, self.sub_mode) == (MAIN_AUTO, SUB_AUTO_LAND) and (
                     now - self.landed_since >= LAND_DISARM_DELAY
@@ -516,6 +612,7 @@ def run_fakes(
                 scenario.drone(drone_id).pose,
                 drone=drone_id,
                 seed=scenario.seed,
+                autopilot=hw.mavlink.autopilot,
             )
             vehicle.start()
             vehicles.append(vehicle)

@@ -118,7 +118,8 @@ class VehicleState:
         s since its last HEARTBEAT (``inf`` if none yet).
     armed : bool
     mode : str
-        PX4 mode name (``"OFFBOARD"``...) or ``"custom<N>"`` for another autopilot.
+        PX4 mode name (``"OFFBOARD"``...), ArduCopter mode name (``"GUIDED"``...), or ``"custom<N>"`` for
+        another autopilot.
     height : float
         m above the room floor (``nan`` if unknown).
     autopilot : int or None
@@ -394,10 +395,12 @@ class MavlinkVehicles:
         return -v.position[2] if v.position is not None else math.nan
 
     def _mode_name(self, v: _Vehicle) -> str:
-        if v.autopilot == mavlink.MAV_AUTOPILOT_PX4:
-            from .fake_vehicle import px4_mode_name
+        from .fake_vehicle import copter_mode_name, px4_mode_name
 
+        if v.autopilot == mavlink.MAV_AUTOPILOT_PX4:
             return px4_mode_name(v.custom_mode)
+        if v.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            return copter_mode_name(v.custom_mode)
         return f"custom{v.custom_mode}"
 
     def _conn_of(self, drone: int) -> tuple[Any, threading.Lock, VehicleLink]:

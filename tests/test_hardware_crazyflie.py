@@ -4,6 +4,7 @@ the exact calls, their units and their signs. No radio is touched (no drivers ar
 from __future__ import annotations
 
 import math
+import sys
 import time
 from unittest import mock
 
@@ -185,6 +186,15 @@ def test_without_extpos_nothing_is_forwarded_nor_the_estimator_touched() -> None
         cf0.param.set_value.assert_not_called()
     finally:
         sink.close()
+
+
+def test_without_cflib_start_says_how_to_install_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    for name in [m for m in list(sys.modules) if m == "cflib" or m.startswith("cflib.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "cflib", None)  # import cflib -> ImportError
+    sink = CrazyflieSink({0: "radio://0/80/2M/E7E7E7E7E7"}, cf_factory=FakeCrazyflie)
+    with pytest.raises(HardwareError, match=r"pip install 'swarm-runtime\[crazyflie\]'"):
+        sink.start()
 
 
 def test_cflib_yaw_sign_is_what_the_sink_assumes() -> None:

@@ -280,6 +280,37 @@ def test_odometry_is_read_too() -> None:
         fake.close()
 
 
+def test_two_vehicles_behind_one_endpoint_are_told_apart_by_system_id() -> None:
+    """A MAVLink router in front of several vehicles: one connection, the reader dispatches by sysid."""
+    from pymavlink import mavutil
+
+    port = _free_udp_port()
+    endpoint = f"udpout:127.0.0.1:{port}"
+    vehicles = MavlinkVehicles([VehicleLink(0, 5, endpoint), VehicleLink(1, 6, endpoint)])
+    router = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=5, source_component=1)
+    vehicles.start()
+    try:
+        wait_for(
+            lambda: router.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2), 5.0, "our heartbeat"
+        )
+        assert len(vehicles._conns) == 1
+
+        def both():
+            for sysid, north in ((5, 1.0), (6, 2.0)):
+                router.mav.srcSystem = sysid
+                router.mav.heartbeat_send(2, 12, 0, 0, 3)
+                router.mav.local_position_ned_send(0, north, 0.0, 0.0, 0.0, 0.0, 0.0)
+                router.mav.attitude_send(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            poses = vehicles.latest()
+            return len(poses) == 2 and all(vehicles.links_up().values()) and poses
+
+        poses = wait_for(both, 5.0, "both vehicles")
+        assert (poses[0].x, poses[1].x) == pytest.approx((1.0, 2.0))
+    finally:
+        vehicles.close()
+        router.close()
+
+
 def test_mavlink_source_and_sink_share_one_object() -> None:
     hw = load_hardware("fake-mavlink")
     scenario = load_scenario("paper-validation")

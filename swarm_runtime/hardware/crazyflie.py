@@ -123,13 +123,17 @@ class CrazyflieSink:
         first that fails (the links already open are closed again)."""
         if self._started:
             return
-        from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+        try:
+            import cflib.crtp
+            from cflib.crazyflie import Crazyflie
+            from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+        except ImportError as exc:
+            raise HardwareError(
+                f"crazyflie: cflib is not installed ({exc}); pip install 'swarm-runtime[crazyflie]'"
+            ) from None
 
         factory = self._factory
         if factory is None:
-            import cflib.crtp
-            from cflib.crazyflie import Crazyflie
-
             cflib.crtp.init_drivers()
             _CACHE.mkdir(parents=True, exist_ok=True)
 

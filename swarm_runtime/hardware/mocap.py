@@ -90,8 +90,10 @@ class MocapSource:
             return
         connect = self._connect
         if connect is None:
-            import motioncapture
-
+            try:
+                import motioncapture
+            except ImportError as exc:
+                raise HardwareError(f"mocap: the motioncapture package is not importable: {exc}") from None
             connect = motioncapture.connect
         try:
             self._mc = connect(self.system, dict(self.options))

@@ -159,6 +159,24 @@ def test_takeoff_velocity_units_and_signs_land_estop() -> None:
         sink.close()
 
 
+def test_an_estop_during_the_takeoff_is_not_overtaken_by_the_arming() -> None:
+    import threading
+
+    sink, (cf0, cf1) = _sink()
+    try:
+        takeoff = threading.Thread(target=sink.arm_and_takeoff, args=([0, 1], 0.8, 2.0))
+        takeoff.start()
+        time.sleep(0.05)  # inside the estimator reset
+        sink.estop(0)
+        takeoff.join(timeout=5)
+        cf0.supervisor.send_emergency_stop.assert_called_once_with()
+        cf0.supervisor.send_arming_request.assert_not_called()
+        cf0.high_level_commander.takeoff.assert_not_called()
+        cf1.high_level_commander.takeoff.assert_called_once_with(0.8, 2.0)
+    finally:
+        sink.close()
+
+
 def test_forward_poses_sends_each_fresh_mocap_pose_once() -> None:
     sink, (cf0, cf1) = _sink()
     try:

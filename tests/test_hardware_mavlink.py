@@ -209,6 +209,23 @@ def test_an_unsupported_frame_does_not_keep_the_offboard_stream(pair) -> None:
     assert fake.setpoints >= 20 and fake.mode == "AUTO.LOITER"
 
 
+def test_an_estop_during_the_arming_is_not_overtaken_by_it(pair) -> None:
+    """arm_and_takeoff on a thread of its own (as the world runs it); an estop in its pre-stream: no arm
+    command ever follows, the vehicle stays disarmed."""
+    import threading
+
+    fake, vehicles = pair
+    wait_for(lambda: vehicles.links_up()[0], 5.0, "the fake's heartbeat")
+    takeoff = threading.Thread(target=vehicles.arm_and_takeoff, args=([0], 1.0, 1.0))
+    takeoff.start()
+    time.sleep(0.3)
+    vehicles.estop(0)
+    takeoff.join(timeout=10)
+    time.sleep(0.3)
+    assert not fake.armed and fake.commands[400] >= 1  # the forced disarm only
+    assert fake.commands.get(176, 0) == 0  # not even the mode switch
+
+
 def test_land_descends_and_disarms(pair) -> None:
     fake, vehicles = pair
     wait_for(lambda: _pose(vehicles), 5.0, "a pose")

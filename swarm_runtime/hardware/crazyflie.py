@@ -216,8 +216,11 @@ class CrazyflieSink:
 
     def arm_and_takeoff(self, drones: Iterable[int], altitude: float, duration: float) -> None:
         """Reset the estimator (with extpos), arm, and start a high-level takeoff to ``altitude`` m over
-        ``duration`` s; returns at once (blocks 0.2 s for the estimator reset)."""
+        ``duration`` s; returns at once (blocks 0.2 s for the estimator reset). A drone landed or stopped
+        meanwhile (the caller may run this on a thread of its own) is not armed."""
         drones = list(drones)
+        for d in drones:
+            self._cf(d)[0].landing = False
         if self.extpos:
             for d in drones:
                 self._cf(d)[1].param.set_value("kalman.resetEstimation", "1")
@@ -228,7 +231,9 @@ class CrazyflieSink:
         now = time.monotonic()
         for d in drones:
             link, cf = self._cf(d)
-            link.landing = False
+            if link.landing:  # landed or stopped while the estimator settled: it stays down
+                log.warning("drone %d was landed or stopped during its takeoff: not armed", d)
+                continue
             link.altitude = altitude
             link.takeoff_until = now + duration
             cf.supervisor.send_arming_request(True)

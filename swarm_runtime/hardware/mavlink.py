@@ -98,6 +98,10 @@ _ACK_RETRY = 0.3  # s before a non-blocking command is sent again
 _ACK_TRIES = 6
 
 
+class _TakeoffAbortedError(Exception):
+    """A drone was landed or stopped while :meth:`MavlinkVehicles.arm_and_takeoff` worked on it."""
+
+
 @dataclass(frozen=True)
 class VehicleLink:
     """One vehicle: the drone it is, its system id, the endpoint that reaches it, its NED origin."""
@@ -310,6 +314,9 @@ class MavlinkVehicles:
         Blocks for :data:`PRESTREAM_TIME` s plus the acknowledgements; the climb itself goes on through the
         setpoints the caller streams (their ``vz`` ramps the height to ``altitude`` at about
         ``altitude / duration`` m/s). Raises :class:`HardwareError` naming the vehicle that refused.
+
+        A drone :meth:`land` -ed or :meth:`estop` -ped while this runs (the caller may run it on a thread
+        of its own) is left alone from then on: no arm or takeoff command is sent to it after that.
         """
         drones = list(drones)
         rate = max(altitude / max(duration, 0.1) * 1.5, 0.2)
@@ -321,32 +328,23 @@ class MavlinkVehicles:
         deadline = time.monotonic() + PRESTREAM_TIME
         while time.monotonic() < deadline:
             for d in drones:
-                self._setpoint(d, 0.0, 0.0, 0.0, 0.0)
+                self.send_velocity(d, 0.0, 0.0, 0.0)  # nothing to a drone landed meanwhile
             time.sleep(0.05)
+        if self.autopilot == "px4":
+            mode = (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_OFFBOARD, 0)
+        else:
+            mode = (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED)
+        steps: list[tuple[float, ...]] = [mode, (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)]
+        if self.autopilot == "ardupilot":
+            steps.append((mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude))
         for d in drones:
             v = self._vehicles[d]
-            if self.autopilot == "px4":
-                self._command_blocking(
-                    d,
-                    mavlink.MAV_CMD_DO_SET_MODE,
-                    mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    PX4_OFFBOARD,
-                    0,
-                    keep_streaming=drones,
-                )
-            else:
-                self._command_blocking(
-                    d,
-                    mavlink.MAV_CMD_DO_SET_MODE,
-                    mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    ARDUPILOT_GUIDED,
-                    keep_streaming=drones,
-                )
-            self._command_blocking(d, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, keep_streaming=drones)
-            if self.autopilot == "ardupilot":
-                self._command_blocking(
-                    d, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude, keep_streaming=drones
-                )
+            try:
+                for command, *params in steps:
+                    self._command_blocking(d, int(command), *params, keep_streaming=drones)
+            except _TakeoffAbortedError:
+                log.warning("drone %d was landed or stopped during its takeoff: no more takeoff commands", d)
+                continue
             with self._lock:
                 v.altitude = altitude
                 v.climb_rate = min(rate, self.max_climb_rate * 2)
@@ -457,18 +455,23 @@ class MavlinkVehicles:
     def _command_blocking(
         self, drone: int, command: int, *params: float, keep_streaming: list[int], timeout: float = 3.0
     ) -> None:
-        """Send a command and wait for its ACK (re-sent every 0.3 s, zero setpoints kept streaming)."""
+        """Send a command and wait for its ACK (re-sent every 0.3 s, hover setpoints kept streaming).
+
+        Raises :class:`_TakeoffAbortedError` (before each send) once the drone is landing or stopped."""
         with self._lock:
             self._vehicles[drone].acks.pop(command, None)
         deadline = time.monotonic() + timeout
         tries = 0
         while time.monotonic() < deadline:
+            with self._lock:
+                if self._vehicles[drone].landing:
+                    raise _TakeoffAbortedError(drone)
             self._send_command(drone, command, params, min(tries, 255))
             tries += 1
             resend = time.monotonic() + _ACK_RETRY
             while time.monotonic() < resend:
                 for d in keep_streaming:
-                    self._setpoint(d, 0.0, 0.0, 0.0, 0.0)
+                    self.send_velocity(d, 0.0, 0.0, 0.0)  # the height hold of a drone already armed
                 with self._acked:
                     ack = self._vehicles[drone].acks.get(command)
                     if ack is None:

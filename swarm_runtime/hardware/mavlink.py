@@ -38,14 +38,15 @@ setpoints' ``vz`` (the caller streams :meth:`hover` / :meth:`send_velocity` ever
 sent ``MAV_CMD_NAV_TAKEOFF`` to the altitude (it does not lift off on velocity setpoints). :meth:`land`
 sends ``MAV_CMD_NAV_LAND``; :meth:`estop` force-disarms (``MAV_CMD_COMPONENT_ARM_DISARM``, param1 = 0,
 param2 = 21196: motors off, even in the air). Both are sent without blocking the tick and re-sent by the
-reader thread until acknowledged.
+reader thread until acknowledged. A land or estop while ``arm_and_takeoff`` runs on another thread is
+never overtaken by it: no mode, arm or takeoff command goes to that drone afterwards.
 
 When setpoints stop (the world died, or hangs):
 
 - PX4: after ``COM_OF_LOSS_T`` (1.0 s by default in v1.16) without an offboard setpoint it runs
   ``COM_OBL_RC_ACT`` (default 0 = Position hold; set 4 = Land for a lab without an RC pilot);
-- ArduPilot: after ``GUID_TIMEOUT`` (3 s by default) without a velocity setpoint GUIDED stops the vehicle
-  (it holds position; it does not land).
+- ArduPilot: after ``GUID_TIMEOUT`` (3 s by default, per the hardware notes; not re-read in its source)
+  without a velocity setpoint GUIDED stops the vehicle (it holds position; it does not land).
 
 Link state: a vehicle's link is up while its last HEARTBEAT is younger than ``link_timeout``. One reader
 thread per connection parses everything and also sends our ground-station HEARTBEAT at 1 Hz (a vehicle on
@@ -54,6 +55,7 @@ a ``udpin`` endpoint, such as :mod:`~swarm_runtime.hardware.fake_vehicle`, learn
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -64,8 +66,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY (id 331) is MAVLink 2 only
-
-import contextlib
 
 from pymavlink import mavutil  # noqa: E402
 

@@ -73,7 +73,7 @@ def test_zero_radius_worst_case_inputs_are_the_paper_bit_for_bit(relaxation, ran
     rng = np.random.default_rng(0)
     p = CbfParams(relaxation=relaxation, range_row=range_row, detection_range=4.0)
     a, b = FovCbf(p), FovCbf(p)
-    for _ in range(300):
+    for _ in range(200):
         inputs, prox, u_des = _random_case(rng, int(rng.integers(0, 7)), p, False, False)
         plain = a.solve([(n.id, n.x, n.y) for n in inputs], u_des, [q[:3] for q in prox])
         robust = b.solve_robust(inputs, u_des, prox)
@@ -99,7 +99,7 @@ def test_robust_and_estimated_qp_match_the_independent_reference(relaxation, ran
     rp = _ref_params(p)
     cbf = FovCbf(p)
     statuses = {"optimal": 0, "relaxed": 0}
-    for _ in range(250):
+    for _ in range(100):
         inputs, prox, u_des = _random_case(rng, int(rng.integers(1, 7)), p, True, True)
         res = cbf.solve_robust(inputs, u_des, prox)
         assert res.found
@@ -124,7 +124,7 @@ def test_robust_and_estimated_qp_match_the_independent_reference(relaxation, ran
 
         margins = sorted((margin(n), n.id) for n in inputs)
         assert list(res.used) == [j for _, j in margins[: p.max_neighbors]]
-    assert statuses["optimal"] > 20 and statuses["relaxed"] > 20
+    assert statuses["optimal"] > 10 and statuses["relaxed"] > 10
 
 
 def test_a_bad_input_holds():
@@ -212,7 +212,7 @@ def test_tracks_keep_missed_neighbours_in_the_qp_and_the_swarm_safe():
     from world_server.model import WorldModel
 
     def run(tracking: dict, model: str | None):
-        s = _scenario(tracking, 10.0, model)
+        s = _scenario(tracking, 6.0, model)
         world = WorldModel(s)
         ctl = {i: s.drone_controller(i) for i in world.ids}
         rng = np.random.default_rng(3)

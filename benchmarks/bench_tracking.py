@@ -102,7 +102,7 @@ def worst_case(params: CbfParams, dt: float):
 
 def _robust(estimated: bool, qp: bool):
     def make(params: CbfParams, dt: float):
-        cbf = FovCbf(params)
+        cbf = FovCbf(params, robust=True)
         ni = NeighborInputs(TRACKING, params.v_max, params.omega_max, dt, estimated=estimated)
         if not qp:
             return lambda det, u: ni.step(det, lambda inputs: [n for _, n in cbf.select_robust(inputs)])

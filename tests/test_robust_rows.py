@@ -26,7 +26,7 @@ from swarm_runtime.control.robust_rows import (
     NeighborInput,
     RowConstants,
     distance_row,
-    fov_side_row,
+    fov_side_rows,
     margin_over_disc,
     neighbor_term,
     range_row,
@@ -54,8 +54,8 @@ def test_zero_radius_worst_case_is_the_paper_bit_for_bit(p):
         h = fov_barrier(x, y, t, p.safe_distance)
         rows = constraint_matrix(x, y, t)
         rhs = constraint_rhs(h, barrier_gradient_norms(x, y, t), p)
-        assert fov_side_row(x, y, 0.0, 1, c) == (rows[0], rhs[0])
-        assert fov_side_row(x, y, 0.0, -1, c) == (rows[1], rhs[1])
+        assert fov_side_rows(x, y, 0.0, 1, c) == (rows[0], rows[0], rhs[0])
+        assert fov_side_rows(x, y, 0.0, -1, c) == (rows[1], rows[1], rhs[1])
         assert distance_row(x, y, 0.0, c) == (rows[2], rhs[2])
         # The range row as DESIGN.md writes it: (2x, 2y, 0) u >= -gamma_R h4 + v_max 2 sqrt(x^2 + y^2).
         h4 = 5.0 * 5.0 - (x * x + y * y)
@@ -64,7 +64,7 @@ def test_zero_radius_worst_case_is_the_paper_bit_for_bit(p):
             p.v_max * (2.0 * (x * x + y * y) ** 0.5) - 1.7 * h4,
         )
         # The estimated model at the worst case's inputs (v^ = 0, e = v_max) is the worst case exactly.
-        assert fov_side_row(x, y, 0.0, 1, c, 0.0, 0.0, p.v_max) == (rows[0], rhs[0])
+        assert fov_side_rows(x, y, 0.0, 1, c, 0.0, 0.0, p.v_max) == (rows[0], rows[0], rhs[0])
         assert range_row(x, y, 0.0, c, 0.0, 0.0, p.v_max) == range_row(x, y, 0.0, c)
 
 
@@ -160,22 +160,25 @@ def test_robust_rows_hold_everywhere_in_the_disc(p, estimated):
         V = _admissible_velocities(rng, c.v_max, (vx, vy), e)
         H, G = _h_all(P, c), _grad_all(P, c)
         A = _alpha(H, c)
+        side1, side2 = fov_side_rows(x, y, r, 1, c, vx, vy, e), fov_side_rows(x, y, r, -1, c, vx, vy, e)
         rows = [
-            fov_side_row(x, y, r, 1, c, vx, vy, e),
-            fov_side_row(x, y, r, -1, c, vx, vy, e),
-            distance_row(x, y, r, c),  # always the worst case
-            range_row(x, y, r, c, vx, vy, e),
+            ((side1[0], side1[1]), side1[2]),  # h1: both rows (the omega interval's ends) must hold
+            ((side2[0], side2[1]), side2[2]),
+            ((distance_row(x, y, r, c)[0],), distance_row(x, y, r, c)[1]),  # always the worst case
+            ((range_row(x, y, r, c, vx, vy, e)[0],), range_row(x, y, r, c, vx, vy, e)[1]),
         ]
         normals, offset = speed_polygon(c.v_max, p.speed_polygon_sides)
-        for k, (row, rhs) in enumerate(rows):
-            # Inputs on the row's border too, where it is tight (projected along its normal, kept if in the limits).
-            a = np.array(row)
-            on = U + np.outer((rhs - U @ a) / (a @ a), a)
-            inside = np.all(on[:, :2] @ normals.T <= offset + 1e-12, axis=1) & (
-                np.abs(on[:, 2]) <= c.omega_max
-            )
-            Ua = np.vstack((U, on[inside]))
-            ok = Ua @ a >= rhs
+        for k, (pair, rhs) in enumerate(rows):
+            # Inputs on each row's border too, where it is tight (projected along its normal, kept if in the limits).
+            Ua = U
+            for row in pair:
+                a = np.array(row)
+                on = U + np.outer((rhs - U @ a) / (a @ a), a)
+                inside = np.all(on[:, :2] @ normals.T <= offset + 1e-12, axis=1) & (
+                    np.abs(on[:, 2]) <= c.omega_max
+                )
+                Ua = np.vstack((Ua, on[inside]))
+            ok = np.all([Ua @ np.array(row) >= rhs for row in pair], axis=0)
             if not ok.any():
                 continue
             Uk = Ua[ok]
@@ -222,15 +225,20 @@ def test_tightened_rows_grow_with_the_radius_and_shrink_with_a_good_estimate():
     c = _consts(CbfParams(), 2.0, 6.0)
     x, y = 2.0, 0.5
     for row in (
-        lambda r, e=None: fov_side_row(x, y, r, 1, c, 0.0, 0.0, e)[1],
-        lambda r, e=None: fov_side_row(x, y, r, -1, c, 0.0, 0.0, e)[1],
+        lambda r, e=None: fov_side_rows(x, y, r, 1, c, 0.0, 0.0, e)[2],
+        lambda r, e=None: fov_side_rows(x, y, r, -1, c, 0.0, 0.0, e)[2],
         lambda r, e=None: distance_row(x, y, r, c)[1],
         lambda r, e=None: range_row(x, y, r, c, 0.0, 0.0, e)[1],
     ):
         values = [row(r) for r in (0.0, 0.01, 0.1, 0.3)]
         assert values == sorted(values) and values[0] < values[-1]
     # A static neighbour known within 0.02 m/s asks less than the worst case of 0.1 m/s.
-    assert fov_side_row(x, y, 0.0, 1, c, 0.0, 0.0, 0.02)[1] < fov_side_row(x, y, 0.0, 1, c)[1]
+    assert fov_side_rows(x, y, 0.0, 1, c, 0.0, 0.0, 0.02)[2] < fov_side_rows(x, y, 0.0, 1, c)[2]
+    # The omega interval's ends spread by r k around the centre's coefficient.
+    lo, hi, _ = fov_side_rows(x, y, 0.2, 1, c)
+    assert (hi[2] - lo[2]) / 2 == pytest.approx(0.2 * c.k) and (lo[2] + hi[2]) / 2 == pytest.approx(
+        c.t * y - x
+    )
     assert range_row(x, y, 0.1, c, 0.0, 0.0, 0.02)[1] < range_row(x, y, 0.1, c)[1]
 
 

@@ -16,7 +16,7 @@ import pytest
 from swarm_runtime.control.cbf import CbfParams, FovCbf
 from swarm_runtime.control.robust_rows import NeighborInput
 from swarm_runtime.control.types import Detections
-from swarm_runtime.errors import DecodeError, ScenarioError
+from swarm_runtime.errors import DecodeError, ParameterError, ScenarioError
 from swarm_runtime.scenario import load_scenario, scenario_from_map
 from swarm_runtime.wire import messages
 
@@ -67,24 +67,27 @@ def _random_case(rng, n: int, p: CbfParams, radii: bool, estimates: bool):
 
 @pytest.mark.parametrize("range_row", [False, True])
 @pytest.mark.parametrize("relaxation", ["safety-first", "uniform", "fewest-edges"])
-def test_zero_radius_worst_case_inputs_are_the_paper_bit_for_bit(relaxation, range_row):
-    """solve_robust on exact detections with the worst case is solve(): same u, same report, bit for bit,
-    along a warm-started sequence (both paths share the solver state the same way)."""
+def test_zero_radius_worst_case_inputs_are_the_paper(relaxation, range_row):
+    """solve_robust on exact detections with the worst case is solve(): the same rows (bit for bit, plus
+    the omega interval's second end held 1 m/s looser, never active), so the same status, report and
+    slacks, and u to round-off, along a warm-started sequence."""
     rng = np.random.default_rng(0)
     p = CbfParams(relaxation=relaxation, range_row=range_row, detection_range=4.0)
-    a, b = FovCbf(p), FovCbf(p)
+    a, b = FovCbf(p), FovCbf(p, robust=True)
     for _ in range(200):
         inputs, prox, u_des = _random_case(rng, int(rng.integers(0, 7)), p, False, False)
         plain = a.solve([(n.id, n.x, n.y) for n in inputs], u_des, [q[:3] for q in prox])
         robust = b.solve_robust(inputs, u_des, prox)
-        assert robust.u == plain.u
+        assert robust.u == pytest.approx(plain.u, abs=1e-12)
         assert (robust.status, robust.used, robust.h, robust.proximity) == (
             plain.status,
             plain.used,
             plain.h,
             plain.proximity,
         )
-        assert (robust.slack_fov, robust.slack_distance) == (plain.slack_fov, plain.slack_distance)
+        assert (robust.slack_fov, robust.slack_distance) == pytest.approx(
+            (plain.slack_fov, plain.slack_distance), abs=1e-12
+        )
         assert robust.inputs == tuple(
             [j, *next((n.x, n.y) for n in inputs if n.id == j), 0.0, 0.0, 0.0, p.v_max] for j in robust.used
         )
@@ -97,7 +100,7 @@ def test_robust_and_estimated_qp_match_the_independent_reference(relaxation, ran
     p = CbfParams(relaxation=relaxation, range_row=range_row, detection_range=4.0, gamma_r=1.5)
     range_kw = {"range_row": True, "R": 4.0, "gamma_r": 1.5} if range_row else {}
     rp = _ref_params(p)
-    cbf = FovCbf(p)
+    cbf = FovCbf(p, robust=True)
     statuses = {"optimal": 0, "relaxed": 0}
     for _ in range(100):
         inputs, prox, u_des = _random_case(rng, int(rng.integers(1, 7)), p, True, True)
@@ -128,7 +131,9 @@ def test_robust_and_estimated_qp_match_the_independent_reference(relaxation, ran
 
 
 def test_a_bad_input_holds():
-    cbf = FovCbf(CbfParams())
+    with pytest.raises(ParameterError, match="robust=True"):
+        FovCbf(CbfParams()).solve_robust([], (0.0, 0.0, 0.0))
+    cbf = FovCbf(CbfParams(), robust=True)
     res = cbf.solve_robust([NeighborInput(1, 1.0, 0.0, -0.1)], (0.1, 0.0, 0.0))
     assert res.status == "hold" and res.u == (0.0, 0.0, 0.0)
     res = cbf.solve_robust([NeighborInput(1, 1.0, float("nan"))], (0.1, 0.0, 0.0))

@@ -21,7 +21,7 @@ def neighbour_rows(
     _, x, y, r, vx, vy, e = (float(v) for v in inp)
     t = p.t
     k = math.hypot(t, 1.0)
-    vm, wm = p.v_max, p.omega_max
+    vm = p.v_max
     worst_input = e >= vm and vx == 0.0 and vy == 0.0
     rho = math.hypot(x, y)
     G, b, kinds = [], [], []
@@ -31,9 +31,11 @@ def neighbour_rows(
         n_worst = vm * k
         n_est = e * k - (t * vx + s * vy)
         n = n_worst if worst_input else min(n_worst, n_est)
-        G.append([-t, -s, t * y - s * x])
-        b.append(-p.gamma_f * hmin**3 + n + r * k * wm)
-        kinds.append("fov")
+        # The omega coefficient t y - s x over the disc: [c - r k, c + r k]; both ends as rows.
+        for end in (-1.0, 1.0):
+            G.append([-t, -s, t * y - s * x + end * r * k])
+            b.append(-p.gamma_f * hmin**3 + n)
+            kinds.append("fov")
     # h3: max over |p| in [lo, hi] of -gamma_S (|p|^2 - D^2) + 2 v_max |p|, plus 2 r v_max.
     lo, hi = max(rho - r, 0.0), rho + r
     grid = np.clip(np.array([lo, hi, vm / p.gamma_s]), lo, hi)
@@ -52,8 +54,9 @@ def neighbour_rows(
 
 
 def proximity_row(x: float, y: float, r: float, p: ref.RefParams) -> tuple[np.ndarray, float]:
-    G, b, _ = neighbour_rows((0, x, y, r, 0.0, 0.0, p.v_max), p)
-    return G[2], b[2]
+    G, b, kinds = neighbour_rows((0, x, y, r, 0.0, 0.0, p.v_max), p)
+    i = kinds.index("distance")
+    return G[i], b[i]
 
 
 def solve(inputs, proximity, u_des, p: ref.RefParams, relaxation: str, **range_kw):

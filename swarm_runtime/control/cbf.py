@@ -38,6 +38,7 @@ from swarm_runtime.control.cbf_qp import OSQP_SETTINGS, HardQp, _PersistentQp, r
 from swarm_runtime.control.params import NEIGHBOR_MODELS, RELAXATIONS, CbfParams
 from swarm_runtime.control.relaxation import RELAX_MARGIN, RelaxationSteps
 from swarm_runtime.control.robust_rows import NeighborInput, margin_over_disc
+from swarm_runtime.errors import ParameterError
 
 __all__ = [
     "NEIGHBOR_MODELS",
@@ -168,7 +169,7 @@ class FovCbf(RelaxationSteps):
         Parameters; the defaults are the paper's.
     """
 
-    def __init__(self, params: CbfParams | None = None) -> None:
+    def __init__(self, params: CbfParams | None = None, *, robust: bool = False) -> None:
         self.params = params if params is not None else CbfParams()
         p = self.params
         self._tan_half = p.half_fov_tan
@@ -177,7 +178,10 @@ class FovCbf(RelaxationSteps):
         # The cost (u - u*)' H (u - u*) is 1/2 u' (2H) u - (2 H u*)' u + const.
         self._d_inv = (0.5 / H[0], 0.5 / H[1], 0.5 / H[2], 1.0)
         normals, offset = speed_polygon(p.v_max, p.speed_polygon_sides)
-        m_cbf = p.rows_per_neighbor * p.max_neighbors + p.max_proximity
+        # robust: solve_robust's two more rows per neighbour (h1 and h2 at both ends of the omega interval).
+        self._robust = robust
+        self._rows_robust = p.rows_per_neighbor + 2
+        m_cbf = (self._rows_robust if robust else p.rows_per_neighbor) * p.max_neighbors + p.max_proximity
         self._qp = _PersistentQp(2.0 * np.array(H), m_cbf, normals, offset, p.omega_max)
         # The speed limits as rows G u >= g (4-tuples: the active-set solver's form; the 4th entry is the
         # loosening delta of the relaxation LP, which they do not take).
@@ -307,9 +311,11 @@ class FovCbf(RelaxationSteps):
                 cbf_rows.append(row)
                 cbf_g.append(rhs)
                 prox.append(j)
-        return self._solve_rows(start, u_star, cbf_rows, cbf_g, used, h_report, k_fov, prox)
+        return self._solve_rows(
+            start, u_star, cbf_rows, cbf_g, used, h_report, k_fov, prox, p.rows_per_neighbor
+        )
 
-    def _solve_rows(self, start, u_star, cbf_rows, cbf_g, used, h_report, k_fov, prox) -> CbfResult:
+    def _solve_rows(self, start, u_star, cbf_rows, cbf_g, used, h_report, k_fov, prox, per) -> CbfResult:
         """Steps 0-4 on the CBF rows built by :meth:`solve` or :meth:`solve_robust`."""
         p = self.params
         H = p.H
@@ -325,7 +331,7 @@ class FovCbf(RelaxationSteps):
             cbf_g + self._limit_g,
             prox,
             k_fov,
-            p.rows_per_neighbor,
+            per,
         )
         status = "optimal" if k else "unconstrained"
 
@@ -409,6 +415,10 @@ class FovCbf(RelaxationSteps):
             As :meth:`solve`; ``inputs`` holds ``[id, x, y, r, vx, vy, e]`` of each used neighbour (``e =
             v_max`` for the worst case), in the order of ``used``.
         """
+        if not self._robust:
+            raise ParameterError(
+                "solve_robust needs a FovCbf made with robust=True (its QP has two more rows a neighbour)"
+            )
         start = time.perf_counter_ns()
         p = self.params
         try:
@@ -422,9 +432,11 @@ class FovCbf(RelaxationSteps):
         t, D, R = self._tan_half, p.safe_distance, self._range_of_rows()
         cbf_rows, cbf_g, used, h_report, report = [], [], [], [], []
         for _, n in chosen:
+            # Rows h1, h2 (omega coefficient's lower end), h3, [h4], then h1, h2 at its upper end: the
+            # paper's layout first, so that row 2 is the distance row and row names carry over.
             x, y, r, vx, vy, e = n.x, n.y, n.r, n.vx, n.vy, n.e
-            row1, g1 = robust_rows.fov_side_row(x, y, r, 1, c, vx, vy, e)
-            row2, g2 = robust_rows.fov_side_row(x, y, r, -1, c, vx, vy, e)
+            row1, row1_hi, g1 = robust_rows.fov_side_rows(x, y, r, 1, c, vx, vy, e)
+            row2, row2_hi, g2 = robust_rows.fov_side_rows(x, y, r, -1, c, vx, vy, e)
             row3, g3 = robust_rows.distance_row(x, y, r, c)
             cbf_rows += (row1, row2, row3)
             cbf_g += (g1, g2, g3)
@@ -434,6 +446,10 @@ class FovCbf(RelaxationSteps):
                 cbf_rows.append(row4)
                 cbf_g.append(g4)
                 h = (*h, R * R - (x * x + y * y))
+            cbf_rows += (row1_hi, row2_hi)
+            # With r = 0 both ends coincide: the copies are held 1 m/s looser (never active), not duplicated
+            # (a duplicate row would make the active set rank-deficient).
+            cbf_g += (g1, g2) if r else (g1 - 1.0, g2 - 1.0)
             used.append(n.id)
             h_report.append((n.id, *h))
             report.append(n.as_list(p.v_max))
@@ -459,7 +475,7 @@ class FovCbf(RelaxationSteps):
                 cbf_rows.append(row)
                 cbf_g.append(rhs)
                 prox.append(j)
-        res = self._solve_rows(start, u_star, cbf_rows, cbf_g, used, h_report, k_fov, prox)
+        res = self._solve_rows(start, u_star, cbf_rows, cbf_g, used, h_report, k_fov, prox, self._rows_robust)
         res.__dict__["inputs"] = tuple(report)
         return res
 

@@ -58,9 +58,9 @@ class DroneController:
         self.task = task
         self.bounds = bounds
         self.cbf_enabled = cbf_enabled
-        self.cbf = FovCbf(cbf)
-        estimated = getattr(cbf, "neighbor_model", "worst-case") == "estimated"
+        estimated = cbf.neighbor_model == "estimated"
         tracked = tracking is not None and tracking.enabled
+        self.cbf = FovCbf(cbf, robust=tracked or estimated)
         self.inputs: NeighborInputs | None = None
         if tracked or estimated:
             self.inputs = NeighborInputs(

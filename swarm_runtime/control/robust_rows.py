@@ -19,8 +19,8 @@ them in full):
   (each of the two discs contains ``v_j``; the minimum over their intersection is at least the larger of
   the two minima). The right-hand side carries ``N = min(v_max |g|, e |g| - g . v^)``.
 - Over the disc, every p-dependent quantity is bounded: ``-alpha(h(p))`` by its value at the disc's
-  smallest h, the omega coefficient ``c(p)`` (an affine function of p with gradient norm k) by
-  ``c(p) omega >= c(p^) omega - r k |omega| >= c(p^) omega - r k omega_max``, the ``(vx, vy)``
+  smallest h, the omega coefficient ``c(p)`` (an affine function of p with gradient norm k) by the two
+  ends of its interval ``c(p^) -/+ r k`` (two rows, exact), the ``(vx, vy)``
   coefficients of h3 and h4 (``-/+ 2p``) by ``2 (p - p^) . v >= -2 r |v| >= -2 r v_max``, and the norms
   ``2 |p|`` by their value at ``|p^| + r`` (or, jointly with ``-alpha``, exactly, for h3).
 
@@ -37,7 +37,7 @@ __all__ = [
     "NeighborInput",
     "RowConstants",
     "distance_row",
-    "fov_side_row",
+    "fov_side_rows",
     "margin_over_disc",
     "neighbor_term",
     "range_row",
@@ -136,25 +136,33 @@ def neighbor_term(grad_dot_v: float, grad_norm: float, v_max: float, e: float | 
     return estimated if estimated < worst else worst
 
 
-def fov_side_row(
+def fov_side_rows(
     x: float, y: float, r: float, side: int, c: RowConstants, vx: float = 0.0, vy: float = 0.0, e=None
-) -> tuple[tuple[float, float, float], float]:
-    """A FOV row, h1 (``side = +1``) or h2 (``side = -1``), robust over the disc: ``(row, rhs)``.
+) -> tuple[tuple[float, float, float], tuple[float, float, float], float]:
+    """A FOV barrier, h1 (``side = +1``) or h2 (``side = -1``), robust over the disc: two rows, one rhs.
 
     ``h = t x + s y`` (s = side), ``grad h = (t, s)``, ``|grad h| = k = sqrt(t^2 + 1)``; eq. (10)'s row
     ``(-t, -s, t y - s x)``. Over the disc ``|p - p^| <= r``:
 
     - ``min h = h(p^) - r k`` (h is affine with gradient norm k), and ``alpha = gamma_F h^3`` increases,
       so ``-alpha(h(p)) <= -gamma_F (h(p^) - r k)^3``;
-    - the omega coefficient ``c(p) = t y - s x`` has gradient ``(-s, t)``, norm k: ``c(p) in [c(p^) - r k,
-      c(p^) + r k]``, hence ``c(p) omega >= c(p^) omega - r k |omega| >= c(p^) omega - r k omega_max``;
+    - the omega coefficient ``c(p) = t y - s x`` has gradient ``(-s, t)``, norm k: ``c(p)`` ranges over
+      ``[c(p^) - r k, c(p^) + r k]``, and ``c omega`` is linear in c, so ``(-t, -s, c) u >= b`` holds for
+      every c of the interval iff it holds at both ends: the two rows ``(-t, -s, c(p^) -/+ r k)``. That is
+      exact (``min_c c omega = c(p^) omega - r k |omega|``, as two linear rows) and costs nothing while
+      omega = 0; bounding ``|omega| <= omega_max`` instead, in one row ``(-t, -s, c(p^)) u >= b + r k
+      omega_max``, would ask ``r k omega_max`` (1.55 m/s per metre of radius with the paper's gains) of every
+      command, turning or not;
     - the neighbour term does not depend on p (the gradient is constant): ``N = min(v_max k, e k - (t vx^ +
       s vy^))``.
 
-    So ``(-t, -s, c(p^)) u >= -gamma_F (h(p^) - r k)^3 + N + r k omega_max`` implies ``h_dot >= -alpha(h)``
-    at every p of the disc for every admissible ``v_j`` and every ``|omega| <= omega_max``. (The exact form
-    keeps both endpoint rows ``(-t, -s, c(p^) -/+ r k)``; the single row with ``omega_max`` keeps the QP's
-    row count, as the issue asks.)
+    So ``(-t, -s, c(p^) -/+ r k) u >= -gamma_F (h(p^) - r k)^3 + N`` implies ``h_dot >= -alpha(h)`` at every
+    p of the disc for every admissible ``v_j``. With ``r = 0`` both rows are eq. (11)'s, the same expressions.
+
+    Returns
+    -------
+    (row_minus, row_plus, rhs)
+        The rows with the omega coefficient ``c(p^) - r k`` and ``c(p^) + r k``, and their right-hand side.
     """
     t, k = c.t, c.k
     s = float(side)
@@ -162,11 +170,14 @@ def fov_side_row(
     h_min = h - r * k
     alpha = c.gamma_f * h_min * h_min * h_min
     term = neighbor_term(t * vx + s * vy, k, c.v_max, e)
-    if r:
-        term = term + r * k * c.omega_max
-    # (-t, -1, t y - x) for h1 and (-t, 1, t y + x) for h2, exactly eq. (10)'s expressions.
-    row = (-t, -1.0, t * y - x) if side > 0 else (-t, 1.0, t * y + x)
-    return row, term - alpha
+    # t y - x for h1 and t y + x for h2, exactly eq. (10)'s expressions.
+    omega = t * y - x if side > 0 else t * y + x
+    b = -1.0 if side > 0 else 1.0
+    if not r:
+        row = (-t, b, omega)
+        return row, row, term - alpha
+    spread = r * k
+    return (-t, b, omega - spread), (-t, b, omega + spread), term - alpha
 
 
 def distance_row(x: float, y: float, r: float, c: RowConstants) -> tuple[tuple[float, float, float], float]:

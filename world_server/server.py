@@ -35,9 +35,10 @@ from swarm_runtime.errors import DecodeError, RecordingError
 from swarm_runtime.process import RejectLog, emit_status
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import keys, messages, transport
-from swarm_runtime.wire.messages import Detections, WorldState
+from swarm_runtime.wire.messages import WorldState
 
 from .model import HOVER, Command3, WorldModel
+from .sensor import SensorModel, tick_detections
 
 log = logging.getLogger("world")
 
@@ -115,6 +116,7 @@ class WorldServer:
         self.start_timeout = start_timeout
         self.progress_every = progress_every
         self.model = WorldModel(scenario)
+        self.sensor = SensorModel.of(scenario)  # None: perfect sensing, the truth passed through
         self.ids = self.model.ids
         self.stats = RunStats(
             hover_ticks=dict.fromkeys(self.ids, 0),
@@ -350,12 +352,10 @@ class WorldServer:
                 self._cond.wait(timeout=min(0.5, deadline - now))
 
     def _publish_detections(self, tick: int, t: float, det_pubs: dict) -> dict[int, list]:
-        seen = self.model.all_detections()
-        near = self.model.all_proximity()
+        seen, sensed = tick_detections(self.model, self.sensor, tick, t)  # seen: the truth, for the edges
         run = self.run
         for i in self.ids:
-            msg = Detections(tick, t, self.model.poses[i], tuple(seen[i]), tuple(near[i]))
-            payload = messages.encode_detections(msg)
+            payload = messages.encode_detections(sensed[i])
             det_pubs[i].put(payload)
             self._record(keys.detections(run, i), payload)
         if self._rec is not None:

@@ -16,6 +16,9 @@ class Detections:
     ``neighbors`` are what the camera detects (the FOV sector within ``detection_range``); ``proximity``
     what the all-round proximity sensor senses (every drone within ``world.proximity_range``, any
     direction; empty without the sensor, and when an older message lacks the field).
+    ``captured`` / ``proximity_captured``: the tick at which the camera's / the proximity sensor's frame was
+    taken, when the world's sensor model delays frames or takes them less often than every tick (None:
+    this tick's); the frame's positions are relative to the drone's pose at that tick.
     """
 
     tick: int
@@ -23,6 +26,8 @@ class Detections:
     pose: tuple[float, float, float]
     neighbors: tuple[tuple[int, float, float], ...]
     proximity: tuple[tuple[int, float, float], ...] = ()
+    captured: int | None = None
+    proximity_captured: int | None = None
 
 
 @dataclass(frozen=True)

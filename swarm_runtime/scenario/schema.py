@@ -12,6 +12,7 @@ from typing import Any
 from swarm_runtime.control.cbf import CbfParams
 from swarm_runtime.control.controller import DroneController
 
+from .sensing import SensorConfig
 from .toml_io import dumps_toml, plain
 
 __all__ = [
@@ -205,6 +206,8 @@ class Scenario:
         The drones, in file order.
     description : str
         Free one-line description.
+    sensor : SensorConfig or None
+        The ``[sensor]`` table; None (absent) is perfect sensing, and :meth:`to_map` then has no ``sensor``.
     """
 
     name: str
@@ -218,6 +221,7 @@ class Scenario:
     task: TaskConfig
     drones: tuple[DroneConfig, ...]
     description: str = ""
+    sensor: SensorConfig | None = None
 
     @property
     def ticks(self) -> int:
@@ -287,7 +291,7 @@ class Scenario:
             if override:
                 entry["task"] = override
             drones.append(entry)
-        return {
+        out = {
             "name": self.name,
             "description": self.description,
             "dt": self.dt,
@@ -299,6 +303,9 @@ class Scenario:
             "task": global_task,
             "drones": drones,
         }
+        if self.sensor is not None:
+            out["sensor"] = self.sensor.to_map()
+        return out
 
     def to_toml(self) -> str:
         """The scenario as TOML text (:meth:`to_map` written compactly; parses back to the same map).

@@ -29,11 +29,13 @@ from .schema import (
     TaskConfig,
     WorldConfig,
 )
+from .sensing import parse_sensor
 from .toml_io import loads_toml
 
 __all__ = ["scenario_from_map", "scenario_from_toml"]
 
 _TOP_FIELDS = ("name", "description", "dt", "duration", "seed", "mode", "world", "cbf", "task", "drones")
+_TOP_FIELDS += ("sensor",)  # the [sensor] table (scenario/sensing.py)
 _WORLD_FIELDS = ("bounds", "detection_range", "stale_after", "agent_timeout", "proximity_range")
 _TASK_FIELDS = ("kind", "k_prop", "sensing_radius", "density", "goal")
 _DRONE_FIELDS = ("id", "pose", "task")
@@ -285,4 +287,5 @@ def _parse_scenario(data: Mapping[str, Any], default_name: str | None) -> Scenar
         task=task,
         drones=_parse_drones(data, world, cbf, task_raw, task),
         description=description,
+        sensor=parse_sensor(data["sensor"]) if "sensor" in data else None,
     )

@@ -26,6 +26,7 @@ from swarm_runtime.scenario import Scenario, scenario_from_map, scenario_from_to
 from swarm_runtime.wire import messages
 from swarm_runtime.wire.messages import Command, Detections, WorldState
 from world_server.model import WorldModel
+from world_server.sensor import SensorModel, tick_detections
 
 __all__ = ["InMemoryRun", "StateStamp", "run_lockstep"]
 
@@ -49,6 +50,8 @@ class InMemoryRun:
         World state of every tick (poses before the tick's step, edges of the tick's detections).
     cmds : dict of int to list of (tick, Command)
         Every drone's decoded commands, sorted by tick.
+    dets : dict of int to list of (tick, Detections)
+        Every drone's decoded detections, with a sensor model only (the sensing error metrics read them).
     stamps : list of StateStamp
         Wall-clock time of each state.
     wall_time : float
@@ -60,6 +63,7 @@ class InMemoryRun:
     cmds: dict[int, list[tuple[int, Command]]] = field(default_factory=dict)
     stamps: list[StateStamp] = field(default_factory=list)
     wall_time: float = 0.0
+    dets: dict[int, list[tuple[int, Detections]]] = field(default_factory=dict)
     run_id: str | None = None
     decode_errors: int = 0
     truncated: bool = False
@@ -82,6 +86,11 @@ class InMemoryRun:
         """Commands per drone id, as ``(tick, Command)`` sorted by tick."""
         return self.cmds
 
+    def detections(self) -> dict[int, list[tuple[int, Detections]]]:
+        """Detections per drone id as ``(tick, Detections)``, as sent; kept only for a run with a sensor
+        model (with perfect sensing they are the truth of the world states, and empty lists here)."""
+        return self.dets
+
     def messages(self, topics: Iterable[str] | None = None, kinds: Iterable[str] | None = None) -> Iterator:
         """Time stamps of the world states (the only messages :func:`metrics.compute` iterates over)."""
         if kinds is not None and "world_state" not in set(kinds):
@@ -95,14 +104,6 @@ def _wire_scenarios(scenario: Scenario) -> tuple[Scenario, Scenario]:
     world_side = scenario_from_toml(scenario.to_toml(), "<world>", default_name=scenario.name)
     served = messages.decode_config(messages.encode_config(world_side.to_map()))
     return world_side, scenario_from_map(served, source="config")
-
-
-def _detections_message(
-    model: WorldModel, drone_id: int, tick: int, t: float, seen: list, near: list
-) -> Detections:
-    """Drone ``drone_id``'s detections message of tick ``tick``, built as the world server builds it
-    (``WorldServer._publish_detections``): camera detections, then the proximity sensor's drones."""
-    return Detections(tick, t, model.poses[drone_id], tuple(seen), tuple(near))
 
 
 def run_lockstep(
@@ -125,24 +126,28 @@ def run_lockstep(
     """
     world_side, agent_side = _wire_scenarios(scenario)
     model = WorldModel(world_side)
+    sensor = SensorModel.of(world_side)
     ids = model.ids
     controllers = {i: agent_side.drone_controller(i) for i in ids}
     # The world rejects a command faster than the limits (server.WorldServer._on_cmd), with its tolerance.
     speed_limit = world_side.cbf.v_max * (1.0 + 1e-6) + 1e-9
     omega_limit = world_side.cbf.omega_max * (1.0 + 1e-6) + 1e-9
-    out = InMemoryRun(scenario=world_side, cmds={i: [] for i in ids})
+    out = InMemoryRun(scenario=world_side, cmds={i: [] for i in ids}, dets={i: [] for i in ids})
     dt = world_side.dt
     rejected = 0
     wall0 = time.perf_counter()
     for tick in range(world_side.ticks):
         t = tick * dt
-        seen = model.all_detections()
-        near = model.all_proximity()
+        # As the world server builds them (WorldServer._publish_detections): the same code, the same draws.
+        seen, sensed = tick_detections(model, sensor, tick, t)
         applied: dict[int, tuple[float, float, float]] = {}
         sent = time.perf_counter()
         for i in ids:
-            payload = messages.encode_detections(_detections_message(model, i, tick, t, seen[i], near[i]))
-            cmd = controllers[i].step(messages.decode_detections(payload))
+            payload = messages.encode_detections(sensed[i])
+            received = messages.decode_detections(payload)
+            if sensor is not None:
+                out.dets[i].append((tick, received))
+            cmd = controllers[i].step(received)
             wire = messages.decode_cmd(messages.encode_cmd(cmd))
             out.cmds[i].append((wire.tick, wire))
             vx, vy, omega = wire.u

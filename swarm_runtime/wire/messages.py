@@ -48,16 +48,19 @@ def _f(x: float) -> float:
 
 
 def encode_detections(msg: Detections) -> bytes:
-    """Encode a detections message."""
-    return _pack(
-        {
-            "tick": int(msg.tick),
-            "t": _f(msg.t),
-            "pose": [_f(v) for v in msg.pose],
-            "neighbors": [[int(j), _f(x), _f(y)] for j, x, y in msg.neighbors],
-            "proximity": [[int(j), _f(x), _f(y)] for j, x, y in msg.proximity],
-        }
-    )
+    """Encode a detections message (``captured`` / ``proximity_captured`` only when set)."""
+    obj = {
+        "tick": int(msg.tick),
+        "t": _f(msg.t),
+        "pose": [_f(v) for v in msg.pose],
+        "neighbors": [[int(j), _f(x), _f(y)] for j, x, y in msg.neighbors],
+        "proximity": [[int(j), _f(x), _f(y)] for j, x, y in msg.proximity],
+    }
+    if msg.captured is not None:
+        obj["captured"] = int(msg.captured)
+    if msg.proximity_captured is not None:
+        obj["proximity_captured"] = int(msg.proximity_captured)
+    return _pack(obj)
 
 
 def cmd_to_map(msg: Command) -> dict[str, Any]:
@@ -189,7 +192,14 @@ def detections_from_map(obj: dict[str, Any]) -> Detections:
     neighbors = _body_points(kind, _get(kind, obj, "neighbors"), "neighbors")
     # Recordings from before the proximity sensor have no such field: nothing sensed.
     proximity = _body_points(kind, obj["proximity"], "proximity") if "proximity" in obj else ()
-    return Detections(tick, t, pose, neighbors, proximity)
+    # A sensor model's frame ticks: absent with perfect sensing (and in older recordings), no later than now.
+    captured = [
+        None if key not in obj else _int(kind, obj[key], key, 0) for key in ("captured", "proximity_captured")
+    ]
+    for key, value in zip(("captured", "proximity_captured"), captured, strict=True):
+        if value is not None and value > tick:
+            raise DecodeError(kind, f"frame captured at tick {value}, after the message's tick {tick}", key)
+    return Detections(tick, t, pose, neighbors, proximity, *captured)
 
 
 def _body_points(kind: str, value: Any, name: str) -> tuple[tuple[int, float, float], ...]:
@@ -403,6 +413,13 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "pose": _vec_schema(3),
             "neighbors": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM)},
             "proximity": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM)},
+            "captured": {
+                "type": "integer",
+                "minimum": 0,
+                "description": "tick the camera frame was taken (absent: this tick's); body-frame "
+                "positions are relative to the drone's pose then",
+            },
+            "proximity_captured": {"type": "integer", "minimum": 0, "description": "the same, proximity"},
         },
     },
     "cmd": {

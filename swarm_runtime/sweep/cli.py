@@ -45,8 +45,9 @@ def _progress(total: int):
 
         def line(row: dict[str, Any], done: int, planned: int) -> None:
             state = "ok" if row["status"] == "ok" else f"ERROR {row['error']}"
+            label = row["variant"] + (f"/{row['level']}" if row.get("level") else "")
             print(
-                f"[{done}/{planned}] {row['variant']} N={row['n']} seed={row['seed']}: {state}",
+                f"[{done}/{planned}] {label} N={row['n']} seed={row['seed']}: {state}",
                 file=sys.stderr,
                 flush=True,
             )
@@ -85,24 +86,26 @@ def _print_table(summary_groups: list[dict[str, Any]]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(
-        "variant", "N", "runs", "edges kept", "collisions", "relaxed", "min distance (all pairs)",
-        box=None, title="median / worst per N and variant",
-    )  # fmt: skip
+    leveled = any(g.get("level") for g in summary_groups)
+    columns = ["variant", *(["level"] if leveled else []), "N", "runs", "edges kept", "collisions"]
+    columns += [*(["beyond bound"] if leveled else []), "relaxed", "min distance (all pairs)"]
+    title = "median / worst per N, variant" + (" and level" if leveled else "")
+    table = Table(*columns, box=None, title=title)
 
     def pair(stats: dict[str, Any], fmt: str) -> str:
         return " / ".join("-" if stats[k] is None else fmt.format(stats[k]) for k in ("median", "worst"))
 
     for g in summary_groups:
-        table.add_row(
-            g["variant"],
-            str(g["n"]),
+        cells = [g["variant"], *([g.get("level", "")] if leveled else []), str(g["n"])]
+        cells += [
             str(g["runs"]) + (f" ({g['failed']} failed)" if g["failed"] else ""),
             pair(g["edges_kept_run_share"], "{:.0%}"),
             pair(g["collisions"], "{:.0f}"),
-            pair(g["relaxed_share"], "{:.1%}"),
-            pair(g["min_distance_all"], "{:.3f} m"),
-        )
+        ]
+        if leveled:
+            cells.append(pair(g["collisions_beyond_bound"], "{:.0f}"))
+        cells += [pair(g["relaxed_share"], "{:.1%}"), pair(g["min_distance_all"], "{:.3f} m")]
+        table.add_row(*cells)
     Console(highlight=False).print(table)
 
 

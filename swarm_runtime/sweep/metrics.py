@@ -18,6 +18,7 @@ import numpy as np
 
 from swarm_runtime.bag.metrics import compute
 from swarm_runtime.scenario import Scenario
+from swarm_runtime.sweep.sensing import sensing_errors
 from swarm_runtime.wire.messages import WorldState
 
 __all__ = ["COLUMNS", "formation_rotation", "run_row", "summarize"]
@@ -25,6 +26,7 @@ __all__ = ["COLUMNS", "formation_rotation", "run_row", "summarize"]
 #: Columns of ``results.csv``, in order.
 COLUMNS = (
     "variant",
+    "level",
     "n",
     "seed",
     "status",
@@ -38,6 +40,13 @@ COLUMNS = (
     "collisions",
     "collisions_guarded",
     "collisions_unguarded",
+    "collisions_beyond_bound",
+    "collision_error_ratio",
+    "sense_max_range_error",
+    "sense_max_bearing_error_deg",
+    "sense_max_position_error",
+    "sense_max_error_now",
+    "camera_recall",
     "ticks_relaxed",
     "relaxed_share",
     "hold",
@@ -83,7 +92,9 @@ def formation_rotation(states: Sequence[WorldState]) -> dict[int, float]:
     return {i: float(a) for i, a in zip(ids, swept, strict=True)}
 
 
-def run_row(rec: Any, scenario: Scenario, *, variant: str, seed: int, wall_time: float, engine: str) -> dict:
+def run_row(
+    rec: Any, scenario: Scenario, *, variant: str, seed: int, wall_time: float, engine: str, level: str = ""
+) -> dict:
     """The ``results.csv`` row of one run.
 
     Parameters
@@ -94,6 +105,8 @@ def run_row(rec: Any, scenario: Scenario, *, variant: str, seed: int, wall_time:
         The scenario that ran.
     variant, seed : str, int
         The run's labels.
+    level : str
+        The run's level (sweeps with ``[levels]``; ``""`` otherwise).
     wall_time : float
         Wall time of the run, s.
     engine : str
@@ -109,8 +122,10 @@ def run_row(rec: Any, scenario: Scenario, *, variant: str, seed: int, wall_time:
     initial = set(m.initial_edges)
     final = {tuple(e) for e in states[-1].edges} if states else set()
     rotation = formation_rotation(states)
+    sensed = sensing_errors(rec, scenario)
     row = {
         "variant": variant,
+        "level": level,
         "n": m.drones,
         "seed": seed,
         "status": "ok",
@@ -124,6 +139,14 @@ def run_row(rec: Any, scenario: Scenario, *, variant: str, seed: int, wall_time:
         "collisions": m.collisions_guarded + m.collisions_unguarded,
         "collisions_guarded": m.collisions_guarded,
         "collisions_unguarded": m.collisions_unguarded,
+        # With a [sensor]: what the world injected, and whether it explains the collisions (sweep/sensing.py).
+        "collisions_beyond_bound": sensed.collisions_beyond_bound,
+        "collision_error_ratio": sensed.collision_error_ratio,
+        "sense_max_range_error": sensed.max_range_error,
+        "sense_max_bearing_error_deg": sensed.max_bearing_error_deg,
+        "sense_max_position_error": sensed.max_position_error,
+        "sense_max_error_now": sensed.max_error_now,
+        "camera_recall": sensed.camera_recall,
         "ticks_relaxed": m.ticks_relaxed,
         "relaxed_share": m.ticks_relaxed / m.ticks if m.ticks else 0.0,
         "hold": m.qp_status.get("hold", 0),
@@ -162,7 +185,8 @@ def _stats(values: Iterable[float | None], worst: str) -> dict[str, float | None
 
 
 def summarize(rows: Sequence[Mapping[str, Any]], safe_distance: float | None = None) -> dict[str, Any]:
-    """Per drone count and variant: median and worst edges kept, collisions, relaxed share, min distances.
+    """Per variant, level and drone count: median and worst edges kept, collisions (and those beyond the
+    error bound), relaxed share, min distances.
 
     Parameters
     ----------
@@ -174,15 +198,15 @@ def summarize(rows: Sequence[Mapping[str, Any]], safe_distance: float | None = N
     Returns
     -------
     dict
-        ``{"groups": [{"variant", "n", "runs", "failed", "edges_kept_run_share": {median, worst}, ...}],
+        ``{"groups": [{"variant", "level", "n", "runs", "failed", "edges_kept_run_share": {median, worst}, ...}],
         "safe_distance": D}``; a share of edges kept is kept / initial per run (worst = least), a
         collision count is the pairs closer than D per run (worst = most).
     """
-    groups: dict[tuple[str, int], list[Mapping[str, Any]]] = {}
+    groups: dict[tuple[str, str, int], list[Mapping[str, Any]]] = {}
     for row in rows:
-        groups.setdefault((str(row["variant"]), int(row["n"])), []).append(row)
+        groups.setdefault((str(row["variant"]), str(row.get("level") or ""), int(row["n"])), []).append(row)
     out = []
-    for (variant, n), members in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1])):
+    for (variant, level, n), members in sorted(groups.items()):
         ok = [r for r in members if r.get("status") == "ok"]
 
         def share(r: Mapping[str, Any], key: str) -> float | None:
@@ -193,6 +217,7 @@ def summarize(rows: Sequence[Mapping[str, Any]], safe_distance: float | None = N
         out.append(
             {
                 "variant": variant,
+                "level": level,
                 "n": n,
                 "runs": len(ok),
                 "failed": len(members) - len(ok),
@@ -202,6 +227,8 @@ def summarize(rows: Sequence[Mapping[str, Any]], safe_distance: float | None = N
                 "collisions": _stats((_num(r, "collisions") for r in ok), "max"),
                 "runs_with_collision": sum(1 for r in ok if (_num(r, "collisions") or 0) > 0),
                 "collisions_unguarded": _stats((_num(r, "collisions_unguarded") for r in ok), "max"),
+                "collisions_beyond_bound": _stats((_num(r, "collisions_beyond_bound") for r in ok), "max"),
+                "camera_recall": _stats((_num(r, "camera_recall") for r in ok), "min"),
                 "relaxed_share": _stats((_num(r, "relaxed_share") for r in ok), "max"),
                 "min_distance_all": _stats((_num(r, "min_distance_all") for r in ok), "min"),
                 "min_distance_guarded": _stats((_num(r, "min_distance_guarded") for r in ok), "min"),

@@ -43,7 +43,7 @@ def _value(row: Mapping[str, Any], key: str) -> float | None:
 
 
 def _series(rows: Sequence[Mapping[str, Any]], key: str, per_initial: bool = False) -> dict[str, dict]:
-    """variant -> {n -> [values]} of the runs that finished."""
+    """variant (``variant / level`` in a sweep with levels) -> {n -> [values]} of the runs that finished."""
     out: dict[str, dict[int, list[float]]] = {}
     for row in rows:
         if row.get("status") != "ok":
@@ -54,7 +54,8 @@ def _series(rows: Sequence[Mapping[str, Any]], key: str, per_initial: bool = Fal
             value = None if value is None or not initial else value / initial
         if value is None:
             continue
-        out.setdefault(str(row["variant"]), {}).setdefault(int(row["n"]), []).append(value)
+        label = str(row["variant"]) + (f" / {row['level']}" if row.get("level") else "")
+        out.setdefault(label, {}).setdefault(int(row["n"]), []).append(value)
     return out
 
 

@@ -72,7 +72,9 @@ class SweepResult:
 
 def _error_row(spec: RunSpec, engine: str, wall: float, error: str) -> dict[str, Any]:
     row: dict[str, Any] = dict.fromkeys(COLUMNS)
-    row.update(variant=spec.variant, n=spec.n, seed=spec.seed, status="error", engine=engine)
+    row.update(
+        variant=spec.variant, level=spec.level, n=spec.n, seed=spec.seed, status="error", engine=engine
+    )
     row.update(wall_time=wall, error=error[:500])
     return row
 
@@ -85,7 +87,13 @@ def _run_inprocess(spec: RunSpec) -> dict[str, Any]:
     run = run_lockstep(scenario)
     wall = time.perf_counter() - t0
     return run_row(
-        run, run.scenario, variant=spec.variant, seed=spec.seed, wall_time=wall, engine="inprocess"
+        run,
+        run.scenario,
+        variant=spec.variant,
+        seed=spec.seed,
+        wall_time=wall,
+        engine="inprocess",
+        level=spec.level,
     )
 
 
@@ -111,7 +119,13 @@ def _run_distributed(spec: RunSpec) -> dict[str, Any]:
             raise RuntimeError(f"swarm run exited {proc.returncode}: {' | '.join(tail)}")
         rec = Recording.open(out)
         return run_row(
-            rec, scenario, variant=spec.variant, seed=spec.seed, wall_time=wall, engine="distributed"
+            rec,
+            scenario,
+            variant=spec.variant,
+            seed=spec.seed,
+            wall_time=wall,
+            engine="distributed",
+            level=spec.level,
         )
 
 
@@ -235,6 +249,8 @@ def write_summary(sweep: Sweep, result: SweepResult, *, engine: str, workers: in
         seeds=[sweep.seeds[0], sweep.seeds[-1]],
         variants=sweep.variants,
     )
+    if sweep.levels:
+        body.update(levels=sweep.levels, cross=list(sweep.cross))
     path = result.out_dir / "summary.json"
     path.write_text(json.dumps(body, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     return path
@@ -266,7 +282,7 @@ def run_sweep(
     dask_address : str, optional
         Send the runs to this Dask scheduler (``tcp://HOST:8786``).
     scenarios_dir : Path, optional
-        Write every run's scenario there as ``<variant>-n<N>-s<seed>.toml``.
+        Write every run's scenario there as ``<variant>[-<level>]-n<N>-s<seed>.toml``.
     on_row : callable, optional
         Called with each finished row, the number done and the number planned.
     specs : iterable of RunSpec, optional

@@ -25,6 +25,22 @@ merged over the base (dotted keys name scenario fields)::
     world.proximity_range = 0.0
     cbf.relaxation = "uniform"
 
+A variant may set any scenario table (``world``, ``cbf``, ``task``, ``sensor``, ...) but the drones, the
+name and the seed, which are the sweep's; the scenario validator checks what it sets. Optional ``levels``
+are a second axis of named overrides (sensor levels, typically), crossed with the variants: every
+variant runs at every level, the level merged over the variant (``cross = ["levels", "variants"]``
+merges the other way round)::
+
+    cross = ["variants", "levels"]   # the default when [levels] is given
+
+    [levels.perfect]                 # an empty level: the variant as it is
+
+    [levels.poor]
+    sensor.camera = { bearing_std_deg = 2.0, range_std = 0.1, p_detect = 0.8 }
+
+A run is then labelled with its variant and its level (``results.csv``'s ``level`` column, empty without
+levels).
+
 Every field is checked on load; the first problem raises :class:`SweepError` naming the field
 (``counts[2]``, ``variants.safe.cbf.relaxation``...), and ``swarm sweep`` exits 2 with that one line.
 """
@@ -61,6 +77,8 @@ _TOP_FIELDS = (
     "density",
     "starts",
     "variants",
+    "levels",
+    "cross",
 )
 _START_FIELDS = (
     "margin",
@@ -71,8 +89,10 @@ _START_FIELDS = (
     "require",
     "max_tries",
 )
-#: Scenario keys a variant may override (the drones, name and seed are the sweep's).
-_VARIANT_FIELDS = ("dt", "duration", "mode", "world", "cbf", "task")
+#: Scenario keys a variant or level may not set: the sweep's own (any other is the scenario validator's).
+_SWEEP_OWNED = ("name", "seed", "drones", "description")
+#: The axes a sweep crosses, in the order their overrides are merged by default.
+AXES = ("variants", "levels")
 #: Largest number of runs one sweep file may ask for.
 MAX_RUNS = 100_000
 
@@ -108,17 +128,21 @@ class RunSpec:
         The start's seed.
     scenario_toml : str
         The run's full scenario, as TOML text (``swarm run`` accepts it as a file).
+    level : str
+        The level's name (``""`` in a sweep without levels).
     """
 
     variant: str
     n: int
     seed: int
     scenario_toml: str
+    level: str = ""
 
     @property
     def name(self) -> str:
-        """``<variant>-n<N>-s<seed>``: the run's label and file stem."""
-        return f"{self.variant}-n{self.n}-s{self.seed}"
+        """``<variant>[-<level>]-n<N>-s<seed>``: the run's label and file stem."""
+        label = f"{self.variant}-{self.level}" if self.level else self.variant
+        return f"{label}-n{self.n}-s{self.seed}"
 
 
 @dataclass(frozen=True)
@@ -136,11 +160,18 @@ class Sweep:
     density: dict[str, Any]
     starts: StartSpec
     variants: dict[str, dict[str, Any]] = field(default_factory=dict)
+    levels: dict[str, dict[str, Any]] = field(default_factory=dict)
+    cross: tuple[str, ...] = AXES
 
     @property
     def size(self) -> int:
-        """Number of runs: counts x seeds x variants."""
-        return len(self.counts) * len(self.seeds) * len(self.variants)
+        """Number of runs: counts x seeds x variants (x levels)."""
+        return len(self.counts) * len(self.seeds) * len(self.variants) * max(1, len(self.levels))
+
+    @property
+    def level_names(self) -> tuple[str, ...]:
+        """The levels, or ``("",)`` for a sweep without levels."""
+        return tuple(self.levels) or ("",)
 
     @property
     def safe_distance(self) -> float:
@@ -148,8 +179,9 @@ class Sweep:
         cbf = self._base_map(next(iter(self.variants))).get("cbf", {})
         return float(cbf.get("safe_distance", CbfParams().safe_distance))
 
-    def scenario(self, variant: str, n: int, seed: int) -> Scenario:
-        """The scenario of one run: the base, the sweep's room, density and timing, the variant, the start.
+    def scenario(self, variant: str, n: int, seed: int, level: str = "") -> Scenario:
+        """The scenario of one run: the base, the sweep's room, density and timing, the variant and the
+        level, the start.
 
         Raises
         ------
@@ -157,8 +189,9 @@ class Sweep:
             If no feasible start is found for ``(n, seed)``.
         """
         poses = random_start(n, seed, self.starts)
-        data = self._base_map(variant)
-        data["name"] = f"{self.name}-{variant}-n{n}-s{seed}"
+        data = self._base_map(variant, level)
+        label = f"{variant}-{level}" if level else variant
+        data["name"] = f"{self.name}-{label}-n{n}-s{seed}"
         data["seed"] = seed
         data["drones"] = [{"id": i, "pose": list(p)} for i, p in enumerate(poses)]
         return scenario_from_map(data, source="<sweep>")
@@ -169,17 +202,22 @@ class Sweep:
         for n in sorted(self.counts, reverse=True):
             for seed in self.seeds:
                 for variant in self.variants:
-                    out.append(RunSpec(variant, n, seed, self.scenario(variant, n, seed).to_toml()))
+                    for level in self.level_names:
+                        toml = self.scenario(variant, n, seed, level).to_toml()
+                        out.append(RunSpec(variant, n, seed, toml, level))
         return out
 
-    def _base_map(self, variant: str) -> dict[str, Any]:
+    def _base_map(self, variant: str, level: str = "") -> dict[str, Any]:
         data = self.base.to_map() if self.base is not None else {}
         data.pop("drones", None)
-        data["description"] = f"sweep {self.name}, variant {variant}"
+        data["description"] = f"sweep {self.name}, variant {variant}" + (f", level {level}" if level else "")
         data["dt"], data["duration"], data["mode"] = self.dt, self.duration, "lockstep"
         data.setdefault("world", {})["bounds"] = [list(p) for p in self.room]
         data.setdefault("task", {})["density"] = copy.deepcopy(self.density)
-        return _merge(data, self.variants[variant])
+        overrides = {"variants": self.variants[variant], "levels": self.levels.get(level, {})}
+        for axis in self.cross:
+            data = _merge(data, overrides[axis])
+        return data
 
 
 def _merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
@@ -268,8 +306,24 @@ def _starts(value: Any, safe_distance: float, beta_deg: float, detection_range: 
     return StartSpec(**kwargs)
 
 
-def _variant_field(variant: str, exc: ScenarioError) -> SweepError:
-    return SweepError(f"variants.{variant}.{exc.field}", exc.reason)
+def _overrides(value: Any, axis: str) -> dict[str, dict[str, Any]]:
+    """The named override tables of ``variants`` or ``levels``: names checked, the sweep's own keys refused."""
+    out: dict[str, dict[str, Any]] = {}
+    for vname, override in _table(value, axis, None).items():
+        if not re.fullmatch(r"[A-Za-z0-9_-]+", vname):
+            raise SweepError(f"{axis}.{vname}", f"a {axis[:-1]} name is letters, digits, '_' or '-'")
+        table = _table(override, f"{axis}.{vname}", None)
+        for key in table:
+            if key in _SWEEP_OWNED:
+                raise SweepError(f"{axis}.{vname}.{key}", "set by the sweep, not by a variant or level")
+        out[vname] = dict(table)
+    return out
+
+
+def _cross(value: Any) -> tuple[str, ...]:
+    if not isinstance(value, list) or sorted(value) != sorted(AXES):
+        raise SweepError("cross", f"must list {' and '.join(AXES)} (in merge order), got {_show(value)}")
+    return tuple(value)
 
 
 def sweep_from_map(data: Mapping[str, Any], *, default_name: str = "sweep") -> Sweep:
@@ -325,33 +379,71 @@ def sweep_from_map(data: Mapping[str, Any], *, default_name: str = "sweep") -> S
             if exc.field.startswith(prefix):
                 raise SweepError(name + exc.field[len(prefix) :], exc.reason) from None
         raise SweepError("room", exc.reason) from None
-    variants_raw = _table(data["variants"], "variants", None)
-    if not variants_raw:
+    variants = _overrides(data["variants"], "variants")
+    if not variants:
         raise SweepError("variants", "name at least one variant, e.g. [variants.paper]")
-    variants: dict[str, dict[str, Any]] = {}
-    for vname, override in variants_raw.items():
-        if not re.fullmatch(r"[A-Za-z0-9_-]+", vname):
-            raise SweepError(f"variants.{vname}", "a variant name is letters, digits, '_' or '-'")
-        variants[vname] = dict(_table(override, f"variants.{vname}", _VARIANT_FIELDS))
-    if len(counts) * len(seeds) * len(variants) > MAX_RUNS:
+    levels = _overrides(data.get("levels", {}), "levels")
+    if "levels" in data and not levels:
+        raise SweepError("levels", "name at least one level, e.g. [levels.perfect], or leave levels out")
+    if "cross" in data and not levels:
+        raise SweepError("cross", "crosses the variants with [levels]: define some")
+    cross = _cross(data["cross"]) if "cross" in data else AXES
+    if len(counts) * len(seeds) * len(variants) * max(1, len(levels)) > MAX_RUNS:
         raise SweepError("seeds", f"the sweep asks for more than {MAX_RUNS} runs")
     sweep = Sweep(
-        name, description, base, counts, seeds, duration, dt, room, dict(density), StartSpec(), variants
-    )
-    # Each variant must give a valid scenario; its own fields are named in the error.
+        name, description, base, counts, seeds, duration, dt, room, dict(density), StartSpec(), variants,
+        levels, cross,
+    )  # fmt: skip
+    # Each variant (at each level) must give a valid scenario; the field is named under the variant, or
+    # under the level when the level set it.
     centre = (sum(p[0] for p in room) / len(room), sum(p[1] for p in room) / len(room))
     resolved = {}
     for vname in variants:
-        trial = {**sweep._base_map(vname), "name": "probe", "drones": [{"id": 0, "pose": [*centre, 0.0]}]}
-        try:
-            resolved[vname] = scenario_from_map(trial)
-        except ScenarioError as exc:
-            raise _variant_field(vname, exc) from None
+        for level in sweep.level_names:
+            trial = {
+                **sweep._base_map(vname, level),
+                "name": "probe",
+                "drones": [{"id": 0, "pose": [*centre, 0.0]}],
+            }
+            try:
+                resolved[vname, level] = scenario_from_map(trial)
+            except ScenarioError as exc:
+                owner = (
+                    f"levels.{level}" if level and _sets(levels[level], exc.field) else f"variants.{vname}"
+                )
+                raise SweepError(f"{owner}.{exc.field}", exc.reason) from None
     first = next(iter(resolved.values()))
     starts = _starts(
         data.get("starts", {}), first.cbf.safe_distance, first.cbf.beta_deg, first.world.detection_range, room
     )
-    return Sweep(name, description, base, counts, seeds, duration, dt, room, dict(density), starts, variants)
+    return Sweep(
+        name,
+        description,
+        base,
+        counts,
+        seeds,
+        duration,
+        dt,
+        room,
+        dict(density),
+        starts,
+        variants,
+        levels,
+        cross,
+    )
+
+
+def _sets(override: Mapping[str, Any], dotted: str) -> bool:
+    """Whether ``override`` sets the scenario field ``dotted`` (or a table above or below it)."""
+    node: Any = override
+    for part in dotted.split("."):
+        part = part.split("[")[0]
+        if not isinstance(node, Mapping):
+            return True
+        if part not in node:
+            return False
+        node = node[part]
+    return True
 
 
 # ------------------------------------------------------------------------------------------- loading

@@ -855,3 +855,27 @@ def test_every_schema_node_has_a_type():
     assert qp["proximity"]["items"]["type"] == "integer"
     assert set(qp["slack"]["properties"]) == {"fov", "distance"}
     assert SCHEMAS["detections"]["properties"]["proximity"]["type"] == "array"
+
+
+def test_captured_ticks_on_the_wire():
+    """A sensor model's frame ticks: present only when set (perfect sensing's payloads are unchanged),
+    absent in older payloads, never later than the message's tick, and in the JSON Schema."""
+    assert (
+        "captured" not in unpack(encode_detections(DET)) and decode_detections(encode_detections(DET)) == DET
+    )
+    late = Detections(7, 0.14, DET.pose, DET.neighbors, DET.proximity, captured=2, proximity_captured=6)
+    obj = unpack(encode_detections(late))
+    assert obj["captured"] == 2 and obj["proximity_captured"] == 6
+    assert decode_detections(encode_detections(late)) == late
+    assert satisfies(SCHEMAS["detections"], obj) == []
+    only_camera = Detections(7, 0.14, DET.pose, DET.neighbors, captured=5)
+    assert "proximity_captured" not in unpack(encode_detections(only_camera))
+    for key, value in (("captured", 8), ("captured", -1), ("proximity_captured", 1.5), ("captured", True)):
+        bad = {**obj, key: value}
+        with pytest.raises(DecodeError) as info:
+            decode_detections(pack(bad))
+        assert info.value.field == key
+        if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
+            assert satisfies(SCHEMAS["detections"], bad) == []  # the tick order is the decoder's check
+        else:
+            assert satisfies(SCHEMAS["detections"], bad) != []

@@ -453,3 +453,43 @@ def test_ring_12_safe_is_ring_12_with_a_proximity_sensor() -> None:
     assert dataclasses.replace(safe.world, proximity_range=0.0) == ring.world
     assert safe.cbf == ring.cbf
     assert scenario_from_toml(safe.to_toml()) == safe
+
+
+SENSOR_BAD = [
+    ("[sensor]\nlidar = {}\n", "sensor.lidar"),
+    ("[sensor.camera]\np_detect = 1.2\n", "sensor.camera.p_detect"),
+    ("[sensor.camera]\nbearing_std_deg = -0.5\n", "sensor.camera.bearing_std_deg"),
+    ("[sensor.proximity]\nrange_std = true\n", "sensor.proximity.range_std"),
+    ("[sensor.proximity]\nlatency_ticks = 1.5\n", "sensor.proximity.latency_ticks"),
+    ("[sensor.camera]\nperiod_ticks = 0\n", "sensor.camera.period_ticks"),
+    ("[sensor.camera]\np_detect_far = -0.1\n", "sensor.camera.p_detect_far"),
+    ("[sensor.camera]\nbearing_noise = 1.0\n", "sensor.camera.bearing_noise"),
+    ("sensor = 3\n", "sensor"),
+]
+
+
+@pytest.mark.parametrize(("text", "field"), SENSOR_BAD)
+def test_bad_sensor_fields_name_the_field(text: str, field: str) -> None:
+    body = text + "[[drones]]\nid = 0\npose = [1, 1, 0]\n"
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_toml(body, "t.toml", default_name="t")
+    assert info.value.field == field
+
+
+def test_a_bad_sensor_field_exits_2_naming_it(tmp_path: Path) -> None:
+    test_bad_new_fields_exit_2_naming_the_field(
+        tmp_path, "[sensor.camera]\np_detect = 2\n", "sensor.camera.p_detect"
+    )
+
+
+def test_the_sensor_table_round_trips_and_is_absent_by_default() -> None:
+    sc = load_scenario("paper-coverage")
+    assert sc.sensor is None and "sensor" not in sc.to_map() and "[sensor" not in sc.to_toml()
+    data = sc.to_map()
+    data["sensor"] = {"camera": {"bearing_std_deg": 1, "p_detect": 0.9, "latency_ticks": 2}}
+    noisy = scenario_from_map(data)
+    cam, prox = noisy.sensor.camera, noisy.sensor.proximity
+    assert (cam.bearing_std_deg, cam.p_detect, cam.p_detect_far, cam.latency_ticks) == (1.0, 0.9, 0.9, 2)
+    assert type(cam.bearing_std_deg) is float and prox.perfect and not cam.perfect
+    assert scenario_from_toml(noisy.to_toml(), "round trip") == noisy
+    assert noisy.with_overrides(duration=3.0).sensor == noisy.sensor

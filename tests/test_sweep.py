@@ -14,7 +14,8 @@ from helpers import CLI, ProcessSet, last_json_object, wait_for
 
 from swarm_runtime.bag.metrics import compute
 from swarm_runtime.bag.recording import Recording
-from swarm_runtime.scenario import load_scenario
+from swarm_runtime.control.cbf import CbfParams
+from swarm_runtime.scenario import Scenario, load_scenario, scenario_from_toml
 from swarm_runtime.sweep.engine import run_lockstep
 from swarm_runtime.sweep.metrics import COLUMNS, formation_rotation
 from swarm_runtime.sweep.plots import FIGURES
@@ -284,3 +285,278 @@ def test_paper_coverage_shows_figs_9_and_10() -> None:
     assert len(free.initial_edges) == 6 and free.min_pair_distance_all < sc.cbf.safe_distance
     safe = compute(run_lockstep(sc))
     assert safe.initial_edges_lost == [] and safe.min_pair_distance_all > sc.cbf.safe_distance
+
+
+# ------------------------------------------------------------------------------------------- sensing
+
+POOR = (
+    "sensor.camera = { bearing_std_deg = 2.0, range_std = 0.1, p_detect = 0.9, p_detect_far = 0.7,"
+    " latency_ticks = 5, period_ticks = 2 }\n"
+    "sensor.proximity = { bearing_std_deg = 2.0, range_std = 0.1, p_detect = 0.95, latency_ticks = 2,"
+    " period_ticks = 2 }\n"
+)
+
+#: 2 levels x 1 variant x N = 3, 2 seeds, 5 s (the sensing sweep's syntax, in small).
+TINY_SENSING = f"""
+name = "tiny-sensing"
+base = "paper-coverage-symmetric"
+counts = [3]
+seeds = 2
+duration = 5.0
+cross = ["variants", "levels"]
+[starts]
+cluster_radius = 1.5
+[levels.perfect]
+[levels.poor]
+{POOR}
+[variants.safe]
+world.proximity_range = 1.0
+cbf.relaxation = "safety-first"
+"""
+
+
+def _levelled(**extra) -> dict:
+    data = {
+        "counts": [3],
+        "seeds": 2,
+        "duration": 1.0,
+        "variants": {"a": {"cbf": {"gamma_s": 3.0}}, "b": {"world": {"proximity_range": 1.0}}},
+        "levels": {
+            "perfect": {},
+            "noisy": {"sensor": {"camera": {"range_std": 0.05}}, "cbf": {"gamma_s": 1.5}},
+        },
+    }
+    data.update(extra)
+    return data
+
+
+def test_levels_cross_the_variants() -> None:
+    sweep = sweep_from_map(_levelled())
+    assert sweep.size == 1 * 2 * 2 * 2 == len(sweep.runs())
+    runs = sweep.runs()
+    assert {(r.variant, r.level, r.seed) for r in runs} == {
+        (v, lv, s) for v in "ab" for lv in ("perfect", "noisy") for s in (0, 1)
+    }
+    assert len({r.name for r in runs}) == len(runs) and "a-noisy-n3-s1" in {r.name for r in runs}
+    sc = {(r.variant, r.level, r.seed): scenario_from_toml(r.scenario_toml, "<t>") for r in runs}
+    assert sc["a", "perfect", 0].sensor is None and sc["a", "perfect", 0].cbf.gamma_s == 3.0
+    assert (
+        sc["b", "noisy", 0].sensor.camera.range_std == 0.05
+        and sc["b", "noisy", 0].world.proximity_range == 1.0
+    )
+    assert sc["a", "noisy", 0].cbf.gamma_s == 1.5  # merged variant then level: the level wins
+    assert sc["a", "noisy", 0].drones == sc["a", "perfect", 0].drones  # the same start at every level
+    flipped = sweep_from_map(_levelled(cross=["levels", "variants"]))
+    assert flipped.scenario("a", 3, 0, "noisy").cbf.gamma_s == 3.0  # the other way round
+    # without levels nothing changes: no level, the old names
+    plain = sweep_from_map({k: v for k, v in _levelled().items() if k != "levels"})
+    assert {r.level for r in plain.runs()} == {""} and plain.runs()[0].name == "a-n3-s0"
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"levels": {"x": {"sensor": {"camera": {"p_detect": 2.0}}}}}, "levels.x.sensor.camera.p_detect"),
+        ({"levels": {"x": {"seed": 3}}}, "levels.x.seed"),
+        ({"levels": {}}, "levels"),
+        ({"cross": ["variants"]}, "cross"),
+        ({"cross": ["variants", "levels", "levels"]}, "cross"),
+        ({"variants": {"a": {"bogus_table": {"x": 1}}}}, "variants.a.bogus_table"),
+        ({"variants": {"a": {"sensor": {"lidar": {}}}}}, "variants.a.sensor.lidar"),
+        ({"levels": {"x": {"sensor": "poor"}}}, "levels.x.sensor"),
+    ],
+)
+def test_a_bad_level_or_cross_names_the_field(change: dict, field: str) -> None:
+    with pytest.raises(SweepError) as info:
+        sweep_from_map(_levelled(**change))
+    assert info.value.field == field
+
+
+def test_cross_needs_levels() -> None:
+    data = {k: v for k, v in _levelled(cross=["variants", "levels"]).items() if k != "levels"}
+    with pytest.raises(SweepError) as info:
+        sweep_from_map(data)
+    assert info.value.field == "cross"
+
+
+#: Fields of the sensing sweep's variants that other engineers add, and whether they exist yet.
+_LATER_FIELDS = {
+    "cbf.range_row": lambda: "range_row" in CbfParams.__dataclass_fields__,
+    "tracking": lambda: "tracking" in Scenario.__dataclass_fields__,
+    "cbf.neighbor_model": lambda: "neighbor_model" in CbfParams.__dataclass_fields__,
+}
+
+
+def _sensing_file() -> dict:
+    import tomllib
+    from importlib import resources
+
+    return tomllib.loads(resources.files("swarm_runtime").joinpath("sweeps/sensing.toml").read_text())
+
+
+def test_the_sensing_sweep_is_built_in() -> None:
+    data = _sensing_file()
+    assert data["counts"] == [3, 4, 6, 8, 10, 12] and data["seeds"] >= 10 and data["duration"] == 40.0
+    assert list(data["levels"]) == ["perfect", "good", "poor"] and data["levels"]["perfect"] == {}
+    good, poor = (data["levels"][k]["sensor"]["camera"] for k in ("good", "poor"))
+    assert (good["bearing_std_deg"], good["range_std"], good["latency_ticks"], good["period_ticks"]) == (
+        0.5, 0.02, 1, 1,
+    )  # fmt: skip
+    assert (poor["bearing_std_deg"], poor["range_std"], poor["latency_ticks"], poor["period_ticks"]) == (
+        2.0, 0.1, 5, 2,
+    )  # fmt: skip
+    # detection probability averaged over the range, as the issue's levels give it
+    assert (good["p_detect"] + good["p_detect_far"]) / 2 == pytest.approx(0.98)
+    assert (poor["p_detect"] + poor["p_detect_far"]) / 2 == pytest.approx(0.8)
+    assert list(data["variants"]) == ["safe", "safe-range", "tracked", "estimated"]
+    assert sweep_from_map({**data, "variants": {"safe": data["variants"]["safe"]}}).size == 6 * 10 * 3
+
+
+@pytest.mark.parametrize("variant", ["safe", "safe-range", "tracked", "estimated"])
+def test_each_sensing_variant_validates_once_its_fields_exist(variant: str) -> None:
+    """A variant using fields another engineer adds fails, until they land, on such a field only."""
+    data = _sensing_file()
+    table = data["variants"][variant]
+    used = set(table) | {f"{k}.{sub}" for k, v in table.items() if isinstance(v, dict) for sub in v}
+    missing = {f for f, exists in _LATER_FIELDS.items() if f in used and not exists()}
+    one = {**data, "variants": {variant: table}}
+    if not missing:
+        assert sweep_from_map(one).size == 6 * 10 * 3
+        return
+    with pytest.raises(SweepError) as info:
+        sweep_from_map(one)
+    assert info.value.field in {f"variants.{variant}.{f}" for f in missing}
+
+
+def test_sensing_errors_explain_a_collision_against_the_bound() -> None:
+    """Two drones meeting head on; one measurement of the other is off by 0.2 m just before."""
+    from swarm_runtime.control.types import Detections
+    from swarm_runtime.scenario import scenario_from_map
+    from swarm_runtime.sweep.engine import InMemoryRun
+    from swarm_runtime.sweep.sensing import sensing_errors
+    from swarm_runtime.wire.messages import WorldState
+
+    sc = scenario_from_map(
+        {
+            "name": "meet",
+            "dt": 0.1,
+            "duration": 2.0,
+            "sensor": {"camera": {"range_std": 0.1}},
+            "drones": [{"id": 0, "pose": [1.0, 1.0, 0.0]}, {"id": 1, "pose": [3.0, 1.0, math.pi]}],
+        }
+    )
+    run = InMemoryRun(scenario=sc, dets={0: [], 1: []})
+    for k in range(20):
+        gap = 2.0 - 0.1 * k  # closer than D = 0.5 from tick 16 on
+        run.states.append(
+            WorldState(k, k * 0.1, ((0, 1.0, 1.0, 0.0), (1, 1.0 + gap, 1.0, math.pi)), ((0, 1), (1, 0)))
+        )
+        err = 0.2 if k == 12 else 0.0
+        run.dets[0].append((k, Detections(k, k * 0.1, (1.0, 1.0, 0.0), ((1, gap + err, 0.0),))))
+        run.dets[1].append((k, Detections(k, k * 0.1, (1.0 + gap, 1.0, math.pi), ())))  # drone 1 sees nothing
+    exact = sensing_errors(run, sc, bound=(0.0, 0.2))  # at tick 12 the range is 0.8 m: the bound is 0.16 m
+    assert exact.max_range_error == pytest.approx(0.2) and exact.max_position_error == pytest.approx(0.2)
+    assert exact.max_bearing_error_deg == 0.0 and exact.camera_recall == pytest.approx(0.5)
+    assert exact.collisions_beyond_bound == 1 and exact.collision_error_ratio == pytest.approx(0.2 / 0.16)
+    wide = sensing_errors(run, sc, bound=(0.0, 0.3))
+    assert wide.collisions_beyond_bound == 0 and wide.collision_error_ratio == pytest.approx(0.2 / 0.24)
+    short = sensing_errors(run, sc, bound=(0.0, 0.2), window_s=0.3)  # tick 12 is 0.4 s before tick 16
+    assert short.collisions_beyond_bound == 0 and short.collision_error_ratio == 0.0
+    unbounded = sensing_errors(run, sc)  # no [tracking]: any error is beyond a controller that assumes none
+    assert unbounded.collisions_beyond_bound == 1 and unbounded.collision_error_ratio == math.inf
+
+
+@pytest.mark.slow
+def test_a_sensing_run_through_swarm_run_equals_the_engine(tmp_path: Path) -> None:
+    """Lockstep `swarm run` with [sensor] (noise, dropouts, latency, period, both sensors) against the
+    in-process engine: every detection, pose and command equal (==) tick by tick."""
+    sweep = load_sweep(str(_write(tmp_path, "close.toml", CLOSE + "[levels.poor]\n" + POOR)))
+    spec = sweep.runs()[0]
+    assert spec.level == "poor"
+    scenario_file = _write(tmp_path, f"{spec.name}.toml", spec.scenario_toml)
+    out = tmp_path / "run.mcap"
+    with ProcessSet(tmp_path / "logs") as ps:
+        proc = ps.run("swarm-run", [*CLI, "run", str(scenario_file), "--out", str(out), "--json"], 120.0)
+        assert proc.returncode == 0, proc.describe()
+    rec = Recording.open(out)
+    scenario = load_scenario(str(scenario_file))
+    assert scenario.sensor is not None and not scenario.sensor.camera.perfect
+    mine = run_lockstep(scenario)
+    recorded_dets, computed_dets = rec.detections(), mine.detections()
+    late = dropped = 0
+    for i in scenario.drone_ids:
+        assert [d for _, d in recorded_dets[i]] == [d for _, d in computed_dets[i]]
+        late += sum(1 for _, d in recorded_dets[i] if d.captured is not None and d.captured < d.tick)
+        dropped += sum(1 for _, d in recorded_dets[i] if d.captured is None and d.tick >= 5)
+    assert late > 0 and dropped == 0
+    for a, b in zip(rec.world_states(), mine.world_states(), strict=True):
+        assert (a.tick, a.poses, a.edges) == (b.tick, b.poses, b.edges)
+    for i in scenario.drone_ids:
+        for (_, a), (_, b) in zip(rec.commands()[i], mine.commands()[i], strict=True):
+            assert (a.tick, a.u, a.u_des, a.qp.status, a.qp.used, a.qp.h) == (
+                b.tick, b.u, b.u_des, b.qp.status, b.qp.used, b.qp.h,
+            )  # fmt: skip
+    # the sweep's row of the recording is the in-process row (wall-clock columns aside)
+    timing = {"wall_time", "solve_us_p50", "solve_us_p99", "engine"}
+    from swarm_runtime.sweep.metrics import run_row
+
+    row_rec = run_row(rec, scenario, variant="safe", seed=5, wall_time=0, engine="x", level="poor")
+    row_mine = run_row(mine, scenario, variant="safe", seed=5, wall_time=0, engine="x", level="poor")
+    assert {k: v for k, v in row_rec.items() if k not in timing} == {
+        k: v for k, v in row_mine.items() if k not in timing
+    }
+    assert row_rec["sense_max_range_error"] > 0 and row_rec["camera_recall"] < 1.0
+
+
+@pytest.mark.slow
+def test_the_sensing_sweep_end_to_end_through_the_cli(tmp_path: Path) -> None:
+    sweep_file = _write(tmp_path, "tiny.toml", TINY_SENSING)
+    out, scenarios = tmp_path / "out", tmp_path / "scenarios"
+    argv = [
+        *CLI,
+        "sweep",
+        str(sweep_file),
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+        "--scenarios",
+        str(scenarios),
+    ]
+    with ProcessSet(tmp_path / "logs") as ps:
+        proc = ps.run("swarm-sweep", argv, 180.0)
+    assert proc.returncode == 0, proc.describe()
+    rows = read_results(out / "results.csv")
+    assert tuple(rows[0]) == COLUMNS and len(rows) == 4
+    assert {(r["variant"], r["level"], int(r["seed"])) for r in rows} == {
+        ("safe", lv, s) for lv in ("perfect", "poor") for s in (0, 1)
+    }
+    for r in rows:
+        assert r["status"] == "ok", r["error"]
+        assert int(r["ticks"]) == 250 and int(r["n"]) == 3
+        injected = float(r["sense_max_range_error"])
+        if r["level"] == "perfect":
+            assert injected == 0.0 and float(r["camera_recall"]) == 1.0
+        else:
+            assert 0.0 < injected < 6.0 * 0.1 * 6  # 6 sigma of 10 % at the 6 m range
+            assert 0.0 < float(r["sense_max_bearing_error_deg"]) < 6 * 2.0
+            assert 0.5 < float(r["camera_recall"]) < 1.0
+    # the perfect level is the same run as the variant alone (no [sensor]: bit for bit)
+    without_levels = TINY_SENSING.split("[levels.perfect]")[0].replace('cross = ["variants", "levels"]', "")
+    without_levels += TINY_SENSING[TINY_SENSING.index("[variants.safe]") :]
+    alone = load_sweep(str(_write(tmp_path, "alone.toml", without_levels)))
+    base_row = execute(next(s for s in alone.runs() if s.seed == 0))
+    perfect_row = next(r for r in rows if r["level"] == "perfect" and r["seed"] == "0")
+    for key in ("edges_kept_run", "min_distance_all", "cost_end", "rotation_deg", "ticks_relaxed"):
+        assert str(base_row[key]) == perfect_row[key]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["levels"]["perfect"] == {} and summary["cross"] == ["variants", "levels"]
+    groups = {(g["variant"], g["level"], g["n"]): g for g in summary["groups"]}
+    assert set(groups) == {("safe", "perfect", 3), ("safe", "poor", 3)}
+    assert "collisions_beyond_bound" in groups["safe", "poor", 3]
+    assert sorted(p.name for p in scenarios.glob("*.toml")) == sorted(
+        f"safe-{lv}-n3-s{s}.toml" for lv in ("perfect", "poor") for s in (0, 1)
+    )
+    assert load_scenario(str(scenarios / "safe-poor-n3-s1.toml")).sensor.camera.latency_ticks == 5
+    for name in FIGURES:
+        assert (out / name).stat().st_size > 10_000

@@ -85,7 +85,13 @@ def _bearing_error(meas: tuple[float, float], true: tuple[float, float]) -> floa
     return abs(math.remainder(math.atan2(meas[1], meas[0]) - math.atan2(true[1], true[0]), 2.0 * math.pi))
 
 
-def sensing_errors(rec: Any, scenario: Scenario, *, window_s: float = COLLISION_WINDOW_S) -> SensingErrors:
+def sensing_errors(
+    rec: Any,
+    scenario: Scenario,
+    *,
+    window_s: float = COLLISION_WINDOW_S,
+    bound: tuple[float, float] | None = None,
+) -> SensingErrors:
     """The sensing figures of a run (see the module docstring).
 
     Parameters
@@ -96,6 +102,8 @@ def sensing_errors(rec: Any, scenario: Scenario, *, window_s: float = COLLISION_
         The scenario that ran (``sensor``, ``cbf.safe_distance``, ``[tracking]``'s error bound).
     window_s : float
         How long before a collision the pair's measurements are examined, s.
+    bound : (float, float), optional
+        ``(epsilon0, epsilon1)``; default :func:`error_bound` of the scenario.
 
     Returns
     -------
@@ -106,7 +114,7 @@ def sensing_errors(rec: Any, scenario: Scenario, *, window_s: float = COLLISION_
         return SensingErrors(camera_recall=1.0 if any(st.edges for st in states) else None)
     poses = {st.tick: {int(r[0]): (r[1], r[2], r[3]) for r in st.poses} for st in states}
     edges = {st.tick: {(int(a), int(b)) for a, b in st.edges} for st in states}
-    eps0, eps1 = error_bound(scenario)
+    eps0, eps1 = error_bound(scenario) if bound is None else bound
     D = scenario.cbf.safe_distance
     # The first tick each pair came closer than D.
     first_close: dict[tuple[int, int], int] = {}

@@ -42,6 +42,9 @@ File format (every field but ``drones`` and, for a string, ``name`` is optional)
     density = { kind = "uniform" }   # or { kind = "gaussian", mean = [x, y], sigma = s }
     # goal = [x, y]               # waypoint only
 
+    [sensor.camera]               # optional (absent = perfect sensing); also [sensor.proximity]
+    bearing_std_deg = 0.5         # noise, dropouts, latency, frame period: see scenario/sensing.py
+
     [[drones]]
     id = 0
     pose = [2.0, 3.0, 0.0]        # x, y (m), theta (rad, normalised to (-pi, pi])

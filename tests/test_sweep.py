@@ -165,6 +165,10 @@ BAD = [
     ("counts = [3, 0]", "counts[1]"),
     ("counts = [3]\n[variants.safe]\ncbf.beta_deg = 200.0", "variants.safe.cbf.beta_deg"),
     ('counts = [3]\n[starts]\nheadings = "north"\n[variants.a]\ncbf.enabled = true', "starts.headings"),
+    (
+        "counts = [3]\n[levels.x]\nsensor.camera.p_detect = 3.0\n[variants.a]\ncbf.enabled = true",
+        "levels.x.sensor.camera.p_detect",
+    ),
 ]
 
 

@@ -204,6 +204,10 @@ def test_perfect_sensing_passes_the_truth_through_and_draws_nothing() -> None:
     assert sensor is not None and sensor.proximity.channel.perfect
     truth = ((3, 0.5, 0.25),)
     assert sensor.proximity.measure(0, 0, truth) == (None, truth)
+    # no proximity sensor (range 0): its error model has nothing to sense and sends no frame ticks
+    late_ring = {"proximity": {"latency_ticks": 3, "range_std": 0.1}}
+    assert SensorModel.of(_scenario(late_ring, proximity_range=0.0)) is None
+    assert SensorModel.of(_scenario(late_ring, proximity_range=1.0)) is not None
 
 
 def test_a_sensing_run_keeps_the_truth_and_differs_from_perfect() -> None:

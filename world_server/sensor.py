@@ -29,7 +29,8 @@ deterministic for a seed and the in-process engine (``swarm_runtime.sweep.engine
 (poses, edges) and every metric stay on the truth.
 
 A perfect sensor (the defaults, or no ``[sensor]`` table) passes the truth through untouched and draws
-nothing: its messages are byte-identical to those of the world without a sensor model.
+nothing: its messages are byte-identical to those of the world without a sensor model. Without a proximity
+sensor (``proximity_range = 0``) ``[sensor.proximity]`` has nothing to act on and is ignored.
 """
 
 from __future__ import annotations
@@ -150,22 +151,29 @@ class SensorModel:
     """
 
     def __init__(self, scenario: Scenario) -> None:
-        config = scenario.sensor
-        assert config is not None
+        camera, proximity = _channels(scenario)
         ids = scenario.drone_ids
-        self.camera = ChannelModel(
-            config.camera, scenario.world.detection_range, scenario.seed, ids, CAMERA_STREAM
-        )
+        self.camera = ChannelModel(camera, scenario.world.detection_range, scenario.seed, ids, CAMERA_STREAM)
         self.proximity = ChannelModel(
-            config.proximity, scenario.world.proximity_range, scenario.seed, ids, PROXIMITY_STREAM
+            proximity, scenario.world.proximity_range, scenario.seed, ids, PROXIMITY_STREAM
         )
 
     @staticmethod
     def of(scenario: Scenario) -> SensorModel | None:
         """The scenario's sensor model, or None when it senses perfectly (no ``[sensor]``, or a perfect one)."""
-        if scenario.sensor is None or scenario.sensor.perfect:
+        if scenario.sensor is None or all(ch.perfect for ch in _channels(scenario)):
             return None
         return SensorModel(scenario)
+
+
+def _channels(scenario: Scenario) -> tuple[SensorChannel, SensorChannel]:
+    """The camera's and the proximity sensor's models; a drone without a proximity sensor
+    (``proximity_range = 0``) has a perfect one: nothing to sense, no frames, no ``proximity_captured``."""
+    config = scenario.sensor
+    if config is None:
+        return SensorChannel(), SensorChannel()
+    proximity = config.proximity if scenario.world.proximity_range > 0.0 else SensorChannel()
+    return config.camera, proximity
 
 
 def tick_detections(

@@ -99,26 +99,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     progress = None
     bar = None
     if sys.stderr.isatty() and not args.json:
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+        from swarm_runtime.progress import ProgressBar
 
-        bar = Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            TextColumn("{task.fields[sim]}"),
-            TextColumn("{task.fields[rate]}"),
-            TimeElapsedColumn(),
-            console=_console(),
-            transient=True,
-        )
-        task = bar.add_task(scenario.name, total=scenario.ticks, sim="", rate="")
-        bar.start()
+        bar = ProgressBar(scenario.name, scenario.ticks, fields=("sim", "rate"), console=_console())
 
         def progress(event: dict) -> None:
             if event.get("event") == "tick" and event.get("wall", 0) > 0:
                 tick, t, wall = event["tick"] + 1, event["t"], event["wall"]
                 bar.update(
-                    task,
-                    completed=tick,
+                    tick,
                     sim=f"{t:6.1f}/{scenario.duration:.0f} s sim",
                     rate=f"{tick / wall:7.0f} ticks/s  {t / wall:5.1f}x real time",
                 )
@@ -140,7 +129,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
     finally:
         if bar is not None:
-            bar.stop()
+            bar.close()
     if not outcome.ok:
         what = f"{outcome.failed_child} failed: " if outcome.failed_child else ""
         _err(f"run stopped: {what}{outcome.reason}")

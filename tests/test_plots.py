@@ -278,13 +278,6 @@ def test_running_median_and_heading_marks() -> None:
     assert marks[0] == 0 and marks[-1] == n - 1 and 4 <= len(marks) <= 7
 
 
-def test_progress_is_silent_without_a_terminal(capsys) -> None:
-    with plots.progress(10, "x") as bar:
-        bar.advance()
-        bar.describe("y")
-    assert capsys.readouterr().err == ""
-
-
 # ------------------------------------------------------------------------------------------------ bad input
 
 

@@ -22,11 +22,11 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from swarm_runtime.bag.plots.progress import LONG_TICKS, progress
 from swarm_runtime.bag.plots.run import Run, load_run
 from swarm_runtime.bag.scene import FOV_RADIUS, SCENE_TOPIC, SceneBuilder
 from swarm_runtime.bag.scene_channels import FoxgloveChannels, json_schemas, write_layout
 from swarm_runtime.errors import RecordingError
+from swarm_runtime.progress import LONG_TICKS, recording_bar
 from swarm_runtime.wire.messages import Command, Detections
 
 __all__ = ["FOV_RADIUS", "SCENE_TOPIC", "ExportReport", "cmd_export", "export_foxglove", "json_schemas"]
@@ -94,7 +94,9 @@ def export_foxglove(run: Run, out: str | os.PathLike[str], *, show_progress: boo
                 t0 = stamp_ns(states[0].t)
                 sink.log([builder.room(t0)], t0)
             long = len(ticks) >= LONG_TICKS
-            with progress(len(ticks), f"exporting {run.path.name}", enabled=show_progress and long) as bar:
+            with recording_bar(
+                len(ticks), f"exporting {run.path.name}", enabled=show_progress and long
+            ) as bar:
                 # A tick's order on the wire: detections, the commands answering them, then the state.
                 for tick in ticks:
                     for drone, det in sorted(det_at.get(tick, {}).items()):

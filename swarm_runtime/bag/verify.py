@@ -26,6 +26,7 @@ from typing import Any
 
 from swarm_runtime.bag.recording import Recording
 from swarm_runtime.errors import DecodeError, RecordingError, ScenarioError
+from swarm_runtime.progress import ProgressBar
 from swarm_runtime.scenario import Scenario, scenario_as_recorded
 from swarm_runtime.wire import keys, messages
 
@@ -385,22 +386,10 @@ def cmd_verify(args: argparse.Namespace) -> int:
     bar = None
     progress = None
     if sys.stderr.isatty() and not getattr(args, "json", False) and rec.total > 2_000:
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-        bar = Progress(
-            TextColumn("[bold]verify"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            console=Console(stderr=True),
-            transient=True,
-        )
-        task = bar.add_task("verify", total=None)
-        bar.start()
+        bar = ProgressBar("verify", None, count="of")
 
         def progress(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
+            bar.update(done, total=total)
 
     try:
         report = verify_recording(rec, tolerance, progress=progress)
@@ -412,7 +401,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     finally:
         if bar is not None:
-            bar.stop()
+            bar.close()
 
     if getattr(args, "json", False):
         out = {"file": path, **report.to_dict()}

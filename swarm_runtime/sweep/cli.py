@@ -52,31 +52,13 @@ def _progress(total: int):
             )
 
         return None, line
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from swarm_runtime.progress import ProgressBar
 
-    bar = Progress(
-        TextColumn("[bold]sweep"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[last]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=Console(stderr=True),
-        transient=True,
-    )
-    task = bar.add_task("sweep", total=total, last="")
+    bar = ProgressBar("sweep", total, count="of", fields=("last",), remaining=True)
 
     def update(row: dict[str, Any], done: int, planned: int) -> None:
         last = f"{row['variant']} N={row['n']} s{row['seed']}" + ("" if row["status"] == "ok" else " FAILED")
-        bar.update(task, completed=done, last=last)
+        bar.update(done, last=last)
 
     return bar, update
 
@@ -133,8 +115,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(f"swarm sweep: {sweep.name}, {len(plan)} runs, {engine}, {where} -> {out}", file=sys.stderr)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     bar, on_row = _progress(len(plan))
-    if bar is not None:
-        bar.start()
     try:
         result = run_sweep(
             sweep,
@@ -151,7 +131,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return 1
     finally:
         if bar is not None:
-            bar.stop()
+            bar.close()
     if not args.no_plots and result.rows:
         from swarm_runtime.sweep.plots import write_sweep_figures
 

@@ -21,7 +21,7 @@ Time axes are sim time ``t`` (s) of the messages.
 
 One module per figure family (:mod:`.trajectories`, :mod:`.barriers`, :mod:`.distance`, :mod:`.coverage`,
 :mod:`.qp`, :mod:`.comparison`), over :mod:`.run` (a recording opened for plotting) and :mod:`.style`
-(palette, Agg figure, saving); :mod:`.command` is the verb, :mod:`.progress` its terminal progress bar.
+(palette, Agg figure, saving); :mod:`.command` is the verb (its progress bar is :mod:`swarm_runtime.progress`'s).
 """
 
 from swarm_runtime.bag.plots.barriers import HSeries, barrier_data, barrier_truth_data, draw_barriers
@@ -29,7 +29,6 @@ from swarm_runtime.bag.plots.command import cmd_plot, write_figures
 from swarm_runtime.bag.plots.comparison import Parts, draw_comparison
 from swarm_runtime.bag.plots.coverage import COVERAGE_SAMPLES, CoverageData, coverage_data, draw_coverage
 from swarm_runtime.bag.plots.distance import DistanceData, distance_data, draw_distance
-from swarm_runtime.bag.plots.progress import LONG_TICKS, progress
 from swarm_runtime.bag.plots.qp import QpSeries, draw_qp, qp_data
 from swarm_runtime.bag.plots.run import Run, load_run, scenario_of
 from swarm_runtime.bag.plots.style import DPI, PALETTE, STATUS_COLORS
@@ -43,7 +42,6 @@ from swarm_runtime.bag.plots.trajectories import (
 __all__ = [
     "COVERAGE_SAMPLES",
     "DPI",
-    "LONG_TICKS",
     "PALETTE",
     "STATUS_COLORS",
     "CoverageData",
@@ -66,7 +64,6 @@ __all__ = [
     "draw_qp",
     "draw_trajectories",
     "load_run",
-    "progress",
     "qp_data",
     "scenario_of",
     "trajectory_data",

@@ -12,11 +12,11 @@ from swarm_runtime.bag.plots.barriers import barrier_data, barrier_truth_data, d
 from swarm_runtime.bag.plots.comparison import Parts, draw_comparison
 from swarm_runtime.bag.plots.coverage import COVERAGE_SAMPLES, coverage_data, draw_coverage, has_coverage_task
 from swarm_runtime.bag.plots.distance import distance_data, draw_distance
-from swarm_runtime.bag.plots.progress import LONG_TICKS, NoProgress, progress
 from swarm_runtime.bag.plots.qp import draw_qp, qp_data
 from swarm_runtime.bag.plots.run import Run, drone_ids, load_run
 from swarm_runtime.bag.plots.trajectories import draw_trajectories, trajectory_data
 from swarm_runtime.errors import RecordingError
+from swarm_runtime.progress import LONG_TICKS, ProgressBar, recording_bar
 
 __all__ = ["cmd_plot", "write_figures"]
 
@@ -40,7 +40,7 @@ def write_figures(
 
     Returns the paths written and ``(label, trajectories, distances, coverage or None)`` for a comparison.
     """
-    bar = bar if bar is not None else NoProgress()
+    bar = bar if bar is not None else ProgressBar("", None, enabled=False)
     stem = stem or run.stem
     title = run.label
     out: list[Path] = []
@@ -105,7 +105,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     total = sum(_steps(r) for r in runs) + (2 if len(runs) == 2 else 0)
     written: list[Path] = []
     try:
-        with progress(total, "plotting", enabled=long) as bar:
+        with recording_bar(total, "plotting", enabled=long) as bar:
             parts = []
             for run, stem in zip(runs, stems, strict=True):
                 paths, part = write_figures(run, out_dir, stem, bar)

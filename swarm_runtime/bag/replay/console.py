@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import sys
-import time
 
-__all__ = ["ProgressBar", "err", "say"]
+from swarm_runtime.progress import ProgressBar
+
+__all__ = ["err", "progress_bar", "say"]
 
 
 def say(msg: str) -> None:
@@ -18,39 +19,6 @@ def err(msg: str) -> None:
     print(f"swarm: {msg}", file=sys.stderr, flush=True)
 
 
-class ProgressBar:
-    """A rich progress bar on stderr, only when stderr is a terminal."""
-
-    def __init__(self, total: int, label: str) -> None:
-        self.progress = None
-        self.task = None
-        self.total = total
-        self._next = 0.0
-        if sys.stderr.isatty():
-            from rich.console import Console
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-            self.progress = Progress(
-                TextColumn("[bold]{task.description}"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TextColumn("{task.fields[extra]}"),
-                TimeElapsedColumn(),
-                console=Console(stderr=True, highlight=False),
-                transient=True,
-            )
-            self.task = self.progress.add_task(label, total=total, extra="")
-            self.progress.start()
-
-    def update(self, done: int, extra: str = "", force: bool = False) -> None:
-        if self.progress is None:
-            return
-        now = time.monotonic()
-        if force or now >= self._next:
-            self._next = now + 0.1
-            self.progress.update(self.task, completed=done, extra=extra)
-
-    def close(self) -> None:
-        if self.progress is not None:
-            self.progress.stop()
-            self.progress = None
+def progress_bar(total: int, label: str) -> ProgressBar:
+    """The replay's bar: messages put of ``total``, the pass, redrawn at most every 0.1 s."""
+    return ProgressBar(label, total, count="of", fields=("extra",), every=0.1)

@@ -10,12 +10,13 @@ import time
 from typing import Any
 
 from swarm_runtime.bag.recording import RecordedMessage, Recording
-from swarm_runtime.bag.replay.console import ProgressBar, err, say
+from swarm_runtime.bag.replay.console import err, progress_bar, say
 from swarm_runtime.bag.replay.lockstep import Lockstep
 from swarm_runtime.bag.replay.pacing import ReplayStats, pace
 from swarm_runtime.bag.replay.plan import ReplayPlan
 from swarm_runtime.bag.replay.session import LastSample, Tokens, open_session, wait_matching, wait_tokens
 from swarm_runtime.process import emit_status
+from swarm_runtime.progress import ProgressBar
 from swarm_runtime.wire import keys
 
 __all__ = [
@@ -128,7 +129,7 @@ def replay(args: argparse.Namespace, plan: ReplayPlan, rec: Recording, stop: thr
                 time.sleep(max(start_delay, MIN_START_DELAY))
 
             emit_status("started", run=run)
-            bar = ProgressBar(plan.count, f"replay x{rate:g}")
+            bar = progress_bar(plan.count, f"replay x{rate:g}")
 
             lockstep = Lockstep(args.answer_timeout, stop) if getattr(args, "lockstep", False) else None
             if lockstep is not None:
@@ -140,7 +141,7 @@ def replay(args: argparse.Namespace, plan: ReplayPlan, rec: Recording, stop: thr
                 pubs[msg.topic].put(msg.payload)
 
             def on_put(n: int) -> None:
-                bar.update(n, f"pass {stats.passes + 1}")
+                bar.update(n, extra=f"pass {stats.passes + 1}")
 
             while not stop.is_set():
                 if not pace(rec.messages(topics=plan.topics), rate, put, stats, stop=stop, on_put=on_put):
@@ -150,7 +151,7 @@ def replay(args: argparse.Namespace, plan: ReplayPlan, rec: Recording, stop: thr
                 )
                 if not getattr(args, "loop", False):
                     break
-            bar.update(plan.count, force=True)
+            bar.update(plan.count, force=True, extra="")
             bar.close()
             if lockstep is not None and lockstep.late:
                 say(

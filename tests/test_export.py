@@ -382,4 +382,39 @@ def test_export_writes_the_layout(recording: Path, tmp_path: Path) -> None:
 
     out, layout = tmp_path / "x.mcap", tmp_path / "swarm-layout.json"
     assert cli.main(["export", str(recording), "--foxglove", str(out), "--layout", str(layout)]) == 0
-    assert json.loads(layout.read_text()) == json.loads(layout_json())
+    assert json.loads(layout.read_text()) == json.loads(layout_json([0, 1, 2]))
+
+
+def test_the_layout_covers_every_drone_of_the_run(tmp_path: Path) -> None:
+    """Twelve drones: u vs u_des, solve time and QP status of each, all on topics the export wrote."""
+    from swarm_runtime.bag.scene_channels import layout_json
+
+    src = record_run(tmp_path, "ring-12", 0.1, "--drones-per-process", "12")
+    out, layout_file = tmp_path / "ring.mcap", tmp_path / "ring-layout.json"
+    assert cli.main(["export", str(src), "--foxglove", str(out), "--layout", str(layout_file)]) == 0
+    panels = json.loads(layout_file.read_text())["configById"]
+    ids = range(12)
+
+    def values(panel: str) -> set[str]:
+        return {p["value"] for p in panels[panel]["paths"]}
+
+    assert values("Plot!u") == {
+        f"/drone/{i}/{u}.{c}" for i in ids for u in ("u", "u_des") for c in ("vx", "omega")
+    }
+    assert values("Plot!solve") == {"/world/qp.max_solve_us"} | {f"/drone/{i}/qp.solve_us" for i in ids}
+    assert values("StateTransitions!status") == {f"/drone/{i}/qp.status" for i in ids}
+    with open(out, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    schemas = {
+        c.topic: json.loads(summary.schemas[c.schema_id].data)
+        for c in summary.channels.values()
+        if c.message_encoding == "json"
+    }
+    for panel in ("Plot!u", "Plot!solve", "StateTransitions!status"):
+        for value in values(panel):
+            topic, field = value.split(".", 1)
+            assert field in schemas[topic]["properties"], value
+    # the panels over the swarm are the shipped ones
+    shipped = json.loads(layout_json())
+    assert panels["Plot!min_h"] == shipped["configById"]["Plot!min_h"]
+    assert json.loads(layout_file.read_text())["layout"] == shipped["layout"]

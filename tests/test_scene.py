@@ -132,7 +132,7 @@ def test_every_json_schema_of_a_real_export_passes_foxglove_rules(export) -> Non
 
 def test_the_layout_names_only_exported_topics(export) -> None:
     layout = json.loads(Path(export["layout"]).read_text())
-    assert layout == json.loads(layout_json())
+    assert layout == json.loads(layout_json([0, 1, 2]))  # paper-coverage's drones
     assert {"configById", "layout", "globalVariables", "userNodes", "playbackConfig"} <= set(layout)
     kinds = {panel.split("!")[0] for panel in layout["configById"]}
     assert {"3D", "Plot", "StateTransitions"} <= kinds

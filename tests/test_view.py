@@ -178,7 +178,7 @@ def test_a_foxglove_client_sees_each_drone_where_the_recording_has_it(tmp_path: 
         viewer.stdout(),
     )
     assert ready["url"].endswith(f"ds.url=ws://127.0.0.1:{ready['port']}")
-    assert json.loads(layout.read_text()) == json.loads(layout_json())
+    assert json.loads(layout.read_text()) == json.loads(layout_json(run.scenario.drone_ids))
     counts = closed_counts(viewer)
     # the protocol
     assert client.subprotocol in SUBPROTOCOLS

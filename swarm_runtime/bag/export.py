@@ -162,7 +162,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     try:
         report = export_foxglove(run, out)
         if getattr(args, "layout", None):
-            write_layout(args.layout)
+            write_layout(args.layout, run.scenario.drone_ids)
             print(f"{args.layout}: Foxglove layout (Layouts > Import from file)")
     except OSError as exc:
         _err(f"{out}: cannot write ({exc.strerror or exc})")

@@ -8,6 +8,7 @@ rules, and ``tests/test_scene.py`` checks every channel of a real export against
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Iterable
 from pathlib import Path
@@ -15,7 +16,7 @@ from typing import Any
 
 from swarm_runtime.wire.messages import QP_STATUSES
 
-__all__ = ["FoxgloveChannels", "json_schemas", "layout_json", "write_layout"]
+__all__ = ["FoxgloveChannels", "json_schemas", "layout_for", "layout_json", "write_layout"]
 
 # ------------------------------------------------------------------------------------------------ schemas
 
@@ -182,19 +183,81 @@ class FoxgloveChannels:
 # ------------------------------------------------------------------------------------------------ layout
 
 
-def layout_json() -> str:
-    """The Foxglove layout shipped with the package (``swarm_runtime/layouts/swarm.json``): a 3D panel on
-    ``/scene`` and ``/room``, plots of min h, pair distances, drone 0's u vs u_des, QP solve time and status
-    counts, and a state-transitions panel of each drone's QP status. Foxglove's layout format:
-    ``configById`` (panel id -> config), ``layout`` (the split tree of panel ids), ``globalVariables``,
-    ``userNodes``, ``playbackConfig``."""
+#: One colour per drone in the per-drone panels (matplotlib's tab10, the shipped layout's first three
+#: first: drones 0-2 keep their colours); more drones cycle.
+DRONE_COLORS = (
+    "#1f77b4", "#d62728", "#e0a800", "#2ca02c", "#9467bd",
+    "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
+)  # fmt: skip
+
+
+def _shipped_layout() -> str:
     from importlib.resources import files
 
     return files("swarm_runtime").joinpath("layouts/swarm.json").read_text(encoding="utf-8")
 
 
-def write_layout(path: str | os.PathLike[str]) -> Path:
-    """Write :func:`layout_json` to ``path`` (import it in Foxglove: Layouts, Import from file).
+def _lighter(color: str) -> str:
+    """``color`` halfway to white (the task's u_des beside the safe u)."""
+    r, g, b = (int(color[k : k + 2], 16) for k in (1, 3, 5))
+    return "#" + "".join(f"{(c + 255) // 2:02x}" for c in (r, g, b))
+
+
+def _path(value: str, label: str, color: str | None = None) -> dict[str, Any]:
+    path: dict[str, Any] = {"value": value, "enabled": True, "timestampMethod": "receiveTime", "label": label}
+    if color is not None:
+        path["color"] = color
+    return path
+
+
+def layout_for(drone_ids: Iterable[int]) -> dict[str, Any]:
+    """The shipped layout with its per-drone panels over every drone of a run.
+
+    ``Plot!u`` (u vs u_des) and ``Plot!solve`` (QP solve time) get one line per drone (and per component),
+    ``StateTransitions!status`` one row per drone; the panels over the whole swarm are as shipped.
+
+    Parameters
+    ----------
+    drone_ids : iterable of int
+        The run's drones (``Scenario.drone_ids``).
+    """
+    layout = json.loads(_shipped_layout())
+    panels = layout["configById"]
+    ids = sorted(drone_ids)
+    color = {i: DRONE_COLORS[k % len(DRONE_COLORS)] for k, i in enumerate(ids)}
+    u_paths = []
+    for i in ids:
+        for comp in ("vx", "omega"):
+            u_paths.append(_path(f"/drone/{i}/u.{comp}", f"{i} u {comp}", color[i]))
+            u_paths.append(_path(f"/drone/{i}/u_des.{comp}", f"{i} u_des {comp}", _lighter(color[i])))
+    panels["Plot!u"]["paths"] = u_paths
+    panels["Plot!u"]["foxglovePanelTitle"] = "u (safe, dark) vs u_des (task, light) of every drone"
+    solve = panels["Plot!solve"]["paths"][:1]  # the worst drone's, over the swarm
+    solve += [_path(f"/drone/{i}/qp.solve_us", f"drone {i}", color[i]) for i in ids]
+    panels["Plot!solve"]["paths"] = solve
+    panels["StateTransitions!status"]["paths"] = [
+        {"value": f"/drone/{i}/qp.status", "label": f"drone {i}", "timestampMethod": "receiveTime"}
+        for i in ids
+    ]
+    return layout
+
+
+def layout_json(drone_ids: Iterable[int] | None = None) -> str:
+    """The Foxglove layout: a 3D panel on ``/scene`` and ``/room``, plots of min h, pair distances, u vs
+    u_des, QP solve time and status counts, and a state-transitions panel of each drone's QP status.
+
+    With ``drone_ids``, the per-drone panels cover exactly those drones (:func:`layout_for`); without,
+    the layout as shipped (``swarm_runtime/layouts/swarm.json``: drones 0-2). Foxglove's layout format:
+    ``configById`` (panel id -> config), ``layout`` (the split tree of panel ids), ``globalVariables``,
+    ``userNodes``, ``playbackConfig``."""
+    if drone_ids is None:
+        return _shipped_layout()
+    return json.dumps(layout_for(drone_ids), indent=2) + "\n"
+
+
+def write_layout(path: str | os.PathLike[str], drone_ids: Iterable[int] | None = None) -> Path:
+    """Write :func:`layout_json` (over ``drone_ids``) to ``path`` (import it in Foxglove: Layouts,
+    Import from file).
 
     Raises
     ------
@@ -202,5 +265,5 @@ def write_layout(path: str | os.PathLike[str]) -> Path:
         If ``path`` cannot be written.
     """
     out = Path(path)
-    out.write_text(layout_json(), encoding="utf-8")
+    out.write_text(layout_json(drone_ids), encoding="utf-8")
     return out

@@ -236,12 +236,6 @@ def main(argv: list[str] | None = None) -> int:
     setup_logging("viewer")
     stop = threading.Event()
     install_signal_handlers(stop)
-    if args.layout:
-        try:
-            write_layout(args.layout)
-        except OSError as exc:
-            log.error("cannot write the layout %s: %s", args.layout, exc.strerror or exc)
-            return 2
     try:
         creds = discovery.load_credentials(args.credentials)
         session = discovery.connect(args.connect, creds, what="viewer", timeout=args.start_timeout)
@@ -254,6 +248,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         run, config = discovery.join_run(session, args.run, timeout=args.start_timeout)
         scenario = scenario_from_map(config, source="config")
+        if args.layout:  # over the run's drones: known once its config is
+            try:
+                write_layout(args.layout, scenario.drone_ids)
+            except OSError as exc:
+                log.error("cannot write the layout %s: %s", args.layout, exc.strerror or exc)
+                return 2
         import foxglove
 
         context = foxglove.Context()

@@ -232,6 +232,65 @@ def test_a_foxglove_client_sees_each_drone_where_the_recording_has_it(tmp_path: 
 # ------------------------------------------------------------------------------------ a stalled client
 
 
+#: Drone 0 sees drone 1 at tick 0; drone 1 flies off out of its range: from t ~ 1 s the pair has no edge.
+PARTING = """
+name = "parting"
+dt = 0.02
+duration = 8.0
+mode = "realtime"
+[world]
+bounds = [[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]]
+detection_range = 2.5
+[cbf]
+enabled = false
+v_max = 0.5
+[task]
+kind = "hold"
+[[drones]]
+id = 0
+pose = [2.0, 3.0, 0.0]
+[[drones]]
+id = 1
+pose = [4.0, 3.0, 0.0]
+task = { kind = "waypoint", goal = [9.5, 3.0] }
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_a_viewer_that_joins_mid_run_guards_the_runs_initial_edges(tmp_path: Path) -> None:
+    """Started after the pair lost its edge, the viewer still guards tick 0's pair: it asks the world."""
+    scenario = tmp_path / "parting.toml"
+    scenario.write_text(PARTING, encoding="utf-8")
+    with ProcessSet(tmp_path / "logs") as ps:
+        run = Run(ps, tmp_path, str(scenario), 8.0)
+        run.start_rest()
+
+        def past(tick: int) -> bool:
+            return any(e.get("event") == "tick" and e["tick"] >= tick for e in run.world.status_events())
+
+        wait_for(lambda: past(150), PART_TIMEOUT, "the world to reach tick 150 (t = 3 s)")
+        viewer, ready = run.viewer()
+        client = FoxgloveClient(ready["ws"])
+        try:
+            assert client.pump(lambda: client.topic("/world/metrics"), 20)
+            client.subscribe(["/world/metrics"])
+            client.pump(None, PART_TIMEOUT)  # until the viewer closes the server at the end of the run
+        finally:
+            client.close()
+        run.wait()
+    states = Recording.open(run.out).world_states()
+    initial = {tuple(e) for e in states[0].edges}
+    assert initial == {(0, 1)}
+    metrics = [json.loads(p) for _, p in client.messages("/world/metrics")]
+    assert metrics, viewer.describe()
+    first = metrics[0]["tick"]
+    assert first >= 150 and not states[first].edges  # the first tick it saw has no edge to guard
+    for m in metrics:
+        assert [(p["i"], p["j"]) for p in m["pairs"] if p["guarded"]] == [(0, 1)], m
+        assert "min_distance_guarded" in m and m["initial_edges_kept"] == 0, m
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_a_client_that_stops_reading_costs_the_run_nothing(tmp_path: Path) -> None:

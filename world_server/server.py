@@ -141,6 +141,7 @@ class WorldServer:
         # The main loop's deadline while it blocks on commands (None: not waiting); read by the watchdog.
         self._deadline: float | None = None
         self._cmd_rx: zenoh.handlers.Handler | None = None
+        self._initial_state: bytes | None = None  # tick 0's world/state, served to late joiners
         self._rec: QueuedWriter | None = None
         if record is not None:
             self._rec = QueuedWriter(
@@ -238,6 +239,11 @@ class WorldServer:
     def _on_config_query(self, query: zenoh.Query) -> None:
         query.reply(keys.config(self.run), self._config_payload)
 
+    def _on_initial_query(self, query: zenoh.Query) -> None:
+        initial = self._initial_state  # set once, before tick 0's state is published; None: not started
+        if initial is not None:
+            query.reply(keys.world_initial(self.run), initial)
+
     # ------------------------------------------------------------------------------------ the run
 
     def serve(self) -> int:
@@ -250,6 +256,7 @@ class WorldServer:
         )
         with (
             s.declare_queryable(keys.config(run), self._on_config_query),
+            s.declare_queryable(keys.world_initial(run), self._on_initial_query),
             s.declare_subscriber(keys.cmd_all(run), zenoh.handlers.FifoChannel(CMD_QUEUE)) as cmd_sub,
             s.liveliness().declare_subscriber(keys.drone_alive_all(run), self._on_liveliness, history=True),
             s.liveliness().declare_subscriber(keys.recorder_alive(run), self._on_liveliness, history=True),
@@ -373,6 +380,8 @@ class WorldServer:
             {"hover": hover, "rejected": self.rejects.total, "wait_us": wait_us},
         )
         payload = messages.encode_world_state(state)
+        if tick == 0:
+            self._initial_state = payload
         state_pub.put(payload)
         self._record(keys.world_state(self.run), payload)
 

@@ -12,7 +12,7 @@ Topics (stable: one layout serves every run):
   <id>``, frame ``world``; metadata ``tick`` and ``t``): an arrow at its pose (heading), its FOV wedge (a
   translucent triangle fan of angle beta and radius :data:`FOV_RADIUS`, with its outline), its detection
   edges (lines to every neighbour it detects), its id as a text; and an entity ``guarded pairs``: a line
-  between the two drones of every guarded pair (an edge at the first tick seen) labelled with their
+  between the two drones of every guarded pair (an edge at tick 0, see below) labelled with their
   distance, red once below the safe distance;
 * ``/room`` (``foxglove.SceneUpdate``): the room outline;
 * JSON channels with JSON Schemas, per drone ``<id>``: ``/drone/<id>/pose``,
@@ -144,8 +144,9 @@ class SceneBuilder:
 
     Notes
     -----
-    Guarded pairs are the pairs with an edge in the first world state given (tick 0 when the builder sees
-    the run from its start, as the export and ``swarm run --view`` do).
+    Guarded pairs are the pairs with an edge at tick 0: those of :meth:`set_initial` (the viewer that
+    joins mid-run asks the world for tick 0's state), else of the first world state given (tick 0 when
+    the builder sees the run from its start, as the export and ``swarm run --view`` do).
     """
 
     def __init__(self, scenario: Scenario, drone_ids: Iterable[int] | None = None) -> None:
@@ -157,6 +158,12 @@ class SceneBuilder:
         self.initial: set[tuple[int, int]] | None = None
         self.guarded: set[tuple[int, int]] = set()
         self.last_cmd: dict[int, Command] = {}
+
+    def set_initial(self, edges: Iterable[tuple[int, int]]) -> None:
+        """The run's initial edges (tick 0's), and so its guarded pairs, whatever tick comes first."""
+        initial = {(int(i), int(j)) for i, j in edges}
+        self.guarded = {(min(i, j), max(i, j)) for i, j in initial}
+        self.initial = initial
 
     def topics(self) -> list[tuple[str, str]]:
         """Every channel as ``(topic, kind)``: declared up front, so each exists even if it stays empty."""
@@ -252,8 +259,7 @@ class SceneBuilder:
         """The scene, the metrics, the swarm's QP summary and each drone's pose at world state ``ws``."""
         fm = _fm()
         if self.initial is None:
-            self.initial = {(int(i), int(j)) for i, j in ws.edges}
-            self.guarded = {(min(i, j), max(i, j)) for i, j in self.initial}
+            self.set_initial(ws.edges)
         stamp = timestamp(stamp_ns)
         poses = {int(i): (x, y, th) for i, x, y, th in ws.poses}
         targets: dict[int, list[tuple[float, float]]] = {i: [] for i in poses}

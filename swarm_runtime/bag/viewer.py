@@ -111,6 +111,7 @@ class LiveView:
         self._latest: dict[str, Any] = {}  # key -> the payload (zenoh.ZBytes) of its newest sample
         self._wake = threading.Event()
         self._stopping = False
+        self._initial: tuple[tuple[int, int], ...] | None = None  # handed to the builder by the worker
         self._thread = threading.Thread(target=self._work, name="viewer-scene", daemon=True)
         self._thread.start()
 
@@ -123,6 +124,11 @@ class LiveView:
         self.counts.received += 1
         # No wake-up per sample: the worker drains once a frame (waking it for each sample cost the
         # run's processes the GIL and a thread switch per sample).
+
+    def set_initial_edges(self, edges: tuple[tuple[int, int], ...]) -> None:
+        """The run's initial edges, learnt after the samples began to flow: the worker hands them to the
+        builder before its next frame (the builder is the worker's alone)."""
+        self._initial = edges
 
     def _drain(self) -> None:
         latest, q = self._latest, self._queue
@@ -148,6 +154,9 @@ class LiveView:
         """Decode the newest sample of every key and log what it makes: detections, then commands, then
         the world state (whose QP summary uses the commands just seen)."""
         latest, self._latest = self._latest, {}
+        if self._initial is not None:
+            self.builder.set_initial(self._initial)
+            self._initial = None
         parsed = []
         for key, zbytes in latest.items():
             try:
@@ -258,6 +267,11 @@ def main(argv: list[str] | None = None) -> int:
 
         context = foxglove.Context()
         builder = SceneBuilder(scenario)
+        # Guarded pairs are tick 0's, not those of the first tick we see: ask the world for them (a run
+        # not started yet has none to give; then we see its tick 0 ourselves, or ask again below).
+        initial = discovery.initial_state(session, run)
+        if initial is not None:
+            builder.set_initial(initial.edges)
         sink = FoxgloveChannels(context, builder.topics())
         try:
             server = _start_server(args.host, args.port, run, context)
@@ -270,6 +284,8 @@ def main(argv: list[str] | None = None) -> int:
             discovery.WorldWatch(session, run) as world,
             session.declare_subscriber(keys.run_all(run), view.on_sample),
         ):
+            if initial is None and (initial := discovery.initial_state(session, run)) is not None:
+                view.set_initial_edges(initial.edges)  # tick 0 went out between the query and now
             print(f"swarm view: run {run} at ws://{args.host}:{server.port}; open {url}", flush=True)
             emit_status("ready", run=run, port=server.port, url=url, ws=f"ws://{args.host}:{server.port}")
             world.wait_gone(stop)

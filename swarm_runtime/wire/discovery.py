@@ -1,4 +1,5 @@
-"""Client-side plumbing shared by agents, the recorder and replay: connect, find the run, get its config."""
+"""Client-side plumbing shared by agents, the recorder, the viewer and replay: connect, find the run, get
+its config (and its initial state, for a client joining mid-run)."""
 
 from __future__ import annotations
 
@@ -101,6 +102,22 @@ def fetch_config(session: zenoh.Session, run: str, *, timeout: float) -> dict[st
         if time.monotonic() >= deadline:
             raise TransportError(f"run {run}: no world answered its config within {timeout:.0f} s")
         time.sleep(0.2)
+
+
+def initial_state(session: zenoh.Session, run: str, *, timeout: float = 2.0) -> messages.WorldState | None:
+    """Tick 0's world state of ``run`` (its initial poses and edges) from the world's queryable
+    (:func:`keys.world_initial`), or None: the run has not started yet (or its world predates it).
+
+    Raises nothing on a bad reply: it is logged and None returned (the caller falls back on what it sees).
+    """
+    for reply in session.get(keys.world_initial(run), timeout=timeout):
+        if reply.ok is not None:
+            try:
+                return messages.decode_world_state(reply.ok.payload.to_bytes())
+            except DecodeError as exc:
+                log.warning("run %s: the world's initial state does not decode: %s", run, exc)
+                return None
+    return None
 
 
 class WorldWatch:

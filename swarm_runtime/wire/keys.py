@@ -41,6 +41,13 @@ def world_state(run: str) -> str:
     return f"{PREFIX}/{run}/world/state"
 
 
+def world_initial(run: str) -> str:
+    """``swarm/<run>/world/initial``: the world's queryable (never published, so never recorded) that
+    answers with tick 0's ``world/state`` once the run has started: the run's initial poses and edges,
+    for a client that joins mid-run."""
+    return f"{PREFIX}/{run}/world/initial"
+
+
 def world_alive(run: str) -> str:
     """Liveliness token of the world server."""
     return f"{PREFIX}/{run}/world/alive"

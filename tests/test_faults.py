@@ -942,3 +942,54 @@ def test_slow_agents_realtime_zero_order_hold_and_stale_hover(tmp_path: Path) ->
         "held command age p50 / max ticks",
         f"{sorted(held.elements())[len(applied[late].applied) // 2]} / {max(held)}",
     )
+
+
+# ======================================================================= 7. realtime: the world stalls
+
+
+@pytest.mark.timeout(120)
+def test_a_stalled_world_is_told_from_a_slow_agent(tmp_path: Path) -> None:
+    """The world frozen 0.5 s mid-run (SIGSTOP, then SIGCONT: a stall of the whole machine as the world
+    sees it): every drone hovers for the stall, counted apart. Agent 1 answers 0.3 s late: its other
+    hovers are its own (slow agent); the prompt agents have none of their own after their first command."""
+    duration = 6.0
+    ticks = round(duration / DT)
+    slow, prompt = 1, (0, 2)
+    with by_hand(tmp_path, mode="realtime", duration=duration, delays={slow: 0.3}) as p:
+        p.monitor.wait_tick(100, 30, "tick 100 (2 s)", p.world)
+        os.kill(p.world.pid, signal.SIGSTOP)
+        try:
+            time.sleep(0.5)
+        finally:
+            os.kill(p.world.pid, signal.SIGCONT)
+        codes = p.ps.wait_all([p.world, p.recorder, *p.agents.values()], EXIT_TIMEOUT)
+        logs = p.logs()
+    assert codes == dict.fromkeys(codes, 0), f"{codes}\n{logs}"
+    done = world_done(p.world)
+    assert done["ticks"] == ticks
+    rec = Recording.open(p.out)
+    metrics = compute(rec)
+    # the world's counts and the recording's (world/state "stalled") agree
+    for name in ("hover_ticks", "stall_hover_ticks", "agent_hover_ticks"):
+        counted = {int(k): v for k, v in done[name].items()}
+        assert counted == {i: getattr(metrics, name).get(i, 0) for i in IDS}, name
+    assert done["stalled_ticks"] == metrics.stalled_ticks >= 1
+    stalled = [s.tick for s in rec.world_states() if s.extra.get("stalled")]
+    assert len(stalled) == metrics.stalled_ticks and min(stalled) >= 100
+    # the stall: every drone hovered for it, the prompt ones too
+    assert all(metrics.stall_hover_ticks[i] >= 1 for i in IDS), metrics.stall_hover_ticks
+    # the slow agent hovers every tick (its answers land 0.3 s > stale_after late): the others are its own
+    assert metrics.hover_ticks[slow] == ticks
+    assert metrics.agent_hover_ticks[slow] == ticks - metrics.stalled_ticks
+    # the prompt agents: no hover of their own once flying (5 % allowed for a loaded machine's own stalls)
+    states = rec.world_states()
+    for i in prompt:
+        flags = [i in s.extra.get("hover", []) and not s.extra.get("stalled") for s in states]
+        flying = next(k for k, s in enumerate(states) if i not in s.extra.get("hover", []))
+        assert sum(flags[flying:]) <= 0.05 * ticks, (i, metrics.agent_hover_ticks)
+    figure(
+        "world frozen 0.5 s (realtime, dt 0.02, stale 0.2)",
+        "stalled ticks / stall hovers / slow-agent hovers",
+        f"{metrics.stalled_ticks} / {sum(metrics.stall_hover_ticks.values())} / "
+        f"{sum(metrics.agent_hover_ticks.values())} (agent 1 0.3 s late)",
+    )

@@ -37,6 +37,7 @@ from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import keys, messages, transport
 from swarm_runtime.wire.messages import Detections, WorldState
 
+from .hover import world_stalled
 from .model import HOVER, Command3, WorldModel
 
 log = logging.getLogger("world")
@@ -73,6 +74,10 @@ class RunStats:
     ticks: int = 0
     rejected: int = 0
     hover_ticks: dict[int, int] = field(default_factory=dict)
+    # realtime hovers by cause (world_server.hover): the world itself late by > stale_after, or the agent
+    stall_hover_ticks: dict[int, int] = field(default_factory=dict)
+    agent_hover_ticks: dict[int, int] = field(default_factory=dict)
+    stalled_ticks: int = 0
     late_ticks: dict[int, int] = field(default_factory=dict)
     agent_timeouts: dict[int, int] = field(default_factory=dict)
     wait_us: list[float] = field(default_factory=list)
@@ -118,6 +123,8 @@ class WorldServer:
         self.ids = self.model.ids
         self.stats = RunStats(
             hover_ticks=dict.fromkeys(self.ids, 0),
+            stall_hover_ticks=dict.fromkeys(self.ids, 0),
+            agent_hover_ticks=dict.fromkeys(self.ids, 0),
             late_ticks=dict.fromkeys(self.ids, 0),
             agent_timeouts=dict.fromkeys(self.ids, 0),
         )
@@ -142,6 +149,7 @@ class WorldServer:
         self._deadline: float | None = None
         self._cmd_rx: zenoh.handlers.Handler | None = None
         self._initial_state: bytes | None = None  # tick 0's world/state, served to late joiners
+        self._stalled = False  # this tick, realtime: the world itself was late by more than stale_after
         self._rec: QueuedWriter | None = None
         if record is not None:
             self._rec = QueuedWriter(
@@ -319,6 +327,9 @@ class WorldServer:
             "ticks": st.ticks,
             "rejected": self.rejects.total,
             "hover_ticks": {str(k): v for k, v in st.hover_ticks.items()},
+            "stall_hover_ticks": {str(k): v for k, v in st.stall_hover_ticks.items()},
+            "agent_hover_ticks": {str(k): v for k, v in st.agent_hover_ticks.items()},
+            "stalled_ticks": st.stalled_ticks,
             "late_ticks": {str(k): v for k, v in st.late_ticks.items()},
             "agent_timeouts": {str(k): v for k, v in st.agent_timeouts.items()},
         }
@@ -372,12 +383,15 @@ class WorldServer:
     def _publish_state(
         self, tick: int, t: float, seen: dict, state_pub, hover: list[int], wait_us: float
     ) -> None:
+        extra = {"hover": hover, "rejected": self.rejects.total, "wait_us": wait_us}
+        if self._stalled:
+            extra["stalled"] = True  # only then: every other state stays as it was
         state = WorldState(
             tick,
             t,
             tuple(self.model.pose_rows()),
             tuple(WorldModel.edges(seen)),
-            {"hover": hover, "rejected": self.rejects.total, "wait_us": wait_us},
+            extra,
         )
         payload = messages.encode_world_state(state)
         if tick == 0:
@@ -411,11 +425,15 @@ class WorldServer:
             self._tick_sent.append(time.monotonic())
             sent = time.perf_counter()
             seen = self._publish_detections(tick, t, det_pubs)
+            self._stalled = False
             commands = collect(tick, wall0)
             wait_us = (time.perf_counter() - sent) * 1e6 if self.scenario.mode == "lockstep" else 0.0
             hover = [i for i in self.ids if i not in commands]
+            by_cause = self.stats.stall_hover_ticks if self._stalled else self.stats.agent_hover_ticks
             for i in hover:
                 self.stats.hover_ticks[i] += 1
+                by_cause[i] += 1
+            self.stats.stalled_ticks += self._stalled
             self._publish_state(tick, t, seen, state_pub, hover, wait_us)
             self.model.step(commands)
             self.stats.ticks = tick + 1
@@ -459,6 +477,7 @@ class WorldServer:
         time.sleep(max(0.0, wall0 + (tick + 1) * self.scenario.dt - time.monotonic()))
         self._drain_cmds()
         now = time.monotonic()
+        self._stalled = world_stalled(now, self._tick_sent, tick, self.scenario.dt, stale_after)
         commands: dict[int, Command3] = {}
         for i in self.ids:
             latest = self._latest[i]

@@ -25,6 +25,11 @@ class RunMetrics:
     (``qp.proximity``). ``ticks_relaxed`` counts the ticks at which at least one drone's QP was relaxed;
     ``max_slack_distance`` / ``max_slack_fov`` are the largest loosenings of the distance and the FOV
     rows over the run (``qp.slack``; 0 for recordings made before the field existed).
+
+    A hover is counted by cause (``world_server.hover``): ``stall_hover_ticks`` at the ticks at which the
+    world itself was late by more than ``stale_after`` (``stalled_ticks``, realtime, flagged ``stalled`` in
+    world/state: no agent could have flown), ``agent_hover_ticks`` at every other (a slow, silent or dead
+    agent). ``hover_ticks`` is their sum.
     """
 
     scenario: str
@@ -60,13 +65,17 @@ class RunMetrics:
     ticks_relaxed: int = 0
     max_slack_distance: float = 0.0
     max_slack_fov: float = 0.0
+    stall_hover_ticks: dict[int, int] = field(default_factory=dict)
+    agent_hover_ticks: dict[int, int] = field(default_factory=dict)
+    stalled_ticks: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able map (edges as [i, j] lists, drone keys as strings)."""
         out = asdict(self)
         out["initial_edges"] = [list(e) for e in self.initial_edges]
         out["initial_edges_lost"] = [list(e) for e in self.initial_edges_lost]
-        out["hover_ticks"] = {str(k): v for k, v in self.hover_ticks.items()}
+        for name in ("hover_ticks", "stall_hover_ticks", "agent_hover_ticks"):
+            out[name] = {str(k): v for k, v in getattr(self, name).items()}
         return out
 
 
@@ -114,6 +123,8 @@ def compute(rec: Recording, scenario: Scenario | None = None) -> RunMetrics:
     close_guarded: set[tuple[int, int]] = set()
     close_unguarded: set[tuple[int, int]] = set()
     hover: Counter[int] = Counter()
+    hover_by_cause: dict[bool, Counter[int]] = {True: Counter(), False: Counter()}  # stalled or not
+    stalled_ticks = 0
     rejected = 0
     waits = []
     for st in states:
@@ -136,9 +147,12 @@ def compute(rec: Recording, scenario: Scenario | None = None) -> RunMetrics:
                 elif dist < D:
                     close_unguarded.add(pair)
         extra = st.extra
+        stalled = extra.get("stalled") is True
+        stalled_ticks += stalled
         for i in extra.get("hover", []) or []:
             if isinstance(i, int):
                 hover[i] += 1
+                hover_by_cause[stalled][i] += 1
         if isinstance(extra.get("rejected"), int):
             rejected = max(rejected, extra["rejected"])
         if isinstance(extra.get("wait_us"), int | float) and extra["wait_us"] > 0:
@@ -184,6 +198,9 @@ def compute(rec: Recording, scenario: Scenario | None = None) -> RunMetrics:
         wall_time=wall,
         real_time_factor=rtf,
         hover_ticks=dict(sorted(hover.items())),
+        stall_hover_ticks=dict(sorted(hover_by_cause[True].items())),
+        agent_hover_ticks=dict(sorted(hover_by_cause[False].items())),
+        stalled_ticks=stalled_ticks,
         rejected_by_world=rejected,
         messages=rec.total,
         decode_errors=rec.decode_errors,
@@ -237,6 +254,11 @@ def summary_rows(m: RunMetrics) -> list[tuple[str, str]]:
         ("wall time", f(m.wall_time, "{:.2f}", " s")),
         ("real-time factor", f(m.real_time_factor, "{:.1f}", "x")),
         ("hover ticks", hover),
+        (
+            "hovers by cause",
+            f"{sum(m.agent_hover_ticks.values())} slow agent, {sum(m.stall_hover_ticks.values())} world "
+            f"stalled  (world late > stale_after on {m.stalled_ticks} ticks)",
+        ),
         ("rejected messages", str(m.rejected_by_world)),
         ("messages recorded", f"{m.messages}" + ("  (TRUNCATED file)" if m.truncated else "")),
     ]

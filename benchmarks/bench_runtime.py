@@ -12,7 +12,12 @@ BLOCK) and then, back to back under the same load:
 * ``new``: this tree's ``swarm run`` with its defaults (the world records, one agent process per drone);
 * ``new K=10`` at N >= 30: ``--drones-per-process 10``.
 
-Then once: a realtime run of N=30 (``--realtime-seconds``, default 60 s) with the new defaults.
+Then once: a realtime run of N=30 (``--realtime-seconds``, default 60 s) with the new defaults; or, with
+``--realtime-ns 10,20,30,40 --realtime-configs new,grouped --realtime-repeat 3``, each of those (one
+process per drone; 10 drones a process), to find which N each configuration holds in realtime.
+``--no-lockstep`` runs only the realtime part. A realtime run's hovers are counted by cause
+(``world_server.hover``): ``stall`` at the ticks at which the world itself was late by more than
+``stale_after`` (the machine stalled: no agent could have flown), ``agent`` at the others (a slow agent).
 
 Each run is a coverage scenario made on the fly (``benchmarks.runtime_scenario``), access control on, exactly as
 a user runs it. Measured per run, from its recording and from /proc (``benchmarks.runtime_procs``):
@@ -95,6 +100,9 @@ class RunResult:
     loss: str = ""
     late_frac: float | None = None
     hover_ticks: int = 0
+    stall_hover_ticks: int = 0
+    agent_hover_ticks: int = 0
+    stalled_ticks: int = 0
     cpu_us_per_tick: dict[str, float] = field(default_factory=dict)
     machine_busy: float | None = None
     elapsed_s: float = 0.0
@@ -209,6 +217,9 @@ def run_one(
         if not mcap.exists():
             return res
     res.hover_ticks = sum((summary.get("hover_ticks") or {}).values())
+    res.stall_hover_ticks = sum((summary.get("stall_hover_ticks") or {}).values())
+    res.agent_hover_ticks = sum((summary.get("agent_hover_ticks") or {}).values())
+    res.stalled_ticks = int(summary.get("stalled_ticks") or 0)
     rec = Recording.open(mcap)
     times = [m.log_time_ns for m in rec.messages(kinds=["world_state"])]
     states = rec.world_states()
@@ -328,14 +339,55 @@ def print_report(results: list[RunResult], args: argparse.Namespace) -> None:
             f"  N={n:<3d} {cfg:9s} ticks/s new/old {spread(ratios, '{:.2f}')};"
             f"  CPU per tick, all processes, new/old {spread(cpu, '{:.2f}')}"
         )
+    realtime: dict[tuple[int, str], list[RunResult]] = defaultdict(list)
+    for r in results:
+        if r.mode == "realtime":
+            realtime[(r.n, r.config)].append(r)
+    if realtime:
+        rt = Table(
+            "N",
+            "config",
+            "runs",
+            "ticks/s",
+            "late % of drone-ticks",
+            "hover: slow agent",
+            "hover: world stalled",
+            "stalled ticks",
+            "machine busy %",
+            "load before",
+            "holds",
+            title=f"Realtime (target {1 / DT:.0f} ticks/s, late <= 1 %, no hover from a slow agent); "
+            "per run, median [min, max]",
+            title_justify="left",
+        )
+        for (n, cfg), rs in sorted(realtime.items()):
+            holds = all(
+                r.ok and r.agent_hover_ticks == 0 and r.late_frac is not None and r.late_frac <= 0.01
+                for r in rs
+            )
+            rt.add_row(
+                str(n),
+                cfg,
+                str(len(rs)),
+                spread([r.ticks_per_s for r in rs], "{:.1f}"),
+                spread([100 * r.late_frac for r in rs if r.late_frac is not None], "{:.2f}"),
+                spread([r.agent_hover_ticks for r in rs]),
+                spread([r.stall_hover_ticks for r in rs]),
+                spread([r.stalled_ticks for r in rs]),
+                spread([100 * r.machine_busy for r in rs if r.machine_busy is not None]),
+                "; ".join(r.load_before for r in rs),
+                "yes" if holds else "no",
+            )
+        con.print(rt)
     for r in results:
         if r.mode == "realtime":
             print(
-                f"Realtime N={r.n} {r.config}: {r.ticks}/{r.ticks_asked} ticks, {_f(r.ticks_per_s, '{:.1f}')} ticks/s "
-                f"(target {1 / DT:.0f}), late {_f(r.late_frac and 100 * r.late_frac, '{:.2f}')} % of drone-ticks "
-                f"(target <= 1 %), hover ticks {r.hover_ticks} (target 0), recording "
-                f"{'lossless' if r.lossless else 'LOST: ' + r.loss}; CPU us/tick "
-                + ", ".join(f"{k} {v:.0f}" for k, v in r.cpu_us_per_tick.items())
+                f"Realtime N={r.n} {r.config} #{r.rep + 1}: {r.ticks}/{r.ticks_asked} ticks, "
+                f"{_f(r.ticks_per_s, '{:.1f}')} ticks/s (target {1 / DT:.0f}), late "
+                f"{_f(r.late_frac and 100 * r.late_frac, '{:.2f}')} % of drone-ticks (target <= 1 %), hover ticks "
+                f"{r.hover_ticks} ({r.agent_hover_ticks} slow agent, target 0; {r.stall_hover_ticks} world stalled "
+                f"on {r.stalled_ticks} ticks), recording {'lossless' if r.lossless else 'LOST: ' + r.loss}; "
+                "CPU us/tick " + ", ".join(f"{k} {v:.0f}" for k, v in r.cpu_us_per_tick.items())
             )
     bad = [r for r in results if not r.ok]
     for r in bad:
@@ -360,6 +412,14 @@ def main(argv: list[str] | None = None) -> int:
         "--realtime-seconds", type=float, help="realtime run length (default 60; --quick 10; 0: none)"
     )
     p.add_argument("--realtime-n", type=int, help="realtime drones (default 30; --quick 12)")
+    p.add_argument("--realtime-ns", help="comma-separated realtime drone counts (default: --realtime-n)")
+    p.add_argument(
+        "--realtime-configs",
+        default="new",
+        help="comma-separated realtime configurations: new (one process per drone), grouped (10 a process)",
+    )
+    p.add_argument("--realtime-repeat", type=int, default=1, help="repeats of each realtime run (default 1)")
+    p.add_argument("--no-lockstep", action="store_true", help="only the realtime runs")
     p.add_argument("--pingpong-count", type=int, default=2000, help="timed round trips of each ping-pong")
     p.add_argument("--profile", action="store_true", help="also profile the world and one agent with py-spy")
     p.add_argument("--profile-ns", default="3,12", help="drone counts to profile (default 3,12)")
@@ -371,6 +431,12 @@ def main(argv: list[str] | None = None) -> int:
     args.ticks = args.ticks or (QUICK_TICKS if args.quick else DEFAULT_TICKS)
     rt_s = args.realtime_seconds if args.realtime_seconds is not None else (10.0 if args.quick else 60.0)
     rt_n = args.realtime_n or (12 if args.quick else 30)
+    rt_ns = tuple(int(x) for x in args.realtime_ns.split(",")) if args.realtime_ns else (rt_n,)
+    by_name = {"new": NEW, "grouped": GROUPED}
+    try:
+        rt_configs = [by_name[c.strip()] for c in args.realtime_configs.split(",")]
+    except KeyError as exc:
+        p.error(f"--realtime-configs: unknown configuration {exc} (new, grouped)")
     tmp = tempfile.TemporaryDirectory(prefix="bench-runtime-")
     workdir = Path(args.keep) if args.keep else Path(tmp.name)
     workdir.mkdir(parents=True, exist_ok=True)
@@ -378,7 +444,7 @@ def main(argv: list[str] | None = None) -> int:
     log(f"baseline {args.baseline} extracted to {baseline}; load average {loadavg()}")
     results: list[RunResult] = []
     t_all = time.monotonic()
-    for rep in range(args.repeat):
+    for rep in range(0 if args.no_lockstep else args.repeat):
         for n in ns:
             pp = pingpong_measure(count=args.pingpong_count).get("recv", {})
             for cfg in (OLD, NEW, *((GROUPED,) if n >= 30 else ())):
@@ -389,12 +455,17 @@ def main(argv: list[str] | None = None) -> int:
                     f"[#{rep + 1} N={n} {cfg.name}] {_f(r.ticks_per_s)} ticks/s, p50 {_f(r.wait_p50_us)} us "
                     f"(RTT {_f(r.rtt_p50_us)} us), lossless {r.lossless}{'  ERROR ' + r.error[:200] if r.error else ''}"
                 )
-    if rt_s > 0:
-        r = run_one(rt_n, NEW, round(rt_s / DT), "realtime", 0, workdir, baseline)
-        results.append(r)
-        log(
-            f"[realtime N={rt_n}] late {_f(r.late_frac, '{:.4f}')}, hover {r.hover_ticks}, lossless {r.lossless}"
-        )
+    for rep in range(args.realtime_repeat if rt_s > 0 else 0):
+        for n in rt_ns:
+            for cfg in rt_configs:
+                r = run_one(n, cfg, round(rt_s / DT), "realtime", rep, workdir, baseline)
+                results.append(r)
+                log(
+                    f"[#{rep + 1} realtime N={n} {cfg.name}] {_f(r.ticks_per_s, '{:.1f}')} ticks/s, late "
+                    f"{_f(r.late_frac, '{:.4f}')}, hover {r.hover_ticks} ({r.agent_hover_ticks} agent, "
+                    f"{r.stall_hover_ticks} stall on {r.stalled_ticks} ticks), lossless {r.lossless}, "
+                    f"load {r.load_before}"
+                )
     log(f"benchmark took {time.monotonic() - t_all:.0f} s")
     print_report(results, args)
     if args.profile:

@@ -25,6 +25,16 @@ def test_run_level_keys_match_design_table(run):
 
 
 @pytest.mark.parametrize("run", RUNS)
+def test_the_initial_state_is_queried_not_published(run):
+    """``world/initial`` is a queryable's key (tick 0's state for late joiners), no sample's: ``parse``,
+    which names the keys samples come on (and recordings hold), does not know it."""
+    assert keys.world_initial(run) == f"swarm/{run}/world/initial"
+    with pytest.raises(ValueError):
+        keys.parse(keys.world_initial(run))
+    assert keys.message_kind(keys.world_initial(run)) is None
+
+
+@pytest.mark.parametrize("run", RUNS)
 @pytest.mark.parametrize("drone_id", IDS)
 def test_drone_keys_match_design_table(run, drone_id):
     assert keys.drone_root(run, drone_id) == f"swarm/{run}/drone/{drone_id}"

@@ -37,6 +37,7 @@ from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import keys, messages, transport
 from swarm_runtime.wire.messages import WorldState
 
+from .hover import world_stalled
 from .model import HOVER, Command3, WorldModel
 from .sensor import SensorModel, tick_detections
 
@@ -74,6 +75,10 @@ class RunStats:
     ticks: int = 0
     rejected: int = 0
     hover_ticks: dict[int, int] = field(default_factory=dict)
+    # realtime hovers by cause (world_server.hover): the world itself late by > stale_after, or the agent
+    stall_hover_ticks: dict[int, int] = field(default_factory=dict)
+    agent_hover_ticks: dict[int, int] = field(default_factory=dict)
+    stalled_ticks: int = 0
     late_ticks: dict[int, int] = field(default_factory=dict)
     agent_timeouts: dict[int, int] = field(default_factory=dict)
     wait_us: list[float] = field(default_factory=list)
@@ -120,6 +125,8 @@ class WorldServer:
         self.ids = self.model.ids
         self.stats = RunStats(
             hover_ticks=dict.fromkeys(self.ids, 0),
+            stall_hover_ticks=dict.fromkeys(self.ids, 0),
+            agent_hover_ticks=dict.fromkeys(self.ids, 0),
             late_ticks=dict.fromkeys(self.ids, 0),
             agent_timeouts=dict.fromkeys(self.ids, 0),
         )
@@ -143,6 +150,8 @@ class WorldServer:
         # The main loop's deadline while it blocks on commands (None: not waiting); read by the watchdog.
         self._deadline: float | None = None
         self._cmd_rx: zenoh.handlers.Handler | None = None
+        self._initial_state: bytes | None = None  # tick 0's world/state, served to late joiners
+        self._stalled = False  # this tick, realtime: the world itself was late by more than stale_after
         self._rec: QueuedWriter | None = None
         if record is not None:
             self._rec = QueuedWriter(
@@ -240,6 +249,11 @@ class WorldServer:
     def _on_config_query(self, query: zenoh.Query) -> None:
         query.reply(keys.config(self.run), self._config_payload)
 
+    def _on_initial_query(self, query: zenoh.Query) -> None:
+        initial = self._initial_state  # set once, before tick 0's state is published; None: not started
+        if initial is not None:
+            query.reply(keys.world_initial(self.run), initial)
+
     # ------------------------------------------------------------------------------------ the run
 
     def serve(self) -> int:
@@ -252,6 +266,7 @@ class WorldServer:
         )
         with (
             s.declare_queryable(keys.config(run), self._on_config_query),
+            s.declare_queryable(keys.world_initial(run), self._on_initial_query),
             s.declare_subscriber(keys.cmd_all(run), zenoh.handlers.FifoChannel(CMD_QUEUE)) as cmd_sub,
             s.liveliness().declare_subscriber(keys.drone_alive_all(run), self._on_liveliness, history=True),
             s.liveliness().declare_subscriber(keys.recorder_alive(run), self._on_liveliness, history=True),
@@ -314,6 +329,9 @@ class WorldServer:
             "ticks": st.ticks,
             "rejected": self.rejects.total,
             "hover_ticks": {str(k): v for k, v in st.hover_ticks.items()},
+            "stall_hover_ticks": {str(k): v for k, v in st.stall_hover_ticks.items()},
+            "agent_hover_ticks": {str(k): v for k, v in st.agent_hover_ticks.items()},
+            "stalled_ticks": st.stalled_ticks,
             "late_ticks": {str(k): v for k, v in st.late_ticks.items()},
             "agent_timeouts": {str(k): v for k, v in st.agent_timeouts.items()},
         }
@@ -365,14 +383,19 @@ class WorldServer:
     def _publish_state(
         self, tick: int, t: float, seen: dict, state_pub, hover: list[int], wait_us: float
     ) -> None:
+        extra = {"hover": hover, "rejected": self.rejects.total, "wait_us": wait_us}
+        if self._stalled:
+            extra["stalled"] = True  # only then: every other state stays as it was
         state = WorldState(
             tick,
             t,
             tuple(self.model.pose_rows()),
             tuple(WorldModel.edges(seen)),
-            {"hover": hover, "rejected": self.rejects.total, "wait_us": wait_us},
+            extra,
         )
         payload = messages.encode_world_state(state)
+        if tick == 0:
+            self._initial_state = payload
         state_pub.put(payload)
         self._record(keys.world_state(self.run), payload)
 
@@ -402,11 +425,15 @@ class WorldServer:
             self._tick_sent.append(time.monotonic())
             sent = time.perf_counter()
             seen = self._publish_detections(tick, t, det_pubs)
+            self._stalled = False
             commands = collect(tick, wall0)
             wait_us = (time.perf_counter() - sent) * 1e6 if self.scenario.mode == "lockstep" else 0.0
             hover = [i for i in self.ids if i not in commands]
+            by_cause = self.stats.stall_hover_ticks if self._stalled else self.stats.agent_hover_ticks
             for i in hover:
                 self.stats.hover_ticks[i] += 1
+                by_cause[i] += 1
+            self.stats.stalled_ticks += self._stalled
             self._publish_state(tick, t, seen, state_pub, hover, wait_us)
             self.model.step(commands)
             self.stats.ticks = tick + 1
@@ -450,6 +477,7 @@ class WorldServer:
         time.sleep(max(0.0, wall0 + (tick + 1) * self.scenario.dt - time.monotonic()))
         self._drain_cmds()
         now = time.monotonic()
+        self._stalled = world_stalled(now, self._tick_sent, tick, self.scenario.dt, stale_after)
         commands: dict[int, Command3] = {}
         for i in self.ids:
             latest = self._latest[i]

@@ -3,6 +3,7 @@ the Dask path and Ctrl-C. Every run here is short (a few seconds of sim time, N 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import signal
@@ -205,7 +206,12 @@ def test_the_standard_sweep_is_built_in() -> None:
     sweep = load_sweep("standard")
     assert sweep.counts == (3, 4, 6, 8, 10, 12)
     assert len(sweep.counts) * len(sweep.seeds) >= 100
-    assert {"paper", "safe"} <= set(sweep.variants)
+    assert {"paper", "safe", "safe-range"} <= set(sweep.variants)
+    # safe-range is safe with the range row on (DESIGN.md; issue 16), the others without it
+    safe, safe_range = sweep.scenario("safe", 4, 0), sweep.scenario("safe-range", 4, 0)
+    assert safe_range.cbf == dataclasses.replace(safe.cbf, range_row=True)
+    assert safe_range.world == safe.world and safe_range.drones == safe.drones
+    assert not sweep.scenario("paper", 4, 0).cbf.range_row
 
 
 def test_formation_rotation_counts_signed_laps() -> None:

@@ -13,6 +13,7 @@ from swarm_runtime.control.cbf import CbfParams
 from swarm_runtime.control.controller import DroneController
 from swarm_runtime.control.tracking import TrackingParams
 
+from .sensing import SensorConfig
 from .toml_io import dumps_toml, plain
 
 #: The [cbf] fields of the range row (DESIGN.md), left out of ``to_map`` while it is off and they are default.
@@ -211,6 +212,8 @@ class Scenario:
         Free one-line description.
     tracking : TrackingParams or None
         The ``[tracking]`` table; None (absent) is off, and :meth:`to_map` then has no ``tracking``.
+    sensor : SensorConfig or None
+        The ``[sensor]`` table; None (absent) is perfect sensing, and :meth:`to_map` then has no ``sensor``.
     """
 
     name: str
@@ -225,6 +228,7 @@ class Scenario:
     drones: tuple[DroneConfig, ...]
     description: str = ""
     tracking: TrackingParams | None = None
+    sensor: SensorConfig | None = None
 
     @property
     def ticks(self) -> int:
@@ -327,6 +331,8 @@ class Scenario:
             out["tracking"] = {
                 f.name: plain(getattr(self.tracking, f.name)) for f in dataclasses.fields(TrackingParams)
             }
+        if self.sensor is not None:
+            out["sensor"] = self.sensor.to_map()
         return out
 
     def to_toml(self) -> str:

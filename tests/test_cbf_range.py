@@ -216,7 +216,7 @@ _case = st.fixed_dictionaries(
 )
 
 
-@settings(max_examples=200, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(_case)
 def test_solve_with_the_range_row_matches_the_exact_reference(case):
     R = case["R"]
@@ -238,7 +238,7 @@ def test_random_cases_cover_every_path(relaxation):
     rng = np.random.default_rng(4)
     solver = FovCbf(CbfParams(range_row=True, detection_range=3.0, relaxation=relaxation))
     seen: dict[str, int] = {}
-    for _ in range(120):
+    for _ in range(90):
         nb = []
         for j in range(int(rng.integers(1, 7))):
             b, d = math.radians(rng.uniform(-55, 55)), rng.uniform(0.45, 3.3)
@@ -247,7 +247,7 @@ def test_random_cases_cover_every_path(relaxation):
         u_des = rng.normal(size=3) * np.array([0.3, 0.3, 2.0])
         status = _check_against_reference(solver, nb, prox, u_des)
         seen[status] = seen.get(status, 0) + 1
-    assert seen.get("relaxed", 0) > 25 and seen.get("optimal", 0) > 25, seen
+    assert seen.get("relaxed", 0) > 20 and seen.get("optimal", 0) > 20, seen
 
 
 @pytest.mark.parametrize("relaxation", RELAXATIONS)

@@ -14,8 +14,11 @@ from shapely.geometry import MultiPoint, Point, Polygon
 
 from swarm_runtime.control.coverage import (
     Density,
+    _pairwise_sum,
+    _uniform_moments,
     ccw,
     cell_moments,
+    cell_pieces,
     coverage_cost,
     coverage_law,
     coverage_law_body,
@@ -472,3 +475,67 @@ def test_lloyd_iteration_decreases_cost_monotonically(start, density):
     diffs = np.diff(costs)
     assert np.all(diffs <= 1e-9 * costs[0]), costs
     assert costs[-1] < 0.5 * costs[0]
+
+
+# ------------------------------------------------------------------- the scalar sums are numpy's, bit for bit
+
+
+def numpy_uniform_moments(pieces) -> tuple[float, float, float, float]:
+    """The closed-form uniform sums as numpy expressions (the form the scalar sums replaced)."""
+    tri, sec, r = pieces.triangles, pieces.sectors, pieces.radius
+    mass = mx = my = second = 0.0
+    if tri.size:
+        a, b = tri[:, 0], tri[:, 1]
+        area = 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+        mass += float(area.sum())
+        mx += float((area * (a[:, 0] + b[:, 0]) / 3.0).sum())
+        my += float((area * (a[:, 1] + b[:, 1]) / 3.0).sum())
+        second += float((area / 6.0 * ((a * a).sum(1) + (b * b).sum(1) + (a * b).sum(1))).sum())
+    if sec.size:
+        theta0, sweep = sec[:, 0], sec[:, 1]
+        first = (2.0 / 3.0) * r**3 * np.sin(sweep / 2.0)
+        mid = theta0 + sweep / 2.0
+        mass += float((0.5 * r * r * sweep).sum())
+        mx += float((first * np.cos(mid)).sum())
+        my += float((first * np.sin(mid)).sum())
+        second += float((r**4 * sweep / 4.0).sum())
+    return mass, mx, my, second
+
+
+def bits(values) -> list[str]:
+    return [float(v).hex() for v in values]
+
+
+def test_scalar_uniform_sums_are_numpys_bit_for_bit():
+    """The scalar sums give exactly what the numpy expressions gave (signed zeros too), so a run's poses do
+    not move: random cells with 0-11 neighbours, drones inside, on the border and outside Q, small and huge
+    discs."""
+    rng = np.random.default_rng(7)
+    checked = 0
+    for trial in range(3000):
+        p = (float(rng.uniform(-1, 11)), float(rng.uniform(-1, 7)))
+        if trial % 7 == 0:
+            p = (float(rng.choice([0.0, 5.0, 10.0])), float(rng.choice([0.0, 3.0, 6.0])))
+        nbs = [(float(rng.uniform(0, 10)), float(rng.uniform(0, 6))) for _ in range(int(rng.integers(0, 12)))]
+        r = float(rng.choice([3.0, 0.5, 20.0, float(rng.uniform(0.1, 6.0))]))
+        polygon = voronoi_polygon(p, nbs, RECT)
+        if not polygon:
+            continue
+        pieces = cell_pieces(p, polygon, r)
+        expected = numpy_uniform_moments(pieces)
+        assert bits(_uniform_moments(pieces)) == bits(expected)
+        m = cell_moments(p, nbs, RECT, r)
+        ox, oy = pieces.origin
+        assert bits((m.mass, *m.first, m.second)) == bits(
+            (expected[0], expected[1] + ox * expected[0], expected[2] + oy * expected[0], expected[3])
+        )
+        checked += 1
+    assert checked > 2000
+
+
+@pytest.mark.parametrize("n", [*range(0, 20), 63, 64, 65, 127, 128, 129, 200, 300, 1000])
+def test_pairwise_sum_is_numpys_order(n):
+    rng = np.random.default_rng(n)
+    for _ in range(20):
+        values = (rng.standard_normal(n) * 10.0 ** rng.integers(-8, 8, n)).tolist()
+        assert _pairwise_sum(values).hex() == float(np.array(values).sum()).hex()

@@ -165,17 +165,38 @@ def cell_pieces(p: Sequence[float], polygon: Sequence[Point], sensing_radius: fl
     """Decompose ``polygon ∩ disc(p, sensing_radius)`` (eq. 12) into a signed fan about ``p``."""
     px, py = float(p[0]), float(p[1])
     r = float(sensing_radius)
+    inside_segments, sectors = _fan(px, py, polygon, r)
+    triangles = np.array(inside_segments, dtype=float).reshape(-1, 2, 2)
+    return CellPieces((px, py), r, triangles, np.array(sectors, dtype=float).reshape(-1, 2))
+
+
+def _fan(
+    px: float, py: float, polygon: Sequence[Point], r: float
+) -> tuple[list[tuple[Point, Point]], list[tuple[float, float]]]:
+    """:func:`cell_pieces` as plain lists: the triangles' ``(a, b)`` and the sectors' ``(theta0, dtheta)``
+    (the uniform density's sums need no arrays, and building them cost more than the sums)."""
     rel = [(x - px, y - py) for x, y in polygon]
     inside_segments: list[tuple[Point, Point]] = []
     any_outside = False
-    for k in range(len(rel)):
+    rr = r * r
+    count = len(rel)
+    for k in range(count):
         ax, ay = rel[k]
-        bx, by = rel[(k + 1) % len(rel)]
+        bx, by = rel[(k + 1) % count]
         params = _segment_circle_params(ax, ay, bx, by, r)
         if params is None:
             # Tangent or missing: outside. (A midpoint test would call an edge inside when its midpoint
             # is exactly the tangent point, e.g. p = (5, 3), r = 3 in the 10 x 6 rectangle.)
             any_outside = True
+            continue
+        if not params:  # the common case, an edge with no crossing: one piece, s from 0 to 1
+            mx, my = ax + 0.5 * (bx - ax), ay + 0.5 * (by - ay)
+            if mx * mx + my * my <= rr:
+                # The general case's arithmetic at s = 0 and 1, signed zeros included.
+                start = (ax + 0.0 * (bx - ax), ay + 0.0 * (by - ay))
+                inside_segments.append((start, (ax + (bx - ax), ay + (by - ay))))
+            else:
+                any_outside = True
             continue
         cuts = [0.0, *params, 1.0]
         for s0, s1 in zip(cuts[:-1], cuts[1:], strict=True):
@@ -183,7 +204,7 @@ def cell_pieces(p: Sequence[float], polygon: Sequence[Point], sensing_radius: fl
             mx, my = ax + sm * (bx - ax), ay + sm * (by - ay)
             start = (ax + s0 * (bx - ax), ay + s0 * (by - ay))
             end = (ax + s1 * (bx - ax), ay + s1 * (by - ay))
-            if mx * mx + my * my <= r * r:
+            if mx * mx + my * my <= rr:
                 inside_segments.append((start, end))
             else:
                 any_outside = True
@@ -204,8 +225,7 @@ def cell_pieces(p: Sequence[float], polygon: Sequence[Point], sensing_radius: fl
                 sweep = (a1 - a0) % (2.0 * math.pi)
                 if sweep > 0.0:
                     sectors.append((a0, sweep))
-    triangles = np.array(inside_segments, dtype=float).reshape(-1, 2, 2)
-    return CellPieces((px, py), r, triangles, np.array(sectors, dtype=float).reshape(-1, 2))
+    return inside_segments, sectors
 
 
 def _contains_origin(polygon: Sequence[Point]) -> bool:
@@ -236,26 +256,78 @@ class CellMoments:
 
 
 def _uniform_moments(pieces: CellPieces) -> tuple[float, float, float, float]:
-    tri, sec, r = pieces.triangles, pieces.sectors, pieces.radius
+    tri = [((ax, ay), (bx, by)) for (ax, ay), (bx, by) in pieces.triangles.tolist()]
+    return _uniform_sums(tri, [(t0, dt) for t0, dt in pieces.sectors.tolist()], pieces.radius)
+
+
+def _uniform_sums(
+    triangles: Sequence[tuple[Point, Point]], sectors: Sequence[tuple[float, float]], r: float
+) -> tuple[float, float, float, float]:
+    """Mass, first moment (about the drone) and polar second moment of the uniform density over the fan.
+
+    Closed forms per triangle ``(0, a, b)`` and per sector, summed in scalar Python with exactly the
+    arithmetic of the numpy expressions they replace (elementwise, then :func:`_pairwise_sum`, numpy's
+    summation order), so the sums are bit for bit those numpy gave; at a dozen pieces numpy's per-call
+    overhead was most of a cell's cost. The sines and cosines stay numpy's (its float64 ``sin`` / ``cos``
+    may differ from libm's in the last bit on some CPUs).
+    """
     mass = mx = my = second = 0.0
-    if tri.size:
-        a, b = tri[:, 0], tri[:, 1]
-        area = 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-        mass += float(area.sum())
-        mx += float((area * (a[:, 0] + b[:, 0]) / 3.0).sum())
-        my += float((area * (a[:, 1] + b[:, 1]) / 3.0).sum())
-        second += float((area / 6.0 * ((a * a).sum(1) + (b * b).sum(1) + (a * b).sum(1))).sum())
-    if sec.size:
-        theta0, sweep = sec[:, 0], sec[:, 1]
-        area = 0.5 * r * r * sweep
+    if triangles:
+        areas, fx, fy, polar = [], [], [], []
+        for (ax, ay), (bx, by) in triangles:
+            area = 0.5 * (ax * by - ay * bx)
+            areas.append(area)
+            fx.append(area * (ax + bx) / 3.0)
+            fy.append(area * (ay + by) / 3.0)
+            polar.append(area / 6.0 * ((ax * ax + ay * ay) + (bx * bx + by * by) + (ax * bx + ay * by)))
+        mass += _pairwise_sum(areas)
+        mx += _pairwise_sum(fx)
+        my += _pairwise_sum(fy)
+        second += _pairwise_sum(polar)
+    if sectors:
+        sweep = np.array([dtheta for _, dtheta in sectors])
+        mid = np.array([theta0 for theta0, _ in sectors]) + sweep / 2.0
+        half_sin = (np.sin(sweep / 2.0)).tolist()
+        cos_mid, sin_mid = np.cos(mid).tolist(), np.sin(mid).tolist()
         # Centroid of a sector at distance 4 r sin(sweep/2) / (3 sweep) along its bisector.
-        first = (2.0 / 3.0) * r**3 * np.sin(sweep / 2.0)
-        mid = theta0 + sweep / 2.0
-        mass += float(area.sum())
-        mx += float((first * np.cos(mid)).sum())
-        my += float((first * np.sin(mid)).sum())
-        second += float((r**4 * sweep / 4.0).sum())
+        scale, rr, r4 = (2.0 / 3.0) * r**3, 0.5 * r * r, r**4
+        sweeps = sweep.tolist()
+        first = [scale * v for v in half_sin]
+        mass += _pairwise_sum([rr * v for v in sweeps])
+        mx += _pairwise_sum([f * c for f, c in zip(first, cos_mid, strict=True)])
+        my += _pairwise_sum([f * s for f, s in zip(first, sin_mid, strict=True)])
+        second += _pairwise_sum([r4 * v / 4.0 for v in sweeps])
     return mass, mx, my, second
+
+
+def _pairwise_sum(values: list[float]) -> float:
+    """``float(np.array(values).sum())`` in scalar Python: numpy's pairwise summation order, bit for bit
+    (in order below 8 items; 8 running partial sums up to 128; halves, each a multiple of 8, above)."""
+    n = len(values)
+    if n < 8:
+        total = 0.0
+        for v in values:
+            total += v
+        return total
+    if n <= 128:
+        r0, r1, r2, r3, r4, r5, r6, r7 = values[:8]
+        end = n - n % 8
+        for i in range(8, end, 8):
+            r0 += values[i]
+            r1 += values[i + 1]
+            r2 += values[i + 2]
+            r3 += values[i + 3]
+            r4 += values[i + 4]
+            r5 += values[i + 5]
+            r6 += values[i + 6]
+            r7 += values[i + 7]
+        total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        for v in values[end:]:
+            total += v
+        return total
+    half = n // 2
+    half -= half % 8
+    return _pairwise_sum(values[:half]) + _pairwise_sum(values[half:])
 
 
 def _gaussian_moments(pieces: CellPieces, density: Density) -> tuple[float, float, float, float]:
@@ -338,12 +410,14 @@ def cell_moments(
     polygon = voronoi_polygon(p, neighbors, bounds)
     if not polygon:
         return CellMoments(0.0, (float(p[0]), float(p[1])), 0.0)
-    pieces = cell_pieces(p, polygon, sensing_radius)
-    if dens.kind == "uniform":
-        mass, mx, my, second = _uniform_moments(pieces)
+    if dens.kind == "uniform":  # the fan as lists: no arrays to build (the same sums, see _uniform_sums)
+        ox, oy, r = float(p[0]), float(p[1]), float(sensing_radius)
+        triangles, sectors = _fan(ox, oy, polygon, r)
+        mass, mx, my, second = _uniform_sums(triangles, sectors, r)
     else:
+        pieces = cell_pieces(p, polygon, sensing_radius)
         mass, mx, my, second = _gaussian_moments(pieces, dens)
-    ox, oy = pieces.origin
+        ox, oy = pieces.origin
     return CellMoments(mass, (mx + ox * mass, my + oy * mass), second)
 
 

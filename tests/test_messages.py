@@ -855,3 +855,196 @@ def test_every_schema_node_has_a_type():
     assert qp["proximity"]["items"]["type"] == "integer"
     assert set(qp["slack"]["properties"]) == {"fov", "distance"}
     assert SCHEMAS["detections"]["properties"]["proximity"]["type"] == "array"
+
+
+# ----------------------------------------------------------------- the round trip without bytes (lossless_*)
+
+_ODD_FLOATS = st.sampled_from([0.0, -0.0, 1.5, -2.25e-300, 1e308, math.inf, -math.inf, math.nan])
+
+
+def _number():
+    """Plain floats mostly, and everything the wire would change or refuse: ints, bools, numpy floats,
+    non-finite values."""
+    import numpy as np
+
+    return st.one_of(
+        st.floats(allow_nan=False, allow_infinity=False),
+        _ODD_FLOATS,
+        st.integers(-5, 5),
+        st.booleans(),
+        st.floats(allow_nan=False, allow_infinity=False).map(np.float64),
+    )
+
+
+def _ident():
+    return st.one_of(st.integers(0, 40), st.sampled_from([-1, 2**62, 2**62 + 1, True]))
+
+
+def _seq(item, min_size=0, max_size=4):
+    return st.one_of(
+        st.lists(item, min_size=min_size, max_size=max_size).map(tuple),
+        st.lists(item, min_size=min_size, max_size=max_size),
+    )
+
+
+def _points(width: int):
+    return _seq(
+        st.tuples(_ident(), *[_number()] * (width - 1)) | st.lists(_number(), min_size=width, max_size=width)
+    )
+
+
+def _stamp_tick():
+    return st.one_of(st.integers(0, 10**6), st.sampled_from([-1, True]))
+
+
+def _assert_lossless_is_the_round_trip(msg, lossless, encode, decode) -> bool:
+    """lossless(msg) is None, or msg itself and equal, types and signed zeros included, to the real round
+    trip. Returns whether it took the shortcut."""
+    same = lossless(msg)
+    if same is None:
+        return False
+    assert same is msg
+    assert repr(decode(encode(msg))) == repr(msg)
+    return True
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    tick=_stamp_tick(),
+    t=_number(),
+    pose=_seq(_number(), 3, 3) | _seq(_number(), 2, 4),
+    neighbors=_points(3),
+    proximity=_points(3),
+)
+def test_lossless_detections_is_the_round_trip(tick, t, pose, neighbors, proximity):
+    msg = Detections(tick, t, pose, neighbors, proximity)
+    _assert_lossless_is_the_round_trip(
+        msg, messages.lossless_detections, messages.encode_detections, messages.decode_detections
+    )
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    tick=_stamp_tick(),
+    t=_number(),
+    u=_seq(_number(), 3, 3),
+    u_des=_seq(_number(), 3, 3),
+    status=st.sampled_from([*QP_STATUSES, "bogus"]),
+    solve_us=_number(),
+    used=_seq(_ident()),
+    h=_points(4),
+    proximity=_seq(_ident()),
+    slack=st.tuples(_number(), _number()),
+)
+def test_lossless_cmd_is_the_round_trip(tick, t, u, u_des, status, solve_us, used, h, proximity, slack):
+    msg = Command(tick, t, u, u_des, QpReport(status, solve_us, used, h, proximity, *slack))
+    try:
+        _assert_lossless_is_the_round_trip(
+            msg, messages.lossless_cmd, messages.encode_cmd, messages.decode_cmd
+        )
+    except (DecodeError, TypeError, ValueError):
+        # The real round trip refuses it (or the encoder cannot take it): the shortcut must not have
+        # taken it either.
+        assert messages.lossless_cmd(msg) is None
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    tick=_stamp_tick(),
+    t=_number(),
+    poses=_points(4),
+    edges=_seq(st.tuples(_ident(), _ident()) | st.lists(_ident(), min_size=2, max_size=2)),
+    extra=st.dictionaries(
+        st.sampled_from(["hover", "rejected", "wait_us", "tick", "poses"]),
+        st.one_of(_number(), st.lists(_ident(), max_size=3), st.tuples(_ident()), st.text(max_size=3)),
+        max_size=3,
+    ),
+)
+def test_lossless_world_state_is_the_round_trip(tick, t, poses, edges, extra):
+    msg = WorldState(tick, t, poses, edges, extra)
+    try:
+        _assert_lossless_is_the_round_trip(
+            msg, messages.lossless_world_state, messages.encode_world_state, messages.decode_world_state
+        )
+    except (DecodeError, TypeError, ValueError):
+        assert messages.lossless_world_state(msg) is None
+
+
+def test_lossless_takes_plain_messages_and_refuses_what_the_wire_would_change():
+    det = Detections(3, 0.06, (1.0, 2.0, -0.0), ((1, 0.5, -0.25),), ((2, 0.1, 0.2),))
+    assert messages.lossless_detections(det) is det
+    cmd = Command(
+        3,
+        0.06,
+        (0.1, 0.0, -0.5),
+        (0.1, 0.0, 0.0),
+        QpReport("relaxed", 12.5, (1,), ((1, 0.1, 0.2, 0.3),), (2,), 0.0, 0.25),
+    )
+    assert messages.lossless_cmd(cmd) is cmd
+    state = WorldState(
+        3, 0.06, ((0, 1.0, 2.0, 0.5),), ((0, 1),), {"hover": [2], "rejected": 0, "wait_us": 5.0}
+    )
+    assert messages.lossless_world_state(state) is state
+    # Each of these comes back different from the wire (a list, a float, a refusal): no shortcut.
+    assert messages.lossless_detections(Detections(3, 0.06, [1.0, 2.0, 0.0], ())) is None
+    assert messages.lossless_detections(Detections(3, 0.06, (1.0, 2.0, 0), ())) is None
+    assert messages.lossless_detections(Detections(3, 0.06, (1.0, 2.0, math.nan), ())) is None
+    assert (
+        messages.lossless_cmd(
+            Command(3, 0.06, (0.1, 0.0, -0.5), (0.1, 0.0, 0.0), QpReport("hold", 1.0, slack_fov=-1.0))
+        )
+        is None
+    )
+    assert messages.lossless_world_state(WorldState(3, 0.06, (), (), {"hover": (2,)})) is None
+
+
+# Plain messages, as the engine makes them: every one takes the shortcut and equals its real round trip.
+_PLAIN = st.floats(allow_nan=False, allow_infinity=False) | _ODD_FLOATS.filter(math.isfinite)
+_PLAIN_ID = st.integers(0, 2**62)
+_PLAIN_STAMP = {"tick": _PLAIN_ID, "t": st.floats(0.0, 1e9)}
+
+
+def _plain_rows(width: int):
+    return st.lists(st.tuples(_PLAIN_ID, *[_PLAIN] * (width - 1)), max_size=6).map(tuple)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    det=st.builds(
+        Detections,
+        **_PLAIN_STAMP,
+        pose=st.tuples(_PLAIN, _PLAIN, _PLAIN),
+        neighbors=_plain_rows(3),
+        proximity=_plain_rows(3),
+    ),
+    cmd=st.builds(
+        Command,
+        **_PLAIN_STAMP,
+        u=st.tuples(_PLAIN, _PLAIN, _PLAIN),
+        u_des=st.tuples(_PLAIN, _PLAIN, _PLAIN),
+        qp=st.builds(
+            QpReport,
+            status=st.sampled_from(QP_STATUSES),
+            solve_us=_PLAIN,
+            used=st.lists(_PLAIN_ID, max_size=5).map(tuple),
+            h=_plain_rows(4),
+            proximity=st.lists(_PLAIN_ID, max_size=5).map(tuple),
+            slack_fov=st.floats(0.0, 1e300),
+            slack_distance=st.floats(0.0, 1e300),
+        ),
+    ),
+    state=st.builds(
+        WorldState,
+        **_PLAIN_STAMP,
+        poses=_plain_rows(4),
+        edges=st.lists(st.tuples(_PLAIN_ID, _PLAIN_ID), max_size=6).map(tuple),
+        extra=st.fixed_dictionaries(
+            {"hover": st.lists(_PLAIN_ID, max_size=4), "rejected": st.integers(0, 10**9), "wait_us": _PLAIN}
+        ),
+    ),
+)
+def test_plain_messages_take_the_shortcut_and_equal_the_round_trip(det, cmd, state):
+    for msg, kind in ((det, "detections"), (cmd, "cmd"), (state, "world_state")):
+        lossless = getattr(messages, f"lossless_{kind}")
+        encode = getattr(messages, f"encode_{kind}")
+        assert _assert_lossless_is_the_round_trip(msg, lossless, encode, messages.DECODERS[kind])

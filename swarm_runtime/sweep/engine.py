@@ -105,6 +105,23 @@ def _detections_message(
     return Detections(tick, t, model.poses[drone_id], tuple(seen), tuple(near))
 
 
+_ROUND_TRIPS: dict[type, tuple[Callable, Callable, Callable]] = {
+    Detections: (messages.lossless_detections, messages.encode_detections, messages.decode_detections),
+    Command: (messages.lossless_cmd, messages.encode_cmd, messages.decode_cmd),
+    WorldState: (messages.lossless_world_state, messages.encode_world_state, messages.decode_world_state),
+}
+
+
+def _over_the_wire(msg):
+    """``msg`` as the other side of the wire decodes it: the message itself when
+    :mod:`~swarm_runtime.wire.messages` can tell that the round trip gives it back unchanged (the engine's
+    messages, every tick: a third of a run's time was spent encoding and decoding them), else the real
+    round trip (which raises :class:`~swarm_runtime.errors.DecodeError` where the wire would)."""
+    lossless, encode, decode = _ROUND_TRIPS[type(msg)]
+    same = lossless(msg)
+    return same if same is not None else decode(encode(msg))
+
+
 def run_lockstep(
     scenario: Scenario,
     *,
@@ -141,9 +158,8 @@ def run_lockstep(
         applied: dict[int, tuple[float, float, float]] = {}
         sent = time.perf_counter()
         for i in ids:
-            payload = messages.encode_detections(_detections_message(model, i, tick, t, seen[i], near[i]))
-            cmd = controllers[i].step(messages.decode_detections(payload))
-            wire = messages.decode_cmd(messages.encode_cmd(cmd))
+            det = _over_the_wire(_detections_message(model, i, tick, t, seen[i], near[i]))
+            wire = _over_the_wire(controllers[i].step(det))
             out.cmds[i].append((wire.tick, wire))
             vx, vy, omega = wire.u
             if math.hypot(vx, vy) > speed_limit or abs(omega) > omega_limit:
@@ -159,7 +175,7 @@ def run_lockstep(
             tuple(WorldModel.edges(seen)),
             {"hover": hover, "rejected": rejected, "wait_us": wait_us},
         )
-        out.states.append(messages.decode_world_state(messages.encode_world_state(state)))
+        out.states.append(_over_the_wire(state))
         out.stamps.append(StateStamp(time.time_ns()))
         model.step(applied)
         if on_tick is not None:

@@ -36,6 +36,7 @@ PANEL_SIGMAS = 3.0
 PANEL_ANGLE = math.pi / 4.0
 #: Cap on panels per direction (bounds the work for a sigma tiny against the cell).
 MAX_PANELS = 64
+_np_sin, _np_cos = np.sin, np.cos
 
 
 def _composite_rule(panels: int) -> tuple[np.ndarray, np.ndarray]:
@@ -85,17 +86,18 @@ def clip_half_plane(polygon: list[Point], normal: Point, offset: float) -> list[
     """Keep the part of a convex polygon with ``normal . q <= offset`` (Sutherland-Hodgman)."""
     nx, ny = normal
     out: list[Point] = []
-    count = len(polygon)
-    for k in range(count):
-        ax, ay = polygon[k]
-        bx, by = polygon[(k + 1) % count]
-        da = nx * ax + ny * ay - offset
-        db = nx * bx + ny * by - offset
+    if not polygon:
+        return out
+    # Each vertex's signed distance once (the edge loop needs it at both ends).
+    dist = [nx * x + ny * y - offset for x, y in polygon]
+    (ax, ay), da = polygon[0], dist[0]
+    for (bx, by), db in zip(polygon[1:] + polygon[:1], dist[1:] + dist[:1], strict=True):  # edge (a, b)
         if da <= 0.0:
             out.append((ax, ay))
         if (da < 0.0 < db) or (db < 0.0 < da):
             s = da / (da - db)
             out.append((ax + s * (bx - ax), ay + s * (by - ay)))
+        ax, ay, da = bx, by, db
     return out
 
 
@@ -158,7 +160,11 @@ def _segment_circle_params(ax: float, ay: float, bx: float, by: float, r: float)
     if disc <= 0.0:
         return None
     root = math.sqrt(disc)
-    return [s for s in sorted(((-qb - root) / (2 * qa), (-qb + root) / (2 * qa))) if 0.0 < s < 1.0]
+    # In order already: root >= 0, qa > 0, and rounding is monotonic.
+    s0, s1 = (-qb - root) / (2 * qa), (-qb + root) / (2 * qa)
+    if s0 >= 1.0 or s1 <= 0.0:
+        return []  # both crossings beyond the segment's ends (the common case)
+    return [s for s in (s0, s1) if 0.0 < s < 1.0]
 
 
 def cell_pieces(p: Sequence[float], polygon: Sequence[Point], sensing_radius: float) -> CellPieces:
@@ -285,18 +291,20 @@ def _uniform_sums(
         my += _pairwise_sum(fy)
         second += _pairwise_sum(polar)
     if sectors:
-        sweep = np.array([dtheta for _, dtheta in sectors])
-        mid = np.array([theta0 for theta0, _ in sectors]) + sweep / 2.0
-        half_sin = (np.sin(sweep / 2.0)).tolist()
-        cos_mid, sin_mid = np.cos(mid).tolist(), np.sin(mid).tolist()
         # Centroid of a sector at distance 4 r sin(sweep/2) / (3 sweep) along its bisector.
         scale, rr, r4 = (2.0 / 3.0) * r**3, 0.5 * r * r, r**4
-        sweeps = sweep.tolist()
-        first = [scale * v for v in half_sin]
-        mass += _pairwise_sum([rr * v for v in sweeps])
-        mx += _pairwise_sum([f * c for f, c in zip(first, cos_mid, strict=True)])
-        my += _pairwise_sum([f * s for f, s in zip(first, sin_mid, strict=True)])
-        second += _pairwise_sum([r4 * v / 4.0 for v in sweeps])
+        areas, fx, fy, polar = [], [], [], []
+        for theta0, sweep in sectors:
+            first = scale * float(_np_sin(sweep / 2.0))  # numpy's sin on one value: its array loop's bits
+            mid = theta0 + sweep / 2.0
+            areas.append(rr * sweep)
+            fx.append(first * float(_np_cos(mid)))
+            fy.append(first * float(_np_sin(mid)))
+            polar.append(r4 * sweep / 4.0)
+        mass += _pairwise_sum(areas)
+        mx += _pairwise_sum(fx)
+        my += _pairwise_sum(fy)
+        second += _pairwise_sum(polar)
     return mass, mx, my, second
 
 

@@ -376,7 +376,7 @@ def _plain_floats(values: Any, length: int) -> bool:
     if type(values) is not tuple or len(values) != length:
         return False
     for v in values:  # noqa: SIM110 - a loop: all() over a generator costs twice as much here
-        if type(v) is not float or v - v != 0.0:  # inf - inf and nan - nan are nan
+        if type(v) is not float or v - v:  # v - v is 0.0 when finite, nan for inf and nan
             return False
     return True
 
@@ -386,15 +386,23 @@ def _plain_stamp(tick: Any, t: Any) -> bool:
 
 
 def _plain_points(points: Any, width: int) -> bool:
-    """A tuple of ``(id, float, ..., float)`` tuples of ``width`` items."""
+    """A tuple of ``(id, float, ..., float)`` tuples of ``width`` (3 or 4) items (unrolled: this runs for
+    every message of every tick)."""
     if type(points) is not tuple or len(points) > MAX_ITEMS:
         return False
+    float_ = float
     for item in points:
-        if type(item) is not tuple or len(item) != width or not _plain_id(item[0]):
+        if type(item) is not tuple or len(item) != width:
             return False
-        for v in item[1:]:
-            if type(v) is not float or v - v != 0.0:
-                return False
+        if width == 3:
+            j, x, y = item
+            z = 0.0
+        else:
+            j, x, y, z = item
+        if type(j) is not int or type(x) is not float_ or type(y) is not float_ or type(z) is not float_:
+            return False
+        if not 0 <= j <= _INT_LIMIT or x - x or y - y or z - z:
+            return False
     return True
 
 

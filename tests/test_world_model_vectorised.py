@@ -65,3 +65,23 @@ def test_vectorised_boundaries_are_the_scalar_ones() -> None:
     assert model.all_detections() == {i: model.detections(i) for i in model.ids}
     assert model.all_proximity() == {i: model.proximity(i) for i in model.ids}
     assert [j for j, _, _ in model.all_detections()[0]] == [j for j, _, _ in model.detections(0)]
+
+
+@pytest.mark.parametrize("n", [2, 5, 12, VECTOR_MIN_N - 1, VECTOR_MIN_N, 30])
+@pytest.mark.parametrize("proximity", [0.0, 1.0, 3.0])
+def test_all_sensed_is_detections_and_proximity(n: int, proximity: float) -> None:
+    """One pass for both sensors (the sweep engine's) gives both sensors' lists, bit for bit, boundaries
+    (coincident drones, a drone exactly at the proximity range) included."""
+    rng = np.random.default_rng(100 + n)
+    sensed = 0
+    for trial in range(15):
+        model = _model(n, rng, spread=float(rng.uniform(1.0, 8.0)), proximity=proximity)
+        if trial == 0 and n >= 3:  # on top of each other, and exactly at the proximity range
+            a, b, c = model.ids[:3]
+            model.poses[b] = model.poses[a]
+            model.poses[c] = (model.poses[a][0] + proximity, model.poses[a][1], 0.3)
+        det, near = model.all_sensed()
+        assert repr(det) == repr({i: model.detections(i) for i in model.ids})
+        assert repr(near) == repr({i: model.proximity(i) for i in model.ids})
+        sensed += sum(map(len, near.values()))
+    assert sensed > 0 or proximity == 0.0

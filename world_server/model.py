@@ -159,6 +159,39 @@ class WorldModel:
             return {i: self.proximity(i) for i in self.ids}
         return self._sensed_vectorised(fov=False)
 
+    def all_sensed(
+        self,
+    ) -> tuple[dict[int, list[tuple[int, float, float]]], dict[int, list[tuple[int, float, float]]]]:
+        """``(all_detections(), all_proximity())``, the same lists. Below :data:`VECTOR_MIN_N` drones with
+        the proximity sensor on, one scalar pass over the pairs serves both sensors: a pair's body-frame
+        offset is the same arithmetic in :meth:`detections` and :meth:`proximity`."""
+        reach_p = self.proximity_range
+        if reach_p <= 0.0 or len(self.poses) >= VECTOR_MIN_N:
+            return self.all_detections(), self.all_proximity()
+        half_beta, reach = self.beta_rad / 2.0, self.detection_range
+        poses = list(self.poses.items())
+        seen_all: dict[int, list[tuple[int, float, float]]] = {}
+        near_all: dict[int, list[tuple[int, float, float]]] = {}
+        for i in self.ids:
+            x, y, theta = self.poses[i]
+            c, s = math.cos(theta), math.sin(theta)
+            seen, near = [], []
+            for j, (xj, yj, _) in poses:
+                if j == i:
+                    continue
+                dx, dy = xj - x, yj - y
+                bx, by = c * dx + s * dy, -s * dx + c * dy
+                dist = math.hypot(bx, by)
+                if not (dist > reach or dist == 0.0) and abs(math.atan2(by, bx)) <= half_beta:
+                    seen.append((j, bx, by))
+                dist = math.hypot(dx, dy)
+                if 0.0 < dist <= reach_p:
+                    near.append((j, bx, by))
+            seen.sort()
+            near.sort()
+            seen_all[i], near_all[i] = seen, near
+        return seen_all, near_all
+
     @staticmethod
     def edges(detections: Mapping[int, list[tuple[int, float, float]]]) -> list[tuple[int, int]]:
         """Directed edges ``(i, j)``: i detects j."""

@@ -153,8 +153,7 @@ def run_lockstep(
     wall0 = time.perf_counter()
     for tick in range(world_side.ticks):
         t = tick * dt
-        seen = model.all_detections()
-        near = model.all_proximity()
+        seen, near = model.all_sensed()
         applied: dict[int, tuple[float, float, float]] = {}
         sent = time.perf_counter()
         for i in ids:

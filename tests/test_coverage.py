@@ -539,3 +539,43 @@ def test_pairwise_sum_is_numpys_order(n):
     for _ in range(20):
         values = (rng.standard_normal(n) * 10.0 ** rng.integers(-8, 8, n)).tolist()
         assert _pairwise_sum(values).hex() == float(np.array(values).sum()).hex()
+
+
+def test_cached_quadrature_grids_give_the_uncached_sums():
+    """The Gaussian cell's cached tensor grids are the arrays numpy builds afresh: the moments equal
+    those of the rule built inline (meshgrid and outer product per call), bit for bit."""
+    from swarm_runtime.control import coverage
+
+    def inline_triangle_rule(n_rad, n_ang):
+        uq, uw = coverage._composite_rule(n_rad)
+        vq, vw = coverage._composite_rule(n_ang)
+        uu, vv = np.meshgrid(uq, vq, indexing="ij")
+        return uu, vv, np.outer(uw, vw) * uu
+
+    def inline_sector_rule(n_rad, n_ang, r):
+        uq, uw = coverage._composite_rule(n_rad)
+        vq, vw = coverage._composite_rule(n_ang)
+        rho, frac = np.meshgrid(uq * r, vq, indexing="ij")
+        return rho, frac, np.outer(uw, vw) * (rho * r)
+
+    rng = np.random.default_rng(3)
+    cases = []
+    for _ in range(150):
+        p = (float(rng.uniform(0, 10)), float(rng.uniform(0, 6)))
+        nbs = [(float(rng.uniform(0, 10)), float(rng.uniform(0, 6))) for _ in range(int(rng.integers(0, 8)))]
+        density = {
+            "kind": "gaussian",
+            "mean": [float(rng.uniform(0, 10)), 3.0],
+            "sigma": float(rng.choice([0.3, 1.0])),
+        }
+        cases.append((p, nbs, float(rng.choice([1.0, 3.0])), density))
+    cached = [cell_moments(p, nbs, RECT, r, d) for p, nbs, r, d in cases]
+    original = coverage._triangle_rule, coverage._sector_rule
+    try:
+        coverage._triangle_rule, coverage._sector_rule = inline_triangle_rule, inline_sector_rule
+        inline = [cell_moments(p, nbs, RECT, r, d) for p, nbs, r, d in cases]
+    finally:
+        coverage._triangle_rule, coverage._sector_rule = original
+    assert [bits((m.mass, *m.first, m.second)) for m in cached] == [
+        bits((m.mass, *m.first, m.second)) for m in inline
+    ]

@@ -11,6 +11,7 @@ integrated with a composite tensor Gauss-Legendre rule
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -45,6 +46,33 @@ def _composite_rule(panels: int) -> tuple[np.ndarray, np.ndarray]:
     nodes = ((k + _U[None]) / panels).ravel()
     weights = np.broadcast_to(_W / panels, (panels, _W.size)).ravel()
     return nodes, weights
+
+
+@functools.lru_cache(maxsize=256)
+def _triangle_rule(n_rad: int, n_ang: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tensor rule on the unit square for the triangles: ``u``, ``v`` on the (n_rad, n_ang) grid
+    and the weights times the Duffy Jacobian's ``u``. Cached: the panel counts repeat from tick to tick,
+    and building the grids was a third of a Gaussian cell's cost (same arrays, same values)."""
+    uq, uw = _composite_rule(n_rad)
+    vq, vw = _composite_rule(n_ang)
+    uu, vv = np.meshgrid(uq, vq, indexing="ij")
+    return _frozen(uu), _frozen(vv), _frozen(np.outer(uw, vw) * uu)
+
+
+@functools.lru_cache(maxsize=256)
+def _sector_rule(n_rad: int, n_ang: int, r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tensor rule for the sectors of radius ``r``: ``rho``, the angle fraction, and the weights
+    times the polar Jacobian's ``rho r`` (to be scaled by each sector's sweep). Cached as above."""
+    uq, uw = _composite_rule(n_rad)
+    vq, vw = _composite_rule(n_ang)
+    rho, frac = np.meshgrid(uq * r, vq, indexing="ij")
+    return _frozen(rho), _frozen(frac), _frozen(np.outer(uw, vw) * (rho * r))
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
 
 
 @dataclass(frozen=True)
@@ -359,14 +387,11 @@ def _gaussian_moments(pieces: CellPieces, density: Density) -> tuple[float, floa
         span = max(span, float(sec[:, 1].max()) * r)
     n_rad = min(MAX_PANELS, max(1, math.ceil(reach / (PANEL_SIGMAS * sigma))))
     n_ang = min(MAX_PANELS, max(1, math.ceil(angle / PANEL_ANGLE), math.ceil(span / (PANEL_SIGMAS * sigma))))
-    uq, uw = _composite_rule(n_rad)
-    vq, vw = _composite_rule(n_ang)
     xs_all, ys_all, ws_all = [], [], []
     if tri.size:
         # Collapsed (Duffy) map of the unit square onto triangle (0, a, b): q = u (a + v (b - a)),
         # Jacobian u * cross(a, b) (signed).
-        uu, vv = np.meshgrid(uq, vq, indexing="ij")
-        ww = np.outer(uw, vw) * uu
+        uu, vv, ww = _triangle_rule(n_rad, n_ang)
         edge = b - a
         px = uu[None] * (a[:, 0, None, None] + vv[None] * edge[:, 0, None, None])
         py = uu[None] * (a[:, 1, None, None] + vv[None] * edge[:, 1, None, None])
@@ -374,9 +399,9 @@ def _gaussian_moments(pieces: CellPieces, density: Density) -> tuple[float, floa
         ys_all.append(py.ravel())
         ws_all.append((ww[None] * cross[:, None, None]).ravel())
     if sec.size:
-        rho, frac = np.meshgrid(uq * r, vq, indexing="ij")
+        rho, frac, w_rho = _sector_rule(n_rad, n_ang, r)
         theta = sec[:, 0, None, None] + frac[None] * sec[:, 1, None, None]
-        ww = np.outer(uw, vw)[None] * (rho[None] * r) * sec[:, 1, None, None]
+        ww = w_rho[None] * sec[:, 1, None, None]
         xs_all.append((rho[None] * np.cos(theta)).ravel())
         ys_all.append((rho[None] * np.sin(theta)).ravel())
         ws_all.append(ww.ravel())

@@ -1,0 +1,186 @@
+"""This tree against a baseline tree, in the same run: the sweep engine's drone-steps/s and lockstep ticks/s.
+
+Run ``python -m benchmarks.bench_engine --baseline DIR`` where DIR is a checkout of the baseline, e.g.
+``git worktree add /tmp/base 51492ba``. Both trees run with this venv's packages, each in fresh
+interpreters with ``PYTHONPATH`` set to its root (the baseline needs no file of this one). Repeats are
+interleaved, this tree then the baseline (A B A B ...), so that a machine loaded by other work loads both
+alike; the figures are medians [min, max] over ``--repeats``, and the ratios are taken repeat by repeat.
+
+* **engine**: the standard sweep's ``paper`` and ``safe`` variants, one run per count (N = 3, 4, 6, 8, 10,
+  12; seed ``--seed``; ``--duration`` s of sim each), in-process (:func:`swarm_runtime.sweep.engine.run_lockstep`).
+  Drone-steps per CPU-second of the process (``time.process_time``: per core, and less sensitive to other
+  work than wall time) and per wall-second.
+* **lockstep**: ``swarm run ring-12 --duration D`` with the recording (world, 12 agents), and the runtime
+  benchmark's 12-drone grid (:mod:`benchmarks.runtime_scenario`); ticks/s = ticks / the summary's
+  ``wall_time``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+COUNTS = (3, 4, 6, 8, 10, 12)
+
+# The engine workload, run in a fresh interpreter of either tree (only APIs both trees have).
+_ENGINE_WORKER = r"""
+import dataclasses, json, sys, time
+import osqp, scipy.sparse  # imported before timing: a sweep worker pays this once
+from swarm_runtime.scenario import scenario_from_toml
+from swarm_runtime.sweep.engine import run_lockstep
+from swarm_runtime.sweep.spec import load_sweep
+variant, seed, duration, counts = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), json.loads(sys.argv[4])
+sweep = load_sweep("standard")
+specs = [r for r in sweep.runs() if r.variant == variant and r.seed == seed and r.n in counts]
+steps = 0
+cpu0, wall0 = time.process_time(), time.perf_counter()
+for spec in specs:
+    scenario = dataclasses.replace(scenario_from_toml(spec.scenario_toml, "<bench>"), duration=duration)
+    run = run_lockstep(scenario)
+    steps += len(run.states) * spec.n
+print(json.dumps({"steps": steps, "cpu": time.process_time() - cpu0, "wall": time.perf_counter() - wall0}))
+"""
+
+
+def _env(tree: Path) -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(tree), "PYTHONHASHSEED": "0"}
+
+
+def engine_once(tree: Path, variant: str, seed: int, duration: float, counts: tuple[int, ...]) -> dict:
+    out = subprocess.run(
+        [sys.executable, "-c", _ENGINE_WORKER, variant, str(seed), str(duration), json.dumps(list(counts))],
+        env=_env(tree),
+        cwd=tempfile.gettempdir(),
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=3600,
+    )
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    return {"per_cpu": res["steps"] / res["cpu"], "per_wall": res["steps"] / res["wall"], **res}
+
+
+def lockstep_once(tree: Path, scenario: str, duration: float | None) -> dict:
+    with tempfile.TemporaryDirectory(prefix="bench-engine-") as tmp:
+        argv = [
+            sys.executable,
+            "-m",
+            "swarm_runtime.cli",
+            "run",
+            scenario,
+            "--json",
+            "--out",
+            f"{tmp}/run.mcap",
+        ]
+        if duration is not None:
+            argv += ["--duration", str(duration)]
+        out = subprocess.run(argv, env=_env(tree), cwd=tmp, capture_output=True, text=True, timeout=3600)
+        if out.returncode != 0:
+            raise RuntimeError(f"swarm run {scenario} ({tree}) exited {out.returncode}: {out.stderr[-800:]}")
+        summary = json.loads(out.stdout.strip().splitlines()[-1])
+    return {"ticks_s": summary["ticks"] / summary["wall_time"], "ticks": summary["ticks"], **summary}
+
+
+def fmt(values: list[float], digits: str = ".0f") -> str:
+    return f"{statistics.median(values):{digits}} [{min(values):{digits}}, {max(values):{digits}}]"
+
+
+def load() -> str:
+    return " ".join(f"{v:.1f}" for v in os.getloadavg())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--baseline", required=True, type=Path, help="root of the baseline checkout")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=20.0, help="sim time of each engine run, s")
+    ap.add_argument("--seed", type=int, default=1, help="standard-sweep seed of the engine runs")
+    ap.add_argument(
+        "--ring-duration", type=float, default=None, help="ring-12's sim time, s (default its 60)"
+    )
+    ap.add_argument("--grid-ticks", type=int, default=2000, help="ticks of the 12-drone grid run")
+    ap.add_argument("--skip", default="", help="comma-separated parts to skip: engine, ring, grid")
+    ap.add_argument("--json", type=Path, help="also write every measurement here")
+    args = ap.parse_args()
+    trees = {"this": ROOT, "baseline": args.baseline.resolve()}
+    skip = set(filter(None, args.skip.split(",")))
+    results: dict[str, dict[str, list[dict]]] = {}
+    print(
+        f"this tree {ROOT}, baseline {trees['baseline']}; {args.repeats} repeats, interleaved; cores {os.cpu_count()}"
+    )
+
+    with tempfile.TemporaryDirectory(prefix="bench-engine-grid-") as gdir:
+        grid = Path(gdir) / "grid-12.toml"
+        sys.path.insert(0, str(ROOT))
+        from benchmarks.runtime_scenario import scenario_toml
+
+        grid.write_text(scenario_toml(12, args.grid_ticks), encoding="utf-8")
+        parts = []
+        if "engine" not in skip:
+            for variant in ("paper", "safe"):
+                parts.append(
+                    (
+                        f"engine {variant}",
+                        lambda t, v=variant: engine_once(t, v, args.seed, args.duration, COUNTS),
+                    )
+                )
+        if "ring" not in skip:
+            parts.append(("ring-12 lockstep", lambda t: lockstep_once(t, "ring-12", args.ring_duration)))
+        if "grid" not in skip:
+            parts.append(("grid-12 lockstep", lambda t: lockstep_once(t, str(grid), None)))
+        for rep in range(args.repeats):
+            for name, once in parts:
+                for label, tree in trees.items():
+                    t0 = time.perf_counter()
+                    res = once(tree)
+                    res["load"] = os.getloadavg()[0]
+                    results.setdefault(name, {}).setdefault(label, []).append(res)
+                    key = "per_cpu" if name.startswith("engine") else "ticks_s"
+                    print(
+                        f"[{rep + 1}/{args.repeats}] {name:18s} {label:8s} {res[key]:8.1f} "
+                        f"({time.perf_counter() - t0:.0f} s, load {load()})",
+                        flush=True,
+                    )
+
+    print("\n| workload | tree | drone-steps / CPU-s | drone-steps / wall-s | this / baseline (per CPU-s) |")
+    print("|---|---|---|---|---|")
+    for name in [n for n in results if n.startswith("engine")]:
+        this, base = results[name]["this"], results[name]["baseline"]
+        ratios = [a["per_cpu"] / b["per_cpu"] for a, b in zip(this, base, strict=True)]
+        wall_ratios = [a["per_wall"] / b["per_wall"] for a, b in zip(this, base, strict=True)]
+        for label, rows in (
+            ("this", this),
+            ("51492ba" if "51492ba" in str(args.baseline) else "baseline", base),
+        ):
+            print(
+                f"| {name} | {label} | {fmt([r['per_cpu'] for r in rows])} | {fmt([r['per_wall'] for r in rows])} | "
+                + (f"x{fmt(ratios, '.2f')} (wall x{fmt(wall_ratios, '.2f')})" if label == "this" else "")
+                + " |"
+            )
+    print("\n| workload | tree | ticks/s | this / baseline |")
+    print("|---|---|---|---|")
+    for name in [n for n in results if not n.startswith("engine")]:
+        this, base = results[name]["this"], results[name]["baseline"]
+        ratios = [a["ticks_s"] / b["ticks_s"] for a, b in zip(this, base, strict=True)]
+        print(f"| {name} | this | {fmt([r['ticks_s'] for r in this], '.1f')} | x{fmt(ratios, '.2f')} |")
+        print(f"| {name} | baseline | {fmt([r['ticks_s'] for r in base], '.1f')} | |")
+    loads = [r["load"] for per in results.values() for rows in per.values() for r in rows]
+    if loads:
+        print(
+            f"\nload average (1 min) over the measurements: {min(loads):.1f}-{max(loads):.1f} on {os.cpu_count()} cores"
+        )
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1, default=str), encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()

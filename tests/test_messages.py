@@ -838,6 +838,34 @@ def test_cmd_fast_path_agrees_with_the_checked_decoder(example):
         assert fast is not None
 
 
+@pytest.mark.timeout(120)
+@settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.one_of(
+        mutated_messages(), detections_st.map(lambda msg: ("detections", unpack(encode_detections(msg))))
+    )
+)
+def test_detections_fast_path_agrees_with_the_checked_decoder(example):
+    """The agents' fast detections decoder, as the cmd one: what it accepts, the checked decoder accepts
+    with the same value and types; every encoder-written detections message goes fast."""
+    kind, obj = example
+    wire = unpack(pack(obj))
+    fast = messages._fast_detections(wire) if isinstance(wire, dict) else None
+    try:
+        checked = messages._checked_detections_from_map(wire) if isinstance(wire, dict) else None
+    except DecodeError:
+        checked = None
+    if fast is not None:
+        assert repr(checked) == repr(fast)
+    if kind == "detections" and checked is not None:
+        try:
+            rewritten = unpack(encode_detections(checked)) == wire
+        except DecodeError:
+            rewritten = False
+        if rewritten:
+            assert fast is not None
+
+
 def _written_by_encoder(wire: dict) -> bool:
     """True when re-encoding the decoded command gives the same map (nothing an encoder would not write)."""
     try:

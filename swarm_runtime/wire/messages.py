@@ -183,6 +183,23 @@ def _check_finite(kind: str, extra: dict[Any, Any]) -> None:
 
 def detections_from_map(obj: dict[str, Any]) -> Detections:
     """Validate a decoded detections map."""
+    fast = _fast_detections(obj)
+    return fast if fast is not None else _checked_detections_from_map(obj)
+
+
+def _fast_detections(obj: dict[str, Any]) -> Detections | None:
+    """The shapes an encoder writes, exact types only (see the fast paths below); else None."""
+    tick, t, pose = obj.get("tick"), _fast_float(obj.get("t")), _fast_vec3(obj.get("pose"))
+    if not _fast_id(tick) or t is None or t < 0.0 or pose is None:
+        return None
+    neighbors = _fast_points(obj.get("neighbors"))
+    proximity = _fast_points(obj["proximity"]) if "proximity" in obj else ()
+    if neighbors is None or proximity is None:
+        return None
+    return Detections(tick, t, pose, neighbors, proximity)
+
+
+def _checked_detections_from_map(obj: dict[str, Any]) -> Detections:
     kind = "detections"
     tick, t = _stamp(kind, obj)
     pose = _vec(kind, _get(kind, obj, "pose"), "pose", 3)
@@ -235,6 +252,20 @@ def _fast_vec3(v: Any) -> tuple[float, float, float] | None:
 
 def _fast_id(v: Any) -> bool:
     return type(v) is int and 0 <= v <= _INT_LIMIT
+
+
+def _fast_points(v: Any) -> tuple[tuple[int, float, float], ...] | None:
+    if type(v) is not list or len(v) > MAX_ITEMS:
+        return None
+    out = []
+    for row in v:
+        if type(row) is not list or len(row) != 3 or not _fast_id(row[0]):
+            return None
+        x, y = _fast_float(row[1]), _fast_float(row[2])
+        if x is None or y is None:
+            return None
+        out.append((row[0], x, y))
+    return tuple(out)
 
 
 def _fast_cmd(obj: dict[str, Any]) -> Command | None:

@@ -579,3 +579,22 @@ def test_cached_quadrature_grids_give_the_uncached_sums():
     assert [bits((m.mass, *m.first, m.second)) for m in cached] == [
         bits((m.mass, *m.first, m.second)) for m in inline
     ]
+
+
+def test_bounds_kept_by_identity_not_by_equality():
+    """Q's counter-clockwise vertices are kept per bounds object: bounds equal by == but not bit for bit
+    (-0.0, ints) get their own answer, and a list (mutable) is never kept."""
+    from swarm_runtime.control.coverage import _ccw_of_bounds
+
+    plain = ((0.0, 0.0), (10.0, 0.0), (10.0, 6.0), (0.0, 6.0))
+    signed = ((0.0, -0.0), (10.0, 0.0), (10.0, 6.0), (-0.0, 6.0))
+    ints = ((0, 0), (10, 0), (10, 6), (0, 6))
+    for bounds in (plain, signed, ints, plain, signed):
+        assert repr(_ccw_of_bounds(bounds)) == repr(ccw(bounds))
+    as_list = [[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]]
+    assert _ccw_of_bounds(as_list) == ccw(as_list)
+    as_list[2] = [10.0, 8.0]
+    assert _ccw_of_bounds(as_list) == ccw(as_list)
+    first = _ccw_of_bounds(plain)
+    first.append((99.0, 99.0))  # the caller's list is its own
+    assert _ccw_of_bounds(plain) == ccw(plain)

@@ -136,6 +136,23 @@ def ccw(polygon: Sequence[Sequence[float]]) -> list[Point]:
     return pts if area2 <= 0.0 else pts[::-1]
 
 
+def _ccw_of_bounds(bounds: Sequence[Sequence[float]]) -> list[Point]:
+    """:func:`ccw` of Q, a fresh list. A scenario's bounds are one tuple of tuples, the same object every
+    tick: its answer is kept, by identity (not by ==, which would take -0.0 for 0.0 or 1 for 1.0)."""
+    hit = _CCW_BY_ID.get(id(bounds))
+    if hit is not None and hit[0] is bounds:
+        return list(hit[1])
+    polygon = ccw(bounds)
+    if type(bounds) is tuple and all(type(v) is tuple for v in bounds):  # immutable all through: keep it
+        if len(_CCW_BY_ID) >= 64:
+            _CCW_BY_ID.clear()
+        _CCW_BY_ID[id(bounds)] = (bounds, tuple(polygon))  # holding bounds keeps its id from being reused
+    return polygon
+
+
+_CCW_BY_ID: dict[int, tuple[tuple, tuple[Point, ...]]] = {}
+
+
 def voronoi_polygon(
     p: Sequence[float], neighbors: Sequence[Sequence[float]], bounds: Sequence[Sequence[float]]
 ) -> list[Point]:
@@ -144,7 +161,7 @@ def voronoi_polygon(
     Returns the convex cell polygon, counter-clockwise, in world coordinates (empty if nothing is left).
     """
     px, py = float(p[0]), float(p[1])
-    polygon = ccw(bounds)
+    polygon = _ccw_of_bounds(bounds)
     for nb in neighbors:
         jx, jy = float(nb[0]), float(nb[1])
         nx, ny = jx - px, jy - py

@@ -12,7 +12,7 @@ alike; the figures are medians [min, max] over ``--repeats``, and the ratios are
   work than wall time) and per wall-second.
 * **lockstep**: ``swarm run ring-12 --duration D`` with the recording (world, 12 agents), and the runtime
   benchmark's 12-drone grid (:mod:`benchmarks.runtime_scenario`); ticks/s = ticks / the summary's
-  ``wall_time``.
+  ``wall_time``, and the CPU per tick of all the run's processes (start-up taken out with a 1 s run).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -70,6 +71,15 @@ def engine_once(tree: Path, variant: str, seed: int, duration: float, counts: tu
 
 
 def lockstep_once(tree: Path, scenario: str, duration: float | None) -> dict:
+    """One ``swarm run`` and, for the CPU per tick without the processes' start-up, a 1 s run of the
+    same scenario: CPU per tick is the difference of the two runs' CPU over the difference of ticks."""
+    long = _lockstep_run(tree, scenario, duration)
+    short = _lockstep_run(tree, scenario, 1.0)
+    long["cpu_ms_tick"] = 1e3 * (long["cpu"] - short["cpu"]) / (long["ticks"] - short["ticks"])
+    return long
+
+
+def _lockstep_run(tree: Path, scenario: str, duration: float | None) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench-engine-") as tmp:
         argv = [
             sys.executable,
@@ -83,11 +93,15 @@ def lockstep_once(tree: Path, scenario: str, duration: float | None) -> dict:
         ]
         if duration is not None:
             argv += ["--duration", str(duration)]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         out = subprocess.run(argv, env=_env(tree), cwd=tmp, capture_output=True, text=True, timeout=3600)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
         if out.returncode != 0:
             raise RuntimeError(f"swarm run {scenario} ({tree}) exited {out.returncode}: {out.stderr[-800:]}")
         summary = json.loads(out.stdout.strip().splitlines()[-1])
-    return {"ticks_s": summary["ticks"] / summary["wall_time"], "ticks": summary["ticks"], **summary}
+    # CPU of the whole run (the CLI, world, agents: every process it waited for), start-up included.
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"ticks_s": summary["ticks"] / summary["wall_time"], "cpu": cpu, **summary}
 
 
 def fmt(values: list[float], digits: str = ".0f") -> str:
@@ -145,8 +159,9 @@ def main() -> None:
                     res["load"] = os.getloadavg()[0]
                     results.setdefault(name, {}).setdefault(label, []).append(res)
                     key = "per_cpu" if name.startswith("engine") else "ticks_s"
+                    extra = f" {res['cpu_ms_tick']:.2f} CPU ms/tick" if "cpu_ms_tick" in res else ""
                     print(
-                        f"[{rep + 1}/{args.repeats}] {name:18s} {label:8s} {res[key]:8.1f} "
+                        f"[{rep + 1}/{args.repeats}] {name:18s} {label:8s} {res[key]:8.1f}{extra} "
                         f"({time.perf_counter() - t0:.0f} s, load {load()})",
                         flush=True,
                     )
@@ -166,13 +181,21 @@ def main() -> None:
                 + (f"x{fmt(ratios, '.2f')} (wall x{fmt(wall_ratios, '.2f')})" if label == "this" else "")
                 + " |"
             )
-    print("\n| workload | tree | ticks/s | this / baseline |")
-    print("|---|---|---|---|")
+    print(
+        "\n| workload | tree | ticks/s | this / baseline | CPU ms / tick, all processes | this / baseline |"
+    )
+    print("|---|---|---|---|---|---|")
     for name in [n for n in results if not n.startswith("engine")]:
         this, base = results[name]["this"], results[name]["baseline"]
         ratios = [a["ticks_s"] / b["ticks_s"] for a, b in zip(this, base, strict=True)]
-        print(f"| {name} | this | {fmt([r['ticks_s'] for r in this], '.1f')} | x{fmt(ratios, '.2f')} |")
-        print(f"| {name} | baseline | {fmt([r['ticks_s'] for r in base], '.1f')} | |")
+        cpu_ratios = [b["cpu_ms_tick"] / a["cpu_ms_tick"] for a, b in zip(this, base, strict=True)]
+        print(
+            f"| {name} | this | {fmt([r['ticks_s'] for r in this], '.1f')} | x{fmt(ratios, '.2f')} "
+            f"| {fmt([r['cpu_ms_tick'] for r in this], '.2f')} | x{fmt(cpu_ratios, '.2f')} (CPU per tick, inverse) |"
+        )
+        print(
+            f"| {name} | baseline | {fmt([r['ticks_s'] for r in base], '.1f')} | | {fmt([r['cpu_ms_tick'] for r in base], '.2f')} | |"
+        )
     loads = [r["load"] for per in results.values() for rows in per.values() for r in rows]
     if loads:
         print(

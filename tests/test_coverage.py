@@ -598,3 +598,37 @@ def test_bounds_kept_by_identity_not_by_equality():
     first = _ccw_of_bounds(plain)
     first.append((99.0, 99.0))  # the caller's list is its own
     assert _ccw_of_bounds(plain) == ccw(plain)
+
+
+def edge_by_edge_clip(polygon, normal, offset):
+    """Sutherland-Hodgman edge by edge, each end's distance computed afresh (the form clip_half_plane had)."""
+    nx, ny = normal
+    out = []
+    for k in range(len(polygon)):
+        ax, ay = polygon[k]
+        bx, by = polygon[(k + 1) % len(polygon)]
+        da, db = nx * ax + ny * ay - offset, nx * bx + ny * by - offset
+        if da <= 0.0:
+            out.append((ax, ay))
+        if (da < 0.0 < db) or (db < 0.0 < da):
+            s = da / (da - db)
+            out.append((ax + s * (bx - ax), ay + s * (by - ay)))
+    return out
+
+
+def test_clip_half_plane_is_the_edge_by_edge_clip_bit_for_bit():
+    """Same vertices in the same order, bit for bit, on random polygons (NaN vertices included) and
+    half-planes that cut, miss or hold the whole polygon."""
+    from swarm_runtime.control.coverage import clip_half_plane
+
+    rng = np.random.default_rng(11)
+    for _ in range(3000):
+        polygon = [
+            (float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5))) for _ in range(int(rng.integers(0, 7)))
+        ]
+        if polygon and rng.random() < 0.1:
+            polygon[0] = (math.nan, 1.0)
+        normal, offset = (float(rng.normal()), float(rng.normal())), float(rng.normal() * 4)
+        assert repr(clip_half_plane(polygon, normal, offset)) == repr(
+            edge_by_edge_clip(polygon, normal, offset)
+        )

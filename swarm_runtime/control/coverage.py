@@ -118,6 +118,8 @@ def clip_half_plane(polygon: list[Point], normal: Point, offset: float) -> list[
         return out
     # Each vertex's signed distance once (the edge loop needs it at both ends).
     dist = [nx * x + ny * y - offset for x, y in polygon]
+    if all(d <= 0.0 for d in dist):  # wholly inside (a far neighbour): every vertex kept, none crossed
+        return [(x, y) for x, y in polygon]
     (ax, ay), da = polygon[0], dist[0]
     for (bx, by), db in zip(polygon[1:] + polygon[:1], dist[1:] + dist[:1], strict=True):  # edge (a, b)
         if da <= 0.0:

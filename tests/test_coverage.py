@@ -14,8 +14,11 @@ from shapely.geometry import MultiPoint, Point, Polygon
 
 from swarm_runtime.control.coverage import (
     Density,
+    _pairwise_sum,
+    _uniform_moments,
     ccw,
     cell_moments,
+    cell_pieces,
     coverage_cost,
     coverage_law,
     coverage_law_body,
@@ -472,3 +475,160 @@ def test_lloyd_iteration_decreases_cost_monotonically(start, density):
     diffs = np.diff(costs)
     assert np.all(diffs <= 1e-9 * costs[0]), costs
     assert costs[-1] < 0.5 * costs[0]
+
+
+# ------------------------------------------------------------------- the scalar sums are numpy's, bit for bit
+
+
+def numpy_uniform_moments(pieces) -> tuple[float, float, float, float]:
+    """The closed-form uniform sums as numpy expressions (the form the scalar sums replaced)."""
+    tri, sec, r = pieces.triangles, pieces.sectors, pieces.radius
+    mass = mx = my = second = 0.0
+    if tri.size:
+        a, b = tri[:, 0], tri[:, 1]
+        area = 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
+        mass += float(area.sum())
+        mx += float((area * (a[:, 0] + b[:, 0]) / 3.0).sum())
+        my += float((area * (a[:, 1] + b[:, 1]) / 3.0).sum())
+        second += float((area / 6.0 * ((a * a).sum(1) + (b * b).sum(1) + (a * b).sum(1))).sum())
+    if sec.size:
+        theta0, sweep = sec[:, 0], sec[:, 1]
+        first = (2.0 / 3.0) * r**3 * np.sin(sweep / 2.0)
+        mid = theta0 + sweep / 2.0
+        mass += float((0.5 * r * r * sweep).sum())
+        mx += float((first * np.cos(mid)).sum())
+        my += float((first * np.sin(mid)).sum())
+        second += float((r**4 * sweep / 4.0).sum())
+    return mass, mx, my, second
+
+
+def bits(values) -> list[str]:
+    return [float(v).hex() for v in values]
+
+
+def test_scalar_uniform_sums_are_numpys_bit_for_bit():
+    """The scalar sums give exactly what the numpy expressions gave (signed zeros too), so a run's poses do
+    not move: random cells with 0-11 neighbours, drones inside, on the border and outside Q, small and huge
+    discs."""
+    rng = np.random.default_rng(7)
+    checked = 0
+    for trial in range(3000):
+        p = (float(rng.uniform(-1, 11)), float(rng.uniform(-1, 7)))
+        if trial % 7 == 0:
+            p = (float(rng.choice([0.0, 5.0, 10.0])), float(rng.choice([0.0, 3.0, 6.0])))
+        nbs = [(float(rng.uniform(0, 10)), float(rng.uniform(0, 6))) for _ in range(int(rng.integers(0, 12)))]
+        r = float(rng.choice([3.0, 0.5, 20.0, float(rng.uniform(0.1, 6.0))]))
+        polygon = voronoi_polygon(p, nbs, RECT)
+        if not polygon:
+            continue
+        pieces = cell_pieces(p, polygon, r)
+        expected = numpy_uniform_moments(pieces)
+        assert bits(_uniform_moments(pieces)) == bits(expected)
+        m = cell_moments(p, nbs, RECT, r)
+        ox, oy = pieces.origin
+        assert bits((m.mass, *m.first, m.second)) == bits(
+            (expected[0], expected[1] + ox * expected[0], expected[2] + oy * expected[0], expected[3])
+        )
+        checked += 1
+    assert checked > 2000
+
+
+@pytest.mark.parametrize("n", [*range(0, 20), 63, 64, 65, 127, 128, 129, 200, 300, 1000])
+def test_pairwise_sum_is_numpys_order(n):
+    rng = np.random.default_rng(n)
+    for _ in range(20):
+        values = (rng.standard_normal(n) * 10.0 ** rng.integers(-8, 8, n)).tolist()
+        assert _pairwise_sum(values).hex() == float(np.array(values).sum()).hex()
+
+
+def test_cached_quadrature_grids_give_the_uncached_sums():
+    """The Gaussian cell's cached tensor grids are the arrays numpy builds afresh: the moments equal
+    those of the rule built inline (meshgrid and outer product per call), bit for bit."""
+    from swarm_runtime.control import coverage
+
+    def inline_triangle_rule(n_rad, n_ang):
+        uq, uw = coverage._composite_rule(n_rad)
+        vq, vw = coverage._composite_rule(n_ang)
+        uu, vv = np.meshgrid(uq, vq, indexing="ij")
+        return uu, vv, np.outer(uw, vw) * uu
+
+    def inline_sector_rule(n_rad, n_ang, r):
+        uq, uw = coverage._composite_rule(n_rad)
+        vq, vw = coverage._composite_rule(n_ang)
+        rho, frac = np.meshgrid(uq * r, vq, indexing="ij")
+        return rho, frac, np.outer(uw, vw) * (rho * r)
+
+    rng = np.random.default_rng(3)
+    cases = []
+    for _ in range(150):
+        p = (float(rng.uniform(0, 10)), float(rng.uniform(0, 6)))
+        nbs = [(float(rng.uniform(0, 10)), float(rng.uniform(0, 6))) for _ in range(int(rng.integers(0, 8)))]
+        density = {
+            "kind": "gaussian",
+            "mean": [float(rng.uniform(0, 10)), 3.0],
+            "sigma": float(rng.choice([0.3, 1.0])),
+        }
+        cases.append((p, nbs, float(rng.choice([1.0, 3.0])), density))
+    cached = [cell_moments(p, nbs, RECT, r, d) for p, nbs, r, d in cases]
+    original = coverage._triangle_rule, coverage._sector_rule
+    try:
+        coverage._triangle_rule, coverage._sector_rule = inline_triangle_rule, inline_sector_rule
+        inline = [cell_moments(p, nbs, RECT, r, d) for p, nbs, r, d in cases]
+    finally:
+        coverage._triangle_rule, coverage._sector_rule = original
+    assert [bits((m.mass, *m.first, m.second)) for m in cached] == [
+        bits((m.mass, *m.first, m.second)) for m in inline
+    ]
+
+
+def test_bounds_kept_by_identity_not_by_equality():
+    """Q's counter-clockwise vertices are kept per bounds object: bounds equal by == but not bit for bit
+    (-0.0, ints) get their own answer, and a list (mutable) is never kept."""
+    from swarm_runtime.control.coverage import _ccw_of_bounds
+
+    plain = ((0.0, 0.0), (10.0, 0.0), (10.0, 6.0), (0.0, 6.0))
+    signed = ((0.0, -0.0), (10.0, 0.0), (10.0, 6.0), (-0.0, 6.0))
+    ints = ((0, 0), (10, 0), (10, 6), (0, 6))
+    for bounds in (plain, signed, ints, plain, signed):
+        assert repr(_ccw_of_bounds(bounds)) == repr(ccw(bounds))
+    as_list = [[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]]
+    assert _ccw_of_bounds(as_list) == ccw(as_list)
+    as_list[2] = [10.0, 8.0]
+    assert _ccw_of_bounds(as_list) == ccw(as_list)
+    first = _ccw_of_bounds(plain)
+    first.append((99.0, 99.0))  # the caller's list is its own
+    assert _ccw_of_bounds(plain) == ccw(plain)
+
+
+def edge_by_edge_clip(polygon, normal, offset):
+    """Sutherland-Hodgman edge by edge, each end's distance computed afresh (the form clip_half_plane had)."""
+    nx, ny = normal
+    out = []
+    for k in range(len(polygon)):
+        ax, ay = polygon[k]
+        bx, by = polygon[(k + 1) % len(polygon)]
+        da, db = nx * ax + ny * ay - offset, nx * bx + ny * by - offset
+        if da <= 0.0:
+            out.append((ax, ay))
+        if (da < 0.0 < db) or (db < 0.0 < da):
+            s = da / (da - db)
+            out.append((ax + s * (bx - ax), ay + s * (by - ay)))
+    return out
+
+
+def test_clip_half_plane_is_the_edge_by_edge_clip_bit_for_bit():
+    """Same vertices in the same order, bit for bit, on random polygons (NaN vertices included) and
+    half-planes that cut, miss or hold the whole polygon."""
+    from swarm_runtime.control.coverage import clip_half_plane
+
+    rng = np.random.default_rng(11)
+    for _ in range(3000):
+        polygon = [
+            (float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5))) for _ in range(int(rng.integers(0, 7)))
+        ]
+        if polygon and rng.random() < 0.1:
+            polygon[0] = (math.nan, 1.0)
+        normal, offset = (float(rng.normal()), float(rng.normal())), float(rng.normal() * 4)
+        assert repr(clip_half_plane(polygon, normal, offset)) == repr(
+            edge_by_edge_clip(polygon, normal, offset)
+        )

@@ -11,6 +11,7 @@ integrated with a composite tensor Gauss-Legendre rule
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -36,6 +37,7 @@ PANEL_SIGMAS = 3.0
 PANEL_ANGLE = math.pi / 4.0
 #: Cap on panels per direction (bounds the work for a sigma tiny against the cell).
 MAX_PANELS = 64
+_np_sin, _np_cos = np.sin, np.cos
 
 
 def _composite_rule(panels: int) -> tuple[np.ndarray, np.ndarray]:
@@ -44,6 +46,33 @@ def _composite_rule(panels: int) -> tuple[np.ndarray, np.ndarray]:
     nodes = ((k + _U[None]) / panels).ravel()
     weights = np.broadcast_to(_W / panels, (panels, _W.size)).ravel()
     return nodes, weights
+
+
+@functools.lru_cache(maxsize=256)
+def _triangle_rule(n_rad: int, n_ang: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tensor rule on the unit square for the triangles: ``u``, ``v`` on the (n_rad, n_ang) grid
+    and the weights times the Duffy Jacobian's ``u``. Cached: the panel counts repeat from tick to tick,
+    and building the grids was a third of a Gaussian cell's cost (same arrays, same values)."""
+    uq, uw = _composite_rule(n_rad)
+    vq, vw = _composite_rule(n_ang)
+    uu, vv = np.meshgrid(uq, vq, indexing="ij")
+    return _frozen(uu), _frozen(vv), _frozen(np.outer(uw, vw) * uu)
+
+
+@functools.lru_cache(maxsize=256)
+def _sector_rule(n_rad: int, n_ang: int, r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tensor rule for the sectors of radius ``r``: ``rho``, the angle fraction, and the weights
+    times the polar Jacobian's ``rho r`` (to be scaled by each sector's sweep). Cached as above."""
+    uq, uw = _composite_rule(n_rad)
+    vq, vw = _composite_rule(n_ang)
+    rho, frac = np.meshgrid(uq * r, vq, indexing="ij")
+    return _frozen(rho), _frozen(frac), _frozen(np.outer(uw, vw) * (rho * r))
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
 
 
 @dataclass(frozen=True)
@@ -85,17 +114,20 @@ def clip_half_plane(polygon: list[Point], normal: Point, offset: float) -> list[
     """Keep the part of a convex polygon with ``normal . q <= offset`` (Sutherland-Hodgman)."""
     nx, ny = normal
     out: list[Point] = []
-    count = len(polygon)
-    for k in range(count):
-        ax, ay = polygon[k]
-        bx, by = polygon[(k + 1) % count]
-        da = nx * ax + ny * ay - offset
-        db = nx * bx + ny * by - offset
+    if not polygon:
+        return out
+    # Each vertex's signed distance once (the edge loop needs it at both ends).
+    dist = [nx * x + ny * y - offset for x, y in polygon]
+    if all(d <= 0.0 for d in dist):  # wholly inside (a far neighbour): every vertex kept, none crossed
+        return [(x, y) for x, y in polygon]
+    (ax, ay), da = polygon[0], dist[0]
+    for (bx, by), db in zip(polygon[1:] + polygon[:1], dist[1:] + dist[:1], strict=True):  # edge (a, b)
         if da <= 0.0:
             out.append((ax, ay))
         if (da < 0.0 < db) or (db < 0.0 < da):
             s = da / (da - db)
             out.append((ax + s * (bx - ax), ay + s * (by - ay)))
+        ax, ay, da = bx, by, db
     return out
 
 
@@ -106,6 +138,23 @@ def ccw(polygon: Sequence[Sequence[float]]) -> list[Point]:
     return pts if area2 <= 0.0 else pts[::-1]
 
 
+def _ccw_of_bounds(bounds: Sequence[Sequence[float]]) -> list[Point]:
+    """:func:`ccw` of Q, a fresh list. A scenario's bounds are one tuple of tuples, the same object every
+    tick: its answer is kept, by identity (not by ==, which would take -0.0 for 0.0 or 1 for 1.0)."""
+    hit = _CCW_BY_ID.get(id(bounds))
+    if hit is not None and hit[0] is bounds:
+        return list(hit[1])
+    polygon = ccw(bounds)
+    if type(bounds) is tuple and all(type(v) is tuple for v in bounds):  # immutable all through: keep it
+        if len(_CCW_BY_ID) >= 64:
+            _CCW_BY_ID.clear()
+        _CCW_BY_ID[id(bounds)] = (bounds, tuple(polygon))  # holding bounds keeps its id from being reused
+    return polygon
+
+
+_CCW_BY_ID: dict[int, tuple[tuple, tuple[Point, ...]]] = {}
+
+
 def voronoi_polygon(
     p: Sequence[float], neighbors: Sequence[Sequence[float]], bounds: Sequence[Sequence[float]]
 ) -> list[Point]:
@@ -114,7 +163,7 @@ def voronoi_polygon(
     Returns the convex cell polygon, counter-clockwise, in world coordinates (empty if nothing is left).
     """
     px, py = float(p[0]), float(p[1])
-    polygon = ccw(bounds)
+    polygon = _ccw_of_bounds(bounds)
     for nb in neighbors:
         jx, jy = float(nb[0]), float(nb[1])
         nx, ny = jx - px, jy - py
@@ -158,24 +207,49 @@ def _segment_circle_params(ax: float, ay: float, bx: float, by: float, r: float)
     if disc <= 0.0:
         return None
     root = math.sqrt(disc)
-    return [s for s in sorted(((-qb - root) / (2 * qa), (-qb + root) / (2 * qa))) if 0.0 < s < 1.0]
+    # In order already: root >= 0, qa > 0, and rounding is monotonic.
+    s0, s1 = (-qb - root) / (2 * qa), (-qb + root) / (2 * qa)
+    if s0 >= 1.0 or s1 <= 0.0:
+        return []  # both crossings beyond the segment's ends (the common case)
+    return [s for s in (s0, s1) if 0.0 < s < 1.0]
 
 
 def cell_pieces(p: Sequence[float], polygon: Sequence[Point], sensing_radius: float) -> CellPieces:
     """Decompose ``polygon ∩ disc(p, sensing_radius)`` (eq. 12) into a signed fan about ``p``."""
     px, py = float(p[0]), float(p[1])
     r = float(sensing_radius)
+    inside_segments, sectors = _fan(px, py, polygon, r)
+    triangles = np.array(inside_segments, dtype=float).reshape(-1, 2, 2)
+    return CellPieces((px, py), r, triangles, np.array(sectors, dtype=float).reshape(-1, 2))
+
+
+def _fan(
+    px: float, py: float, polygon: Sequence[Point], r: float
+) -> tuple[list[tuple[Point, Point]], list[tuple[float, float]]]:
+    """:func:`cell_pieces` as plain lists: the triangles' ``(a, b)`` and the sectors' ``(theta0, dtheta)``
+    (the uniform density's sums need no arrays, and building them cost more than the sums)."""
     rel = [(x - px, y - py) for x, y in polygon]
     inside_segments: list[tuple[Point, Point]] = []
     any_outside = False
-    for k in range(len(rel)):
+    rr = r * r
+    count = len(rel)
+    for k in range(count):
         ax, ay = rel[k]
-        bx, by = rel[(k + 1) % len(rel)]
+        bx, by = rel[(k + 1) % count]
         params = _segment_circle_params(ax, ay, bx, by, r)
         if params is None:
             # Tangent or missing: outside. (A midpoint test would call an edge inside when its midpoint
             # is exactly the tangent point, e.g. p = (5, 3), r = 3 in the 10 x 6 rectangle.)
             any_outside = True
+            continue
+        if not params:  # the common case, an edge with no crossing: one piece, s from 0 to 1
+            mx, my = ax + 0.5 * (bx - ax), ay + 0.5 * (by - ay)
+            if mx * mx + my * my <= rr:
+                # The general case's arithmetic at s = 0 and 1, signed zeros included.
+                start = (ax + 0.0 * (bx - ax), ay + 0.0 * (by - ay))
+                inside_segments.append((start, (ax + (bx - ax), ay + (by - ay))))
+            else:
+                any_outside = True
             continue
         cuts = [0.0, *params, 1.0]
         for s0, s1 in zip(cuts[:-1], cuts[1:], strict=True):
@@ -183,7 +257,7 @@ def cell_pieces(p: Sequence[float], polygon: Sequence[Point], sensing_radius: fl
             mx, my = ax + sm * (bx - ax), ay + sm * (by - ay)
             start = (ax + s0 * (bx - ax), ay + s0 * (by - ay))
             end = (ax + s1 * (bx - ax), ay + s1 * (by - ay))
-            if mx * mx + my * my <= r * r:
+            if mx * mx + my * my <= rr:
                 inside_segments.append((start, end))
             else:
                 any_outside = True
@@ -204,8 +278,7 @@ def cell_pieces(p: Sequence[float], polygon: Sequence[Point], sensing_radius: fl
                 sweep = (a1 - a0) % (2.0 * math.pi)
                 if sweep > 0.0:
                     sectors.append((a0, sweep))
-    triangles = np.array(inside_segments, dtype=float).reshape(-1, 2, 2)
-    return CellPieces((px, py), r, triangles, np.array(sectors, dtype=float).reshape(-1, 2))
+    return inside_segments, sectors
 
 
 def _contains_origin(polygon: Sequence[Point]) -> bool:
@@ -236,26 +309,80 @@ class CellMoments:
 
 
 def _uniform_moments(pieces: CellPieces) -> tuple[float, float, float, float]:
-    tri, sec, r = pieces.triangles, pieces.sectors, pieces.radius
+    tri = [((ax, ay), (bx, by)) for (ax, ay), (bx, by) in pieces.triangles.tolist()]
+    return _uniform_sums(tri, [(t0, dt) for t0, dt in pieces.sectors.tolist()], pieces.radius)
+
+
+def _uniform_sums(
+    triangles: Sequence[tuple[Point, Point]], sectors: Sequence[tuple[float, float]], r: float
+) -> tuple[float, float, float, float]:
+    """Mass, first moment (about the drone) and polar second moment of the uniform density over the fan.
+
+    Closed forms per triangle ``(0, a, b)`` and per sector, summed in scalar Python with exactly the
+    arithmetic of the numpy expressions they replace (elementwise, then :func:`_pairwise_sum`, numpy's
+    summation order), so the sums are bit for bit those numpy gave; at a dozen pieces numpy's per-call
+    overhead was most of a cell's cost. The sines and cosines stay numpy's (its float64 ``sin`` / ``cos``
+    may differ from libm's in the last bit on some CPUs).
+    """
     mass = mx = my = second = 0.0
-    if tri.size:
-        a, b = tri[:, 0], tri[:, 1]
-        area = 0.5 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])
-        mass += float(area.sum())
-        mx += float((area * (a[:, 0] + b[:, 0]) / 3.0).sum())
-        my += float((area * (a[:, 1] + b[:, 1]) / 3.0).sum())
-        second += float((area / 6.0 * ((a * a).sum(1) + (b * b).sum(1) + (a * b).sum(1))).sum())
-    if sec.size:
-        theta0, sweep = sec[:, 0], sec[:, 1]
-        area = 0.5 * r * r * sweep
+    if triangles:
+        areas, fx, fy, polar = [], [], [], []
+        for (ax, ay), (bx, by) in triangles:
+            area = 0.5 * (ax * by - ay * bx)
+            areas.append(area)
+            fx.append(area * (ax + bx) / 3.0)
+            fy.append(area * (ay + by) / 3.0)
+            polar.append(area / 6.0 * ((ax * ax + ay * ay) + (bx * bx + by * by) + (ax * bx + ay * by)))
+        mass += _pairwise_sum(areas)
+        mx += _pairwise_sum(fx)
+        my += _pairwise_sum(fy)
+        second += _pairwise_sum(polar)
+    if sectors:
         # Centroid of a sector at distance 4 r sin(sweep/2) / (3 sweep) along its bisector.
-        first = (2.0 / 3.0) * r**3 * np.sin(sweep / 2.0)
-        mid = theta0 + sweep / 2.0
-        mass += float(area.sum())
-        mx += float((first * np.cos(mid)).sum())
-        my += float((first * np.sin(mid)).sum())
-        second += float((r**4 * sweep / 4.0).sum())
+        scale, rr, r4 = (2.0 / 3.0) * r**3, 0.5 * r * r, r**4
+        areas, fx, fy, polar = [], [], [], []
+        for theta0, sweep in sectors:
+            first = scale * float(_np_sin(sweep / 2.0))  # numpy's sin on one value: its array loop's bits
+            mid = theta0 + sweep / 2.0
+            areas.append(rr * sweep)
+            fx.append(first * float(_np_cos(mid)))
+            fy.append(first * float(_np_sin(mid)))
+            polar.append(r4 * sweep / 4.0)
+        mass += _pairwise_sum(areas)
+        mx += _pairwise_sum(fx)
+        my += _pairwise_sum(fy)
+        second += _pairwise_sum(polar)
     return mass, mx, my, second
+
+
+def _pairwise_sum(values: list[float]) -> float:
+    """``float(np.array(values).sum())`` in scalar Python: numpy's pairwise summation order, bit for bit
+    (in order below 8 items; 8 running partial sums up to 128; halves, each a multiple of 8, above)."""
+    n = len(values)
+    if n < 8:
+        total = 0.0
+        for v in values:
+            total += v
+        return total
+    if n <= 128:
+        r0, r1, r2, r3, r4, r5, r6, r7 = values[:8]
+        end = n - n % 8
+        for i in range(8, end, 8):
+            r0 += values[i]
+            r1 += values[i + 1]
+            r2 += values[i + 2]
+            r3 += values[i + 3]
+            r4 += values[i + 4]
+            r5 += values[i + 5]
+            r6 += values[i + 6]
+            r7 += values[i + 7]
+        total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        for v in values[end:]:
+            total += v
+        return total
+    half = n // 2
+    half -= half % 8
+    return _pairwise_sum(values[:half]) + _pairwise_sum(values[half:])
 
 
 def _gaussian_moments(pieces: CellPieces, density: Density) -> tuple[float, float, float, float]:
@@ -279,14 +406,11 @@ def _gaussian_moments(pieces: CellPieces, density: Density) -> tuple[float, floa
         span = max(span, float(sec[:, 1].max()) * r)
     n_rad = min(MAX_PANELS, max(1, math.ceil(reach / (PANEL_SIGMAS * sigma))))
     n_ang = min(MAX_PANELS, max(1, math.ceil(angle / PANEL_ANGLE), math.ceil(span / (PANEL_SIGMAS * sigma))))
-    uq, uw = _composite_rule(n_rad)
-    vq, vw = _composite_rule(n_ang)
     xs_all, ys_all, ws_all = [], [], []
     if tri.size:
         # Collapsed (Duffy) map of the unit square onto triangle (0, a, b): q = u (a + v (b - a)),
         # Jacobian u * cross(a, b) (signed).
-        uu, vv = np.meshgrid(uq, vq, indexing="ij")
-        ww = np.outer(uw, vw) * uu
+        uu, vv, ww = _triangle_rule(n_rad, n_ang)
         edge = b - a
         px = uu[None] * (a[:, 0, None, None] + vv[None] * edge[:, 0, None, None])
         py = uu[None] * (a[:, 1, None, None] + vv[None] * edge[:, 1, None, None])
@@ -294,9 +418,9 @@ def _gaussian_moments(pieces: CellPieces, density: Density) -> tuple[float, floa
         ys_all.append(py.ravel())
         ws_all.append((ww[None] * cross[:, None, None]).ravel())
     if sec.size:
-        rho, frac = np.meshgrid(uq * r, vq, indexing="ij")
+        rho, frac, w_rho = _sector_rule(n_rad, n_ang, r)
         theta = sec[:, 0, None, None] + frac[None] * sec[:, 1, None, None]
-        ww = np.outer(uw, vw)[None] * (rho[None] * r) * sec[:, 1, None, None]
+        ww = w_rho[None] * sec[:, 1, None, None]
         xs_all.append((rho[None] * np.cos(theta)).ravel())
         ys_all.append((rho[None] * np.sin(theta)).ravel())
         ws_all.append(ww.ravel())
@@ -338,12 +462,14 @@ def cell_moments(
     polygon = voronoi_polygon(p, neighbors, bounds)
     if not polygon:
         return CellMoments(0.0, (float(p[0]), float(p[1])), 0.0)
-    pieces = cell_pieces(p, polygon, sensing_radius)
-    if dens.kind == "uniform":
-        mass, mx, my, second = _uniform_moments(pieces)
+    if dens.kind == "uniform":  # the fan as lists: no arrays to build (the same sums, see _uniform_sums)
+        ox, oy, r = float(p[0]), float(p[1]), float(sensing_radius)
+        triangles, sectors = _fan(ox, oy, polygon, r)
+        mass, mx, my, second = _uniform_sums(triangles, sectors, r)
     else:
+        pieces = cell_pieces(p, polygon, sensing_radius)
         mass, mx, my, second = _gaussian_moments(pieces, dens)
-    ox, oy = pieces.origin
+        ox, oy = pieces.origin
     return CellMoments(mass, (mx + ox * mass, my + oy * mass), second)
 
 

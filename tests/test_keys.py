@@ -46,6 +46,11 @@ def test_parse_round_trips_every_concrete_key(run):
     assert keys.parse(keys.world_state(run)) == (run, "world/state", None)
     assert keys.parse(keys.world_alive(run)) == (run, "world/alive", None)
     assert keys.parse(keys.recorder_alive(run)) == (run, "recorder/alive", None)
+    for leaf in ("events", "poses", "ctl"):
+        key = getattr(keys, f"world_{leaf}")(run)
+        assert key == f"swarm/{run}/world/{leaf}"
+        assert keys.parse(key) == (run, f"world/{leaf}", None)
+        assert keys.message_kind(key) == f"world_{leaf}"
     for drone_id in IDS:
         assert keys.parse(keys.detections(run, drone_id)) == (run, "detections", drone_id)
         assert keys.parse(keys.cmd(run, drone_id)) == (run, "cmd", drone_id)
@@ -135,6 +140,7 @@ def test_message_kinds_are_the_schema_kinds():
     kinds = {
         keys.message_kind(k)
         for k in (keys.config("r"), keys.world_state("r"), keys.detections("r", 0), keys.cmd("r", 0))
+        + (keys.world_events("r"), keys.world_poses("r"), keys.world_ctl("r"))
     }
     assert kinds == set(messages.SCHEMAS) == set(messages.DECODERS)
 

@@ -772,7 +772,9 @@ def schema_nodes(schema: dict[str, Any]):
 
 
 def test_schemas_are_json_serialisable_dicts():
-    assert set(SCHEMAS) == set(KINDS) == set(messages.DECODERS)
+    # The hardware mode's kinds (world/events, world/poses, world/ctl): tests/test_messages_hardware.py.
+    hardware = {"world_events", "world_poses", "world_ctl"}
+    assert set(SCHEMAS) == set(KINDS) | hardware == set(messages.DECODERS)
     for schema in SCHEMAS.values():
         assert isinstance(schema, dict)
         text = json.dumps(schema, allow_nan=False)

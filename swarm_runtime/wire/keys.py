@@ -41,6 +41,21 @@ def world_state(run: str) -> str:
     return f"{PREFIX}/{run}/world/state"
 
 
+def world_events(run: str) -> str:
+    """``swarm/<run>/world/events``: hardware mode, the safety supervisor's decisions."""
+    return f"{PREFIX}/{run}/world/events"
+
+
+def world_poses(run: str) -> str:
+    """``swarm/<run>/world/poses``: hardware mode, the raw poses as received (source, age)."""
+    return f"{PREFIX}/{run}/world/poses"
+
+
+def world_ctl(run: str) -> str:
+    """``swarm/<run>/world/ctl``: hardware mode, operator -> world (stop, estop); only the operator may put."""
+    return f"{PREFIX}/{run}/world/ctl"
+
+
 def world_alive(run: str) -> str:
     """Liveliness token of the world server."""
     return f"{PREFIX}/{run}/world/alive"
@@ -98,7 +113,7 @@ def drone_alive_all(run: str) -> str:
 # fullmatch, ASCII: no trailing newline, no wildcard or blank run segment, drone ids canonical (0, 1, 17;
 # not -1, 007 or non-ASCII digits).
 _KEY = re.compile(
-    r"swarm/(?P<run>[A-Za-z0-9_\-]+)/(?:(?P<config>config)|world/(?P<world>state|alive)|recorder/(?P<rec>alive)"
+    r"swarm/(?P<run>[A-Za-z0-9_\-]+)/(?:(?P<config>config)|world/(?P<world>state|alive|events|poses|ctl)|recorder/(?P<rec>alive)"
     r"|drone/(?P<id>0|[1-9][0-9]*)/(?P<leaf>detections|cmd|alive))",
     re.ASCII,
 )
@@ -107,8 +122,8 @@ _KEY = re.compile(
 def parse(key: str) -> tuple[str, str, int | None]:
     """Split a key into ``(run, kind, drone_id)``.
 
-    ``kind`` is one of ``config``, ``world/state``, ``world/alive``, ``recorder/alive``, ``detections``,
-    ``cmd``, ``drone/alive``; ``drone_id`` is None for non-drone keys.
+    ``kind`` is one of ``config``, ``world/state``, ``world/alive``, ``world/events``, ``world/poses``,
+    ``world/ctl``, ``recorder/alive``, ``detections``, ``cmd``, ``drone/alive``; ``drone_id`` is None for non-drone keys.
 
     Raises
     ------
@@ -139,11 +154,18 @@ def drone_of(key: str) -> int | None:
 
 
 def message_kind(key: str) -> str | None:
-    """The message kind carried on ``key`` (``config``, ``world_state``, ``detections``, ``cmd``), or None."""
+    """The message kind carried on ``key`` (``config``, ``world_state``, ``detections``, ``cmd``,
+    ``world_events``, ``world_poses``, ``world_ctl``), or None."""
     try:
         _, kind, _ = parse(key)
     except ValueError:
         return None
-    return {"config": "config", "world/state": "world_state", "detections": "detections", "cmd": "cmd"}.get(
-        kind
-    )
+    return {
+        "config": "config",
+        "world/state": "world_state",
+        "detections": "detections",
+        "cmd": "cmd",
+        "world/events": "world_events",
+        "world/poses": "world_poses",
+        "world/ctl": "world_ctl",
+    }.get(kind)

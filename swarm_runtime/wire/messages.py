@@ -36,6 +36,42 @@ class WorldState:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+#: Operator requests on ``world/ctl``: land everyone, or motors off now.
+CTL_COMMANDS = ("stop", "estop")
+
+
+@dataclass(frozen=True)
+class WorldEvent:
+    """One decision of the world's safety supervisor (hardware mode, ``world/events``).
+
+    ``kind`` says what (``phase``, ``land``, ``hold``, ``landed``, ``estop``, ``reject``, ``request``,
+    ``preflight``), ``phase`` the flight's phase after it, ``drones`` whom it concerns (empty: the whole
+    flight), ``reason`` why, in words.
+    """
+
+    tick: int
+    t: float
+    kind: str
+    phase: str
+    drones: tuple[int, ...]
+    reason: str
+
+
+@dataclass(frozen=True)
+class PoseReport:
+    """The raw poses the world received, as of tick ``tick`` (hardware mode, ``world/poses``).
+
+    ``poses`` rows are ``(id, x, y, theta, age)`` in the room frame, age in s at the tick; ``heights``
+    ``(id, z)`` for the drones whose source measures a height; ``source`` the pose source's name.
+    """
+
+    tick: int
+    t: float
+    source: str
+    poses: tuple[tuple[int, float, float, float, float], ...]
+    heights: tuple[tuple[int, float], ...] = ()
+
+
 # ---------------------------------------------------------------------------------------------- encode
 
 
@@ -95,6 +131,40 @@ def encode_world_state(msg: WorldState) -> bytes:
         }
     )
     return _pack(body)
+
+
+def encode_world_event(msg: WorldEvent) -> bytes:
+    """Encode a world/events message."""
+    return _pack(
+        {
+            "tick": int(msg.tick),
+            "t": _f(msg.t),
+            "kind": str(msg.kind),
+            "phase": str(msg.phase),
+            "drones": [int(i) for i in msg.drones],
+            "reason": str(msg.reason),
+        }
+    )
+
+
+def encode_pose_report(msg: PoseReport) -> bytes:
+    """Encode a world/poses message."""
+    return _pack(
+        {
+            "tick": int(msg.tick),
+            "t": _f(msg.t),
+            "source": str(msg.source),
+            "poses": [[int(i), _f(x), _f(y), _f(th), _f(age)] for i, x, y, th, age in msg.poses],
+            "z": [[int(i), _f(z)] for i, z in msg.heights],
+        }
+    )
+
+
+def encode_ctl(cmd: str) -> bytes:
+    """Encode a world/ctl request (``"stop"`` or ``"estop"``)."""
+    if cmd not in CTL_COMMANDS:
+        raise ValueError(f"ctl cmd must be one of {CTL_COMMANDS}, got {cmd!r}")
+    return _pack({"cmd": cmd})
 
 
 def encode_config(scenario_map: dict[str, Any]) -> bytes:
@@ -338,6 +408,74 @@ def world_state_from_map(obj: dict[str, Any]) -> WorldState:
     return WorldState(tick, t, tuple(poses), tuple(edges), extra)  # type: ignore[arg-type]
 
 
+def _str(kind: str, value: Any, name: str, max_len: int = 4096) -> str:
+    if not isinstance(value, str):
+        raise DecodeError(kind, f"expected a string, got {type(value).__name__}", name)
+    if len(value) > max_len:
+        raise DecodeError(kind, f"string of {len(value)} characters exceeds {max_len}", name)
+    return value
+
+
+def world_event_from_map(obj: dict[str, Any]) -> WorldEvent:
+    """Validate a decoded world/events map."""
+    kind = "world_events"
+    tick, t = _stamp(kind, obj)
+    drones = tuple(
+        _int(kind, j, f"drones[{n}]", minimum=0)
+        for n, j in enumerate(_list(kind, _get(kind, obj, "drones"), "drones"))
+    )
+    return WorldEvent(
+        tick,
+        t,
+        _str(kind, _get(kind, obj, "kind"), "kind", 64),
+        _str(kind, _get(kind, obj, "phase"), "phase", 64),
+        drones,
+        _str(kind, _get(kind, obj, "reason"), "reason"),
+    )
+
+
+def pose_report_from_map(obj: dict[str, Any]) -> PoseReport:
+    """Validate a decoded world/poses map."""
+    kind = "world_poses"
+    tick, t = _stamp(kind, obj)
+    source = _str(kind, _get(kind, obj, "source"), "source", 64)
+    poses = []
+    for n, item in enumerate(_list(kind, _get(kind, obj, "poses"), "poses")):
+        row = _list(kind, item, f"poses[{n}]", 5)
+        poses.append(
+            (_int(kind, row[0], f"poses[{n}][0]", minimum=0),)
+            + tuple(_float(kind, v, f"poses[{n}][{k + 1}]") for k, v in enumerate(row[1:]))
+        )
+    heights = []
+    for n, item in enumerate(_list(kind, obj.get("z", []), "z")):
+        row = _list(kind, item, f"z[{n}]", 2)
+        heights.append((_int(kind, row[0], f"z[{n}][0]", minimum=0), _float(kind, row[1], f"z[{n}][1]")))
+    return PoseReport(tick, t, source, tuple(poses), tuple(heights))  # type: ignore[arg-type]
+
+
+def ctl_from_map(obj: dict[str, Any]) -> str:
+    """Validate a decoded world/ctl map; return its command (``"stop"`` or ``"estop"``)."""
+    cmd = _get("world_ctl", obj, "cmd")
+    if cmd not in CTL_COMMANDS:
+        raise DecodeError("world_ctl", f"unknown command {cmd!r}; one of {', '.join(CTL_COMMANDS)}", "cmd")
+    return cmd
+
+
+def decode_world_event(payload: bytes | bytearray | memoryview) -> WorldEvent:
+    """Decode and validate a world/events payload; raise :class:`DecodeError` on any defect."""
+    return world_event_from_map(unpack("world_events", payload))
+
+
+def decode_pose_report(payload: bytes | bytearray | memoryview) -> PoseReport:
+    """Decode and validate a world/poses payload; raise :class:`DecodeError` on any defect."""
+    return pose_report_from_map(unpack("world_poses", payload))
+
+
+def decode_ctl(payload: bytes | bytearray | memoryview) -> str:
+    """Decode and validate a world/ctl payload; return ``"stop"`` or ``"estop"``."""
+    return ctl_from_map(unpack("world_ctl", payload))
+
+
 def decode_detections(payload: bytes | bytearray | memoryview) -> Detections:
     """Decode and validate a detections payload; raise :class:`DecodeError` on any defect."""
     return detections_from_map(unpack("detections", payload))
@@ -363,11 +501,15 @@ DECODERS = {
     "cmd": decode_cmd,
     "world_state": decode_world_state,
     "config": decode_config,
+    "world_events": decode_world_event,
+    "world_poses": decode_pose_report,
+    "world_ctl": decode_ctl,
 }
 
 
 def decode(kind: str, payload: bytes | bytearray | memoryview) -> Any:
-    """Decode a payload of message kind ``kind`` (``detections``, ``cmd``, ``world_state``, ``config``)."""
+    """Decode a payload of message kind ``kind`` (``detections``, ``cmd``, ``world_state``, ``config``,
+    ``world_events``, ``world_poses``, ``world_ctl``)."""
     try:
         decoder = DECODERS[kind]
     except KeyError:
@@ -447,6 +589,44 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "poses": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM, _NUM)},
             "edges": {"type": "array", "items": _tuple_schema(_ID, _ID)},
         },
+    },
+    "world_events": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "swarm.WorldEvent",
+        "description": "Hardware mode: one decision of the world's safety supervisor (a phase change, a drone "
+        "landed or held and why, an estop, a refused command).",
+        "type": "object",
+        "required": ["tick", "t", "kind", "phase", "drones", "reason"],
+        "properties": {
+            **_STAMP,
+            "kind": {"type": "string"},
+            "phase": {"type": "string"},
+            "drones": {"type": "array", "items": _ID},
+            "reason": {"type": "string"},
+        },
+    },
+    "world_poses": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "swarm.PoseReport",
+        "description": "Hardware mode: the raw poses received, [id, x, y, theta, age] in the room frame "
+        "(age in s at the tick), and the measured heights [id, z].",
+        "type": "object",
+        "required": ["tick", "t", "source", "poses"],
+        "properties": {
+            **_STAMP,
+            "source": {"type": "string"},
+            "poses": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM, _NUM, _NUM)},
+            "z": {"type": "array", "items": _tuple_schema(_ID, _NUM)},
+        },
+    },
+    "world_ctl": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "swarm.WorldCtl",
+        "description": "Hardware mode: an operator's request to the world: stop (everyone lands) or estop "
+        "(motors off now).",
+        "type": "object",
+        "required": ["cmd"],
+        "properties": {"cmd": {"type": "string", "enum": list(CTL_COMMANDS)}},
     },
     "config": {
         "$schema": "https://json-schema.org/draft/2020-12/schema",

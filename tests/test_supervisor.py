@@ -58,7 +58,7 @@ class Flight:
         assert d.phase == "takeoff"
         assert {a.kind for a in d.actions.values()} == {"takeoff"}
         d = self.tick()
-        assert {a.kind for a in d.actions.values()} == {"none"}  # the sink owns the climb
+        assert {a.kind for a in d.actions.values()} == {"hover"}  # the height hold climbs
         self.z = dict.fromkeys(START, 0.95)
         d = self.tick()
         assert d.phase == "run", d.events

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import time
 
 from swarm_runtime.errors import RecordingError, ScenarioError, SwarmError, TransportError
@@ -12,6 +13,7 @@ from swarm_runtime.process import install_signal_handlers, setup_logging
 from swarm_runtime.scenario import load_scenario
 from swarm_runtime.wire import credentials, keys, transport
 
+from .plant import HardwarePlant
 from .server import EXIT_ERROR, EXIT_USAGE, WorldServer
 
 log = logging.getLogger("world")
@@ -30,7 +32,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="override the seed")
     p.add_argument("--credentials", help="run credentials file (from `swarm credentials`); none: open router")
     p.add_argument("--start-timeout", type=float, default=60.0, help="bound on the wait for agents, s")
+    p.add_argument(
+        "--hardware",
+        metavar="HW",
+        help="fly real drones (what `swarm fly` starts): poses and commands from this hardware file; realtime only",
+    )
+    p.add_argument("--dry-run", action="store_true", help="with --hardware: real poses in, nothing sent")
     return p
+
+
+def _hardware(args: argparse.Namespace, scenario):
+    """The pose source, sink and limits of ``--hardware`` (ScenarioError on a bad file), or None."""
+    if not args.hardware:
+        if args.dry_run:
+            raise ScenarioError("dry-run", "only with --hardware")
+        return None
+    from swarm_runtime.hardware.config import build_sink, build_source, load_hardware
+
+    if scenario.mode != "realtime":
+        raise ScenarioError(
+            "mode", "a hardware flight is realtime only (real drones do not wait): pass --mode realtime"
+        )
+    hw = load_hardware(args.hardware)
+    hw.check_against(scenario)
+    source = build_source(hw, scenario)
+    sink = build_sink(hw, scenario, source, dry_run=args.dry_run)
+    return source, sink, hw.supervisor, bool(args.dry_run)
+
+
+def _fly_signals(server: WorldServer) -> None:
+    """A flight's SIGINT / SIGTERM: the first lands everyone, the second stops the motors, a third ends
+    the world at once (the vehicles' own failsafes take over). Before the first tick: end at once."""
+    fired = {"n": 0}
+
+    def handler(signum: int, _frame) -> None:
+        plant = server.plant
+        fired["n"] += 1
+        if server.stats.ticks == 0 or fired["n"] > 2 or not isinstance(plant, HardwarePlant):
+            raise SystemExit(128 + signum)
+        plant.request("stop" if fired["n"] == 1 else "estop", f"signal {signal.Signals(signum).name}")
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
 
 
 def default_run_id(name: str) -> str:
@@ -50,6 +93,11 @@ def main(argv: list[str] | None = None) -> int:
         )
     except ScenarioError as exc:
         log.error("bad scenario: %s", exc)
+        return EXIT_USAGE
+    try:
+        hardware = _hardware(args, scenario)
+    except ScenarioError as exc:
+        log.error("bad hardware: %s", exc)
         return EXIT_USAGE
     creds = None
     try:
@@ -85,7 +133,10 @@ def main(argv: list[str] | None = None) -> int:
             wait_recorder=args.wait_recorder,
             start_timeout=args.start_timeout,
             record=args.record,
+            hardware=hardware,
         )
+        if hardware is not None:
+            _fly_signals(server)
         return server.serve()
     except RecordingError as exc:
         log.error("%s", exc)

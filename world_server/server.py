@@ -14,17 +14,21 @@ goes. With ``--record FILE`` the world writes every payload it publishes and eve
 MCAP through a :class:`~swarm_runtime.bag.recording.QueuedWriter` without a thread: the main loop writes what is
 queued right after publishing a tick's detections, while the agents compute (a writer thread contending for
 the GIL held the loop up as commands came in), and finishes the file before it announces the end.
+
+The command intake (decode, check, apply; lockstep and realtime collection) is :mod:`.intake`; what the
+tick acts on is a plant (:mod:`.plant`): the simulator, or real drones (``swarm fly``: measured poses
+refresh the model before the detections, the safety supervisor decides what each drone is sent, and
+``world/ctl`` is served for the operator's stop / estop).
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import msgpack
 import zenoh
@@ -32,12 +36,18 @@ import zenoh
 from swarm_runtime.bag.recorder import sample_publish_time_ns
 from swarm_runtime.bag.recording import QueuedWriter, RecordingWriter
 from swarm_runtime.errors import DecodeError, RecordingError
+from swarm_runtime.hardware.base import HardwareError
 from swarm_runtime.process import RejectLog, emit_status
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import keys, messages, transport
 from swarm_runtime.wire.messages import Detections, WorldState
 
-from .model import HOVER, Command3, WorldModel
+from .intake import CMD_QUEUE, CommandIntake, RunStats
+from .model import WorldModel
+from .plant import HardwarePlant, Plant, SimulatedPlant
+
+if TYPE_CHECKING:
+    from swarm_runtime.hardware.base import CommandSink, PoseSource, SupervisorLimits
 
 log = logging.getLogger("world")
 
@@ -47,35 +57,11 @@ LINGER_S = 0.2
 LEAVE_TIMEOUT_S = 5.0
 #: How often the watchdog looks at the main loop's deadline, s (the slack of agent_timeout).
 WATCHDOG_S = 0.05
-#: Depth of the command channel; the main loop drains it every tick (a full one would block Zenoh).
-CMD_QUEUE = 1 << 14
+
+__all__ = ["CMD_QUEUE", "RunStats", "WorldServer"]
 
 #: Exit codes.
 EXIT_OK, EXIT_USAGE, EXIT_STARTUP, EXIT_ERROR = 0, 2, 3, 1
-
-
-@dataclass
-class _Latest:
-    """The latest good command of one drone."""
-
-    tick: int = -1
-    u: Command3 = HOVER
-    received: float = -1.0  # time.monotonic() at receipt
-    # time.monotonic() when the world published the detections this command answers: the command is
-    # as old as the information it was computed from (realtime staleness is measured from here).
-    issued: float = -1.0
-
-
-@dataclass
-class RunStats:
-    """What the world counts over a run (reported in the final status line and in world/state)."""
-
-    ticks: int = 0
-    rejected: int = 0
-    hover_ticks: dict[int, int] = field(default_factory=dict)
-    late_ticks: dict[int, int] = field(default_factory=dict)
-    agent_timeouts: dict[int, int] = field(default_factory=dict)
-    wait_us: list[float] = field(default_factory=list)
 
 
 class WorldServer:
@@ -95,6 +81,9 @@ class WorldServer:
         Bound on the wait for agents (and recorder), s.
     record : path, optional
         Write the run to this MCAP file (DESIGN.md's layout), finished before the end is announced.
+    hardware : (PoseSource, CommandSink, SupervisorLimits, dry_run), optional
+        Fly real drones (``swarm fly``; realtime only): a :class:`~.plant.HardwarePlant` instead of the
+        simulator, ``world/ctl`` served, ``world/poses`` and ``world/events`` published.
     """
 
     def __init__(
@@ -107,7 +96,10 @@ class WorldServer:
         start_timeout: float = 60.0,
         progress_every: float = 0.25,
         record: str | Path | None = None,
+        hardware: tuple[PoseSource, CommandSink, SupervisorLimits, bool] | None = None,
     ) -> None:
+        if hardware is not None and scenario.mode != "realtime":
+            raise ValueError("a hardware flight is realtime only (real drones do not wait for a lockstep)")
         self.scenario = scenario
         self.run = run
         self.session = session
@@ -122,25 +114,27 @@ class WorldServer:
             agent_timeouts=dict.fromkeys(self.ids, 0),
         )
         self.rejects = RejectLog(log)
-        # Guards what the liveliness callback shares with the main loop (_alive, _unresponsive, ...).
-        self._cond = threading.Condition()
-        self._latest = {i: _Latest() for i in self.ids}  # main thread only
-        self._alive: set[int] = set()
-        self._recorder_alive = False
-        # Drones whose agent missed a lockstep deadline: not waited for until they answer again.
-        self._unresponsive: set[int] = set()
+        self._recorder_alive = False  # under self.intake.cond
         self._config_payload = messages.encode_config(scenario.to_map())
-        # The agents' QP keeps |v| <= v_max up to its tolerance; allow that, nothing more.
-        self._speed_limit = scenario.cbf.v_max * (1.0 + 1e-6) + 1e-9
-        self._omega_limit = scenario.cbf.omega_max * (1.0 + 1e-6) + 1e-9
-        self._current_tick = 0
-        # time.monotonic() at which each tick's detections went out (index = tick).
-        self._tick_sent: list[float] = []
         self._wake_key = keys.world_wake(run)
-        self._membership_changed = False
-        # The main loop's deadline while it blocks on commands (None: not waiting); read by the watchdog.
-        self._deadline: float | None = None
-        self._cmd_rx: zenoh.handlers.Handler | None = None
+        self.intake = CommandIntake(
+            scenario,
+            self.ids,
+            self._wake_key,
+            self.stats,
+            self.rejects,
+            self._record,
+            check_limits=hardware is None,  # a flight's supervisor refuses them itself, with an event
+        )
+        self._hw_pubs: dict[str, zenoh.Publisher] = {}
+        self.plant: Plant
+        if hardware is None:
+            self.plant = SimulatedPlant(self.model, scenario.ticks)
+        else:
+            source, sink, limits, dry_run = hardware
+            self.plant = HardwarePlant(
+                self.model, scenario, source, sink, limits, self._publish_hardware, dry_run=dry_run
+            )
         self._rec: QueuedWriter | None = None
         if record is not None:
             self._rec = QueuedWriter(
@@ -155,48 +149,6 @@ class WorldServer:
         if self._rec is not None:
             self._rec.put(key, payload, time.time_ns(), publish_time_ns, wake=wake)
 
-    def _handle_cmd(self, sample: zenoh.Sample) -> int | None:
-        """Record, check and apply one command sample (main thread); return the drone it updated."""
-        key = str(sample.key_expr)
-        if key == self._wake_key:
-            return None
-        payload = sample.payload.to_bytes()
-        self._record(key, payload, sample_publish_time_ns(sample))
-        try:
-            _, kind, drone_id = keys.parse(key)
-            if kind != "cmd" or drone_id not in self._latest:
-                raise DecodeError("cmd", f"no drone {drone_id} in this run")
-            cmd = messages.decode_cmd(payload)
-        except (DecodeError, ValueError) as exc:
-            self.rejects.reject(key, exc)
-            return None
-        vx, vy, omega = cmd.u
-        if math.hypot(vx, vy) > self._speed_limit or abs(omega) > self._omega_limit:
-            # A drone cannot fly faster than its limits, and the CBF's worst case assumes none does:
-            # a command beyond them (a compromised or broken agent) is not applied.
-            self.rejects.reject(key, f"u = {cmd.u} exceeds the speed limits v_max / omega_max")
-            return None
-        if cmd.tick > self._current_tick:
-            self.rejects.reject(key, f"tick {cmd.tick} is ahead of the world's tick {self._current_tick}")
-            return None
-        latest = self._latest[drone_id]
-        if cmd.tick < latest.tick:
-            return None  # an old answer overtaken by a newer one
-        now = time.monotonic()
-        issued = self._tick_sent[cmd.tick] if cmd.tick < len(self._tick_sent) else now
-        latest.tick, latest.u, latest.received, latest.issued = cmd.tick, cmd.u, now, issued
-        if drone_id in self._unresponsive:
-            with self._cond:
-                self._unresponsive.discard(drone_id)
-        return drone_id
-
-    def _drain_cmds(self) -> None:
-        """Handle every command already queued, without waiting."""
-        rx = self._cmd_rx
-        assert rx is not None
-        while (sample := rx.try_recv()) is not None:
-            self._handle_cmd(sample)
-
     def _wake(self) -> None:
         """Wake the main loop from its wait on commands (a sample that never leaves this process)."""
         with contextlib.suppress(zenoh.ZError):  # the session is closing: nobody waits any more
@@ -206,7 +158,7 @@ class WorldServer:
         """Wake the main loop once its deadline has passed (it blocks in a recv that has no timeout)."""
         fired_for: float | None = None
         while not stop.wait(WATCHDOG_S):
-            deadline = self._deadline
+            deadline = self.intake.deadline
             if deadline is not None and deadline != fired_for and time.monotonic() >= deadline:
                 fired_for = deadline
                 self._wake()
@@ -219,21 +171,42 @@ class WorldServer:
             return
         up = sample.kind == zenoh.SampleKind.PUT
         self._record(key, msgpack.packb({"alive": up}), sample_publish_time_ns(sample), wake=True)
-        with self._cond:
-            if kind == "drone/alive" and drone_id in self._latest:
+        intake = self.intake
+        with intake.cond:
+            if kind == "drone/alive" and drone_id in intake.latest:
                 if up:
-                    self._alive.add(drone_id)
-                    self._unresponsive.discard(drone_id)
+                    intake.alive.add(drone_id)
+                    intake.unresponsive.discard(drone_id)
                 else:
-                    self._alive.discard(drone_id)
+                    intake.alive.discard(drone_id)
                 log.info("agent %d %s", drone_id, "is alive" if up else "is gone")
             elif kind == "recorder/alive":
                 self._recorder_alive = up
                 log.info("recorder %s", "is alive" if up else "is gone")
-            self._membership_changed = True
-            self._cond.notify_all()
-        if self._deadline is not None:
+            intake.membership_changed = True
+            intake.cond.notify_all()
+        if intake.deadline is not None:
             self._wake()
+
+    def _on_ctl(self, sample: zenoh.Sample) -> None:
+        """An operator's stop / estop (only the operator role may put it, the router sees to that)."""
+        key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()
+        self._record(key, payload, sample_publish_time_ns(sample))
+        try:
+            cmd = messages.decode_ctl(payload)
+        except DecodeError as exc:
+            self.rejects.reject(key, exc)
+            return
+        if isinstance(self.plant, HardwarePlant):
+            self.plant.request(cmd, "the operator (world/ctl)")
+
+    def _publish_hardware(self, kind: str, payload: bytes) -> None:
+        """Put a hardware-mode message on ``world/<kind>`` (events, poses) and record it."""
+        pub = self._hw_pubs.get(kind)
+        if pub is not None:
+            pub.put(payload)
+        self._record(keys.world_events(self.run) if kind == "events" else keys.world_poses(self.run), payload)
 
     def _on_config_query(self, query: zenoh.Query) -> None:
         query.reply(keys.config(self.run), self._config_payload)
@@ -253,8 +226,15 @@ class WorldServer:
             s.declare_subscriber(keys.cmd_all(run), zenoh.handlers.FifoChannel(CMD_QUEUE)) as cmd_sub,
             s.liveliness().declare_subscriber(keys.drone_alive_all(run), self._on_liveliness, history=True),
             s.liveliness().declare_subscriber(keys.recorder_alive(run), self._on_liveliness, history=True),
+            contextlib.ExitStack() as hardware,
         ):
-            self._cmd_rx = cmd_sub.handler  # recv on the handler, not the subscriber (pyo3 borrows)
+            self.intake.rx = cmd_sub.handler  # recv on the handler, not the subscriber (pyo3 borrows)
+            if self.plant.hardware:
+                hardware.enter_context(s.declare_subscriber(keys.world_ctl(run), self._on_ctl))
+                self._hw_pubs = {
+                    "events": transport.block_publisher(s, keys.world_events(run)),
+                    "poses": transport.block_publisher(s, keys.world_poses(run)),
+                }
             config_pub = transport.block_publisher(s, keys.config(run))
             state_pub = transport.block_publisher(s, keys.world_state(run))
             det_pubs = {i: transport.block_publisher(s, keys.detections(run, i)) for i in self.ids}
@@ -264,18 +244,26 @@ class WorldServer:
             emit_status("listening", run=run, drones=list(self.ids), ticks=self.scenario.ticks)
             reason = None
             try:
+                if isinstance(self.plant, HardwarePlant):
+                    try:
+                        self.plant.start()
+                    except HardwareError as exc:
+                        log.error("hardware: %s", exc)
+                        emit_status("failed", reason=f"hardware: {exc}", missing=[])
+                        return EXIT_STARTUP
                 if not self._wait_for_start():
                     return EXIT_STARTUP
                 config_pub.put(self._config_payload)
                 self._record(keys.config(run), self._config_payload, wake=True)
                 emit_status("started", run=run)
                 self._run_ticks(state_pub, det_pubs)
-                reason = "duration"
+                reason = "flight over" if self.plant.hardware else "duration"
                 return EXIT_OK
             except SystemExit:
                 reason = "interrupted"
                 raise
             finally:
+                self.plant.close()  # a flight: whoever is still in the air lands
                 # The recording is finished before the end is announced: whoever waits for "done" (or for
                 # the token to go) may read it at once.
                 self._close_recording()
@@ -288,7 +276,7 @@ class WorldServer:
                 time.sleep(LINGER_S)
                 token.undeclare()
                 self._wait_for_clients_to_leave(LEAVE_TIMEOUT_S)
-                for pub in (config_pub, state_pub, *det_pubs.values()):
+                for pub in (config_pub, state_pub, *det_pubs.values(), *self._hw_pubs.values()):
                     pub.undeclare()
 
     def _close_recording(self) -> None:
@@ -302,12 +290,21 @@ class WorldServer:
 
     def _wait_for_clients_to_leave(self, timeout: float) -> None:
         deadline = time.monotonic() + timeout
-        with self._cond:
-            while (self._alive or self._recorder_alive) and (left := deadline - time.monotonic()) > 0:
-                self._cond.wait(timeout=left)
+        cond = self.intake.cond
+        with cond:
+            while (self.intake.alive or self._recorder_alive) and (left := deadline - time.monotonic()) > 0:
+                cond.wait(timeout=left)
 
     def _summary(self) -> dict:
         st = self.stats
+        if isinstance(self.plant, HardwarePlant):
+            return {
+                "ticks": st.ticks,
+                "rejected": self.rejects.total,
+                "events": self.plant.events,
+                "phase": self.plant.supervisor.phase,
+                "states": {str(k): v for k, v in self.plant.supervisor.states.items()},
+            }
         return {
             "ticks": st.ticks,
             "rejected": self.rejects.total,
@@ -319,9 +316,10 @@ class WorldServer:
     def _wait_for_start(self) -> bool:
         deadline = time.monotonic() + self.start_timeout
         last_report = 0.0
-        with self._cond:
+        cond = self.intake.cond
+        with cond:
             while True:
-                missing = [i for i in self.ids if i not in self._alive]
+                missing = [i for i in self.ids if i not in self.intake.alive]
                 need_recorder = self.wait_recorder and not self._recorder_alive
                 if not missing and not need_recorder:
                     return True
@@ -347,7 +345,7 @@ class WorldServer:
                         len(missing),
                         " and the recorder" if need_recorder else "",
                     )
-                self._cond.wait(timeout=min(0.5, deadline - now))
+                cond.wait(timeout=min(0.5, deadline - now))
 
     def _publish_detections(self, tick: int, t: float, det_pubs: dict) -> dict[int, list]:
         seen = self.model.all_detections()
@@ -363,14 +361,14 @@ class WorldServer:
         return seen
 
     def _publish_state(
-        self, tick: int, t: float, seen: dict, state_pub, hover: list[int], wait_us: float
+        self, tick: int, t: float, seen: dict, state_pub, hover: list[int], wait_us: float, extra: dict
     ) -> None:
         state = WorldState(
             tick,
             t,
             tuple(self.model.pose_rows()),
             tuple(WorldModel.edges(seen)),
-            {"hover": hover, "rejected": self.rejects.total, "wait_us": wait_us},
+            {"hover": hover, "rejected": self.rejects.total, "wait_us": wait_us, **extra},
         )
         payload = messages.encode_world_state(state)
         state_pub.put(payload)
@@ -382,79 +380,30 @@ class WorldServer:
             last[0] = now
             emit_status("tick", tick=tick, t=t, wall=now - wall0)
 
-    def _pending(self, tick: int) -> list[int]:
-        """Live, responsive agents whose command for ``tick`` has not arrived (call with the lock held)."""
-        return [
-            i
-            for i in self.ids
-            if i in self._alive and i not in self._unresponsive and self._latest[i].tick < tick
-        ]
-
     def _run_ticks(self, state_pub, det_pubs) -> None:
-        """Every tick: detections out, commands in (as the clock mode says), state out, integrate."""
-        collect = self._collect_lockstep if self.scenario.mode == "lockstep" else self._collect_realtime
+        """Every tick: the plant's poses, detections out, commands in (as the clock mode says), the
+        plant's decision, state out, the plant acts (the simulator integrates)."""
+        intake, plant = self.intake, self.plant
+        collect = intake.collect_lockstep if self.scenario.mode == "lockstep" else intake.collect_realtime
         dt = self.scenario.dt
         wall0 = time.monotonic()
         last = [0.0]
-        for tick in range(self.scenario.ticks):
+        tick = 0
+        while not plant.finished(tick):
             t = tick * dt
-            self._current_tick = tick
-            self._tick_sent.append(time.monotonic())
+            intake.current_tick = tick
+            intake.tick_sent.append(time.monotonic())
             sent = time.perf_counter()
+            plant.refresh(tick, t)
             seen = self._publish_detections(tick, t, det_pubs)
             commands = collect(tick, wall0)
             wait_us = (time.perf_counter() - sent) * 1e6 if self.scenario.mode == "lockstep" else 0.0
             hover = [i for i in self.ids if i not in commands]
             for i in hover:
                 self.stats.hover_ticks[i] += 1
-            self._publish_state(tick, t, seen, state_pub, hover, wait_us)
-            self.model.step(commands)
+            extra = plant.decide(tick, t, commands, intake.latest)
+            self._publish_state(tick, t, seen, state_pub, hover, wait_us, extra)
+            plant.apply(commands)
             self.stats.ticks = tick + 1
             self._progress(tick, t, wall0, last)
-
-    def _collect_lockstep(self, tick: int, _wall0: float) -> dict[int, Command3]:
-        """Wait for tick ``tick``'s command of every live, responsive agent (bounded by agent_timeout)."""
-        timeout = self.scenario.world.agent_timeout
-        deadline = time.monotonic() + timeout
-        rx = self._cmd_rx
-        assert rx is not None
-        with self._cond:
-            pending = set(self._pending(tick))
-            self._membership_changed = False
-        while pending:
-            if time.monotonic() >= deadline:
-                break
-            self._deadline = deadline
-            try:
-                sample = rx.recv()  # Zenoh's channel, GIL released; a wake-up bounds it
-            finally:
-                self._deadline = None
-            drone = self._handle_cmd(sample)
-            if drone is not None:
-                pending.discard(drone)
-            if self._membership_changed or drone is None:
-                with self._cond:
-                    pending = set(self._pending(tick))
-                    self._membership_changed = False
-        with self._cond:
-            for i in self._pending(tick):
-                log.warning("agent %d silent for %.1f s at tick %d: its drone hovers", i, timeout, tick)
-                self._unresponsive.add(i)
-                self.stats.agent_timeouts[i] += 1
-        return {i: self._latest[i].u for i in self.ids if self._latest[i].tick == tick}
-
-    def _collect_realtime(self, tick: int, wall0: float) -> dict[int, Command3]:
-        """Sleep to the end of the tick's period (no busy wait), take the commands that came, then each
-        drone's latest command unless the detections it answers are older than stale_after (then hover)."""
-        stale_after = self.scenario.world.stale_after
-        time.sleep(max(0.0, wall0 + (tick + 1) * self.scenario.dt - time.monotonic()))
-        self._drain_cmds()
-        now = time.monotonic()
-        commands: dict[int, Command3] = {}
-        for i in self.ids:
-            latest = self._latest[i]
-            if latest.tick < tick:
-                self.stats.late_ticks[i] += 1
-            if latest.issued >= 0 and now - latest.issued <= stale_after:
-                commands[i] = latest.u
-        return commands
+            tick += 1

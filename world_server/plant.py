@@ -1,0 +1,270 @@
+"""What the world's tick acts on: a simulator, or real drones. The tick loop is the same for both.
+
+Each tick the server calls, in order: :meth:`refresh` (before the detections: a hardware plant writes the
+newest measured poses into the model, so the same FOV filter computes the detections from them),
+:meth:`decide` (after the commands are collected: a hardware plant's safety supervisor decides what each
+drone is sent; what it returns goes into ``world/state``), :meth:`apply` (a simulated plant integrates
+eq. 2; a hardware plant sends the decisions to the command sink). :meth:`finished` ends the run.
+
+:class:`SimulatedPlant` is exactly what the world did before plants existed (``WorldModel.step`` on the
+collected commands, for ``scenario.ticks`` ticks): a ``swarm run`` is bit for bit what it was.
+:class:`HardwarePlant` is a pose source, the supervisor (:mod:`.supervisor`) and a command sink; it
+publishes and records the raw poses it received (``world/poses``) and every supervisor decision
+(``world/events``). It runs until the supervisor says the flight is over (the run phase lasts the
+scenario's duration; preflight, takeoff and landing come on top).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping
+from typing import Any, Protocol
+
+from swarm_runtime.hardware.base import CommandSink, HardwareError, PoseSample, PoseSource, SupervisorLimits
+from swarm_runtime.process import emit_status
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.wire import messages
+
+from .intake import LatestCommand
+from .model import Command3, WorldModel
+from .supervisor import CommandInput, Decision, Supervisor
+
+log = logging.getLogger("world")
+
+
+class Plant(Protocol):
+    """What the tick loop drives (see the module docstring for the order of the calls)."""
+
+    hardware: bool
+
+    def finished(self, tick: int) -> bool: ...
+
+    def refresh(self, tick: int, t: float) -> None: ...
+
+    def decide(
+        self, tick: int, t: float, commands: Mapping[int, Command3], latest: Mapping[int, LatestCommand]
+    ) -> dict[str, Any]: ...
+
+    def apply(self, commands: Mapping[int, Command3]) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class SimulatedPlant:
+    """The simulator: the model integrates each drone's collected command (eq. 2, exact); missing -> hover."""
+
+    hardware = False
+
+    def __init__(self, model: WorldModel, ticks: int) -> None:
+        self.model = model
+        self.ticks = ticks
+
+    def finished(self, tick: int) -> bool:
+        return tick >= self.ticks
+
+    def refresh(self, tick: int, t: float) -> None:
+        """Nothing: the model's poses are the truth."""
+
+    def decide(self, tick, t, commands, latest) -> dict[str, Any]:
+        return {}
+
+    def apply(self, commands: Mapping[int, Command3]) -> None:
+        self.model.step(commands)
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+class HardwarePlant:
+    """Real drones: measured poses in, the supervisor's decisions out to a command sink.
+
+    Parameters
+    ----------
+    model : WorldModel
+        The world's model; its poses are overwritten by the measured ones every tick.
+    scenario : Scenario
+        The resolved scenario (room, speed limits, stale_after, the run's duration).
+    source : PoseSource
+        Where poses come from (not started).
+    sink : CommandSink
+        Where commands go (not started; may be the source itself, e.g. MAVLink vehicles; a
+        :class:`~swarm_runtime.hardware.base.DryRunSink` with ``dry_run``).
+    limits : SupervisorLimits
+        The hardware file's ``[supervisor]``.
+    publish : callable
+        ``publish(kind, payload)`` with kind ``"events"`` or ``"poses"``: the server puts it on
+        ``world/<kind>`` and records it.
+    dry_run : bool
+        Nothing is flown (the sink sends nothing): no takeoff, landings over at once.
+    """
+
+    hardware = True
+
+    def __init__(
+        self,
+        model: WorldModel,
+        scenario: Scenario,
+        source: PoseSource,
+        sink: CommandSink,
+        limits: SupervisorLimits,
+        publish: Callable[[str, bytes], None],
+        *,
+        dry_run: bool = False,
+    ) -> None:
+        self.model = model
+        self.scenario = scenario
+        self.source = source
+        self.sink = sink
+        self.limits = limits
+        self.publish = publish
+        self.dry_run = dry_run
+        self.supervisor = Supervisor.for_scenario(scenario, limits, dry_run=dry_run)
+        self.ids = tuple(scenario.drone_ids)
+        self._lock = threading.Lock()
+        self._request: str | None = None
+        self._poses: dict[int, PoseSample] = {}
+        self._decision: Decision | None = None
+        self._tick, self._t = 0, 0.0
+        self._takeoff: threading.Thread | None = None
+        self._takeoff_error: str | None = None
+        self.events = 0
+        self.running = False
+
+    # ------------------------------------------------------------------------------------ lifecycle
+
+    def start(self) -> None:
+        """Start the source and the sink (raise :class:`HardwareError` if one cannot be reached)."""
+        self.source.start()
+        if self.sink is not self.source:
+            self.sink.start()
+        log.info(
+            "hardware: poses from %s, commands to %s%s",
+            self.source.name,
+            self.sink.name,
+            " (DRY RUN: nothing is sent)" if self.dry_run else "",
+        )
+
+    def request(self, cmd: str, who: str) -> None:
+        """An operator request (``"stop"`` / ``"estop"``), from any thread; an estop is never downgraded."""
+        if cmd not in messages.CTL_COMMANDS:
+            raise ValueError(f"unknown request {cmd!r}")
+        with self._lock:
+            if self._request != "estop":
+                self._request = cmd
+        log.warning("%s requested %s", who, cmd)
+
+    def close(self) -> None:
+        """Land whoever is still in the air (the loop died before the supervisor finished), then close."""
+        try:
+            up = [i for i, s in self.supervisor.states.items() if s in ("flying", "hovering")]
+            if up and self.supervisor.phase != "preflight":
+                log.error("the world stops with drones %s in the air: landing them", up)
+                for i in up:
+                    self._call("land", i)
+        finally:
+            for part in (self.sink, self.source):
+                try:
+                    part.close()
+                except Exception as exc:  # closing must not hide the reason we stop
+                    log.error("closing %s: %s", part.name, exc)
+
+    # ------------------------------------------------------------------------------------ the tick
+
+    def finished(self, tick: int) -> bool:
+        return self._decision is not None and self._decision.done
+
+    def refresh(self, tick: int, t: float) -> None:
+        """The newest measured poses into the model (and ``world/poses``), before the detections."""
+        self._tick, self._t = tick, t
+        samples = self.source.latest()
+        now = time.monotonic()
+        self._poses = samples
+        rows, heights = [], []
+        for i in self.ids:
+            s = samples.get(i)
+            if s is None:
+                continue
+            rows.append((i, s.x, s.y, s.theta, now - s.stamp))
+            if math.isfinite(s.z):
+                heights.append((i, s.z))
+            if math.isfinite(s.x) and math.isfinite(s.y) and math.isfinite(s.theta):
+                self.model.poses[i] = (s.x, s.y, s.theta)
+        self.publish(
+            "poses",
+            messages.encode_pose_report(
+                messages.PoseReport(tick, t, self.source.name, tuple(rows), tuple(heights))
+            ),
+        )
+        if samples:
+            try:
+                self.sink.forward_poses(samples)
+            except HardwareError as exc:
+                log.error("forwarding poses to %s: %s", self.sink.name, exc)
+
+    def decide(
+        self, tick: int, t: float, commands: Mapping[int, Command3], latest: Mapping[int, LatestCommand]
+    ) -> dict[str, Any]:
+        """The supervisor's decision of this tick; published as events, summed up for ``world/state``."""
+        now = time.monotonic()
+        cmd_in: dict[int, CommandInput | None] = {}
+        for i in self.ids:
+            lc = latest.get(i)
+            cmd_in[i] = None if lc is None or lc.issued < 0 else CommandInput(lc.u, now - lc.issued)
+        with self._lock:
+            request, self._request = self._request, None
+        if self._takeoff_error is not None and request is None:
+            request, self._takeoff_error = "stop", None
+        try:
+            links = self.sink.links_up()
+        except HardwareError as exc:
+            log.error("link state from %s: %s", self.sink.name, exc)
+            links = {}
+        decision = self.supervisor.step(now, self._poses, links, cmd_in, request)
+        self._decision = decision
+        for ev in decision.events:
+            self.events += 1
+            msg = messages.WorldEvent(tick, t, ev.kind, ev.phase, ev.drones, ev.reason)
+            self.publish("events", messages.encode_world_event(msg))
+            level = logging.WARNING if ev.kind in ("land", "estop", "reject", "hold") else logging.INFO
+            who = f" drones {list(ev.drones)}" if ev.drones else ""
+            log.log(level, "supervisor [%s] %s%s: %s", ev.phase, ev.kind, who, ev.reason)
+            emit_status("supervisor", kind=ev.kind, phase=ev.phase, drones=list(ev.drones), reason=ev.reason)
+        return {
+            "phase": decision.phase,
+            "sent": [[i, a.kind] for i, a in sorted(decision.actions.items())],
+            "states": [[i, s] for i, s in sorted(decision.states.items())],
+        }
+
+    def apply(self, commands: Mapping[int, Command3]) -> None:
+        """Send the decisions to the sink (the supervisor is its only caller)."""
+        decision = self._decision
+        if decision is None:
+            return
+        takeoff = [i for i, a in decision.actions.items() if a.kind == "takeoff"]
+        if takeoff:
+            # arm_and_takeoff blocks (mode switches, acknowledgements): on a thread of its own, so that
+            # the tick goes on (poses, detections, the supervisor's checks, the hover stream).
+            self._takeoff = threading.Thread(target=self._arm_and_takeoff, args=(takeoff,), daemon=True)
+            self._takeoff.start()
+        for i, action in decision.actions.items():
+            if action.kind == "velocity":
+                self._call("send_velocity", i, *action.u)
+            elif action.kind in ("hover", "land", "estop"):
+                self._call(action.kind, i)
+
+    def _arm_and_takeoff(self, drones: list[int]) -> None:
+        lim = self.limits
+        try:
+            self.sink.arm_and_takeoff(drones, lim.takeoff_altitude, lim.takeoff_time)
+        except HardwareError as exc:
+            log.error("takeoff: %s", exc)
+            self._takeoff_error = str(exc)
+
+    def _call(self, method: str, drone: int, *args: float) -> None:
+        try:
+            getattr(self.sink, method)(drone, *args)
+        except HardwareError as exc:
+            log.error("%s(%d) on %s: %s", method, drone, self.sink.name, exc)

@@ -164,6 +164,97 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK if outcome.ok else EXIT_FAIL
 
 
+# ------------------------------------------------------------------------------------------ hardware
+
+
+def cmd_fly(args: argparse.Namespace) -> int:
+    from swarm_runtime.bag.metrics import compute
+    from swarm_runtime.bag.recording import Recording
+    from swarm_runtime.fly import fly
+    from swarm_runtime.hardware.config import load_hardware
+    from swarm_runtime.scenario import load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario).with_overrides(duration=args.duration, mode="realtime")
+        load_hardware(args.hardware).check_against(scenario)
+    except ScenarioError as exc:
+        _err(f"bad scenario or hardware file: {exc}")
+        return EXIT_USAGE
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("recordings") / f"{scenario.name}-fly-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    )
+
+    def progress(event: dict) -> None:
+        if event.get("event") == "supervisor":
+            who = f" drones {event.get('drones')}" if event.get("drones") else ""
+            print(
+                f"supervisor [{event.get('phase')}] {event.get('kind')}{who}: {event.get('reason')}",
+                file=sys.stderr,
+            )
+
+    outcome = fly(scenario, args.hardware, out, dry_run=args.dry_run, progress=progress)
+    if not outcome.ok:
+        what = f"{outcome.failed_child} failed: " if outcome.failed_child else ""
+        _err(f"flight stopped: {what}{outcome.reason}")
+        if outcome.failed_tail:
+            print(
+                f"--- last lines of {outcome.failed_child}'s stderr ---\n{outcome.failed_tail}",
+                file=sys.stderr,
+            )
+    if not out.exists():
+        _err(f"no recording was written at {out}")
+        return EXIT_FAIL
+    try:
+        metrics = compute(Recording.open(out))
+    except (SwarmError, ValueError) as exc:
+        _err(f"cannot read the recording {out}: {exc}")
+        return EXIT_FAIL
+    extra = {"recording": str(out), "completed": outcome.ok, "dry_run": args.dry_run}
+    extra.update(
+        {"final_phase": outcome.world_done.get("phase"), "drone_states": outcome.world_done.get("states")}
+    )
+    if outcome.agents_lost:
+        extra["agents_lost"] = outcome.agents_lost
+    print_metrics(metrics, args.json, extra)
+    if outcome.interrupts:
+        return 130
+    return EXIT_OK if outcome.ok else EXIT_FAIL
+
+
+def cmd_hardware(args: argparse.Namespace) -> int:
+    from swarm_runtime.hardware.commands import hardware_check, hardware_fake
+    from swarm_runtime.scenario import load_scenario
+
+    try:
+        if args.hardware_verb == "check":
+            scenario = load_scenario(args.scenario) if args.scenario else None
+            return hardware_check(args.hw, scenario, timeout=args.timeout)
+        return hardware_fake(load_scenario(args.scenario), args.hardware, args.only)
+    except ScenarioError as exc:
+        _err(f"bad scenario or hardware file: {exc}")
+        return EXIT_USAGE
+
+
+def cmd_ctl(args: argparse.Namespace) -> int:
+    from swarm_runtime.fly import send_ctl
+
+    cmd = args.verb
+    try:
+        ack = send_ctl(
+            cmd, connect=args.connect, credentials_file=args.credentials, run=args.run, timeout=args.timeout
+        )
+    except (SwarmError, ValueError) as exc:
+        _err(f"{cmd}: {exc}")
+        return EXIT_FAIL
+    if ack is None:
+        _err(f"{cmd} sent, but the world did not acknowledge it within {args.timeout:g} s")
+        return EXIT_FAIL
+    print(f"swarm {cmd}: the world's supervisor acknowledged at t = {ack.t:.2f} s (phase {ack.phase})")
+    return EXIT_OK
+
+
 # ------------------------------------------------------------------------------------------- the parts
 
 
@@ -403,6 +494,49 @@ def build_parser() -> argparse.ArgumentParser:
     ):
         q = sub.add_parser(name, help=helptext, add_help=False)
         q.set_defaults(func=func, passthrough=True)
+
+    fl = sub.add_parser("fly", help="fly real drones (realtime): world in hardware mode, recording, agents")
+    fl.add_argument("scenario", help="built-in scenario name or TOML file")
+    fl.add_argument(
+        "--hardware", required=True, metavar="HW", help="hardware file, or a built-in (fake-mavlink)"
+    )
+    fl.add_argument(
+        "--dry-run", action="store_true", help="real poses in, the agents' commands recorded, nothing sent"
+    )
+    fl.add_argument(
+        "--duration", type=float, help="how long the run phase lasts, s (takeoff and landing on top)"
+    )
+    fl.add_argument("--out", help="recording file (default recordings/<name>-fly-<time>.mcap)")
+    fl.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    fl.set_defaults(func=cmd_fly)
+
+    hwp = sub.add_parser("hardware", help="check a hardware file's vehicles, or run fake ones")
+    hw_sub = hwp.add_subparsers(dest="hardware_verb", required=True, metavar="VERB")
+    chk = hw_sub.add_parser(
+        "check", help="connect, list the bodies / vehicles seen, each drone's pose and age"
+    )
+    chk.add_argument("hw", metavar="HW", help="hardware file, or a built-in")
+    chk.add_argument("--scenario", help="also check the poses against this scenario's room and drones")
+    chk.add_argument("--timeout", type=float, default=5.0, help="how long to listen, s")
+    chk.set_defaults(func=cmd_hardware)
+    fk = hw_sub.add_parser("fake", help="one fake MAVLink vehicle per drone on loopback, until Ctrl-C")
+    fk.add_argument("scenario", help="built-in scenario name or TOML file")
+    fk.add_argument(
+        "--hardware", required=True, metavar="HW", help="hardware file, or a built-in (fake-mavlink)"
+    )
+    fk.add_argument("--only", type=int, nargs="+", metavar="ID", help="only these drones' vehicles")
+    fk.set_defaults(func=cmd_hardware)
+
+    for verb, helptext in (
+        ("stop", "land every drone of a flight"),
+        ("estop", "stop every motor of a flight now"),
+    ):
+        ctl = sub.add_parser(verb, help=helptext)
+        ctl.add_argument("--credentials", metavar="FILE", help="the operator file `swarm fly` wrote")
+        ctl.add_argument("--connect", metavar="E", help="the world's endpoint (default: the file's)")
+        ctl.add_argument("--run", help="the run id (default: the file's, or the one run served)")
+        ctl.add_argument("--timeout", type=float, default=5.0, help="bound on the acknowledgement wait, s")
+        ctl.set_defaults(func=cmd_ctl)
 
     c = sub.add_parser("credentials", help="write per-run credentials for a run spread over hosts")
     c.add_argument("scenario")

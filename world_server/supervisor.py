@@ -15,7 +15,8 @@ Rules, checked every tick for each drone in the air (takeoff and run):
 
 * its newest pose is older than ``pose_timeout`` (occluded, source lost), or
 * it is farther than ``geofence_margin`` outside the room polygon (``scenario.world.bounds``), or
-* its link is down (the sink has not heard from the vehicle for ``link_timeout``), or
+* its link has been down for ``link_timeout`` (on top of the sink's own ``link_timeout`` without a
+  heartbeat: a heartbeat a few ms late, at 1 Hz, is no link loss), or
 * (run only) its agent's newest command is older than ``land_after``:
 
 then that drone lands and every other drone in the air hovers for the rest of the flight (the swarm's
@@ -269,8 +270,10 @@ class Supervisor:
         links: Mapping[int, bool],
         *,
         fence: float,
+        link_grace: float,
     ) -> dict[int, str]:
-        """Per drone, the first rule it breaks now (pose age, room plus ``fence`` m, link down), if any."""
+        """Per drone, the first rule it breaks now (pose age, room plus ``fence`` m, link down for
+        ``link_grace`` s), if any."""
         lim = self.limits
         out: dict[int, str] = {}
         for i, d in self.drones.items():
@@ -292,8 +295,10 @@ class Supervisor:
                     f"at ({sample.x:.2f}, {sample.y:.2f}), {outside:.2f} m outside the room (margin {fence:g} m)"
                 )
                 continue
-            if d.link_down_since is not None:
-                out[i] = f"link down (no heartbeat for link_timeout {lim.link_timeout:g} s)"
+            if d.link_down_since is not None and now - d.link_down_since >= link_grace:
+                out[i] = (
+                    f"link down for {now - d.link_down_since:.2f} s (link_timeout {lim.link_timeout:g} s)"
+                )
         return out
 
     def _over_limits(self, u: Command3) -> bool:
@@ -369,7 +374,7 @@ class Supervisor:
         return Decision(self.phase, actions, tuple(self._events), self.states)
 
     def _preflight(self, now: float, poses, links) -> None:
-        faults = self._faults(now, poses, links, fence=0.0)
+        faults = self._faults(now, poses, links, fence=0.0, link_grace=0.0)
         if not faults:
             if self.dry_run:
                 for d in self.drones.values():
@@ -393,7 +398,7 @@ class Supervisor:
 
     def _takeoff(self, now: float, poses, links) -> None:
         lim = self.limits
-        faults = self._faults(now, poses, links, fence=lim.geofence_margin)
+        faults = self._faults(now, poses, links, fence=lim.geofence_margin, link_grace=lim.link_timeout)
         if faults:
             reason = "; ".join(f"drone {i}: {why}" for i, why in sorted(faults.items()))
             self._enter("land", now, f"takeoff aborted: {reason}")
@@ -423,7 +428,7 @@ class Supervisor:
 
     def _run_checks(self, now: float, poses, links, commands) -> None:
         lim = self.limits
-        faults = self._faults(now, poses, links, fence=lim.geofence_margin)
+        faults = self._faults(now, poses, links, fence=lim.geofence_margin, link_grace=lim.link_timeout)
         for i in self._airborne():
             cmd = commands.get(i)
             if i not in faults and (cmd is None or cmd.age > lim.land_after):

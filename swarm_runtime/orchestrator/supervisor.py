@@ -38,6 +38,8 @@ class Orchestrator:
         Drones' agents hosted by one agent process.
     view_port : int, optional
         ``swarm run --view``: serve the run live to Foxglove on this port.
+    world_args : sequence of str
+        More arguments for the world's command line (``swarm fly``: ``--hardware HW [--dry-run]``).
     """
 
     def __init__(
@@ -50,6 +52,7 @@ class Orchestrator:
         recorder: str = "world",
         drones_per_process: int = 1,
         view_port: int | None = None,
+        world_args: tuple[str, ...] = (),
     ) -> None:
         if recorder not in RECORDERS:
             raise ValueError(f"recorder must be one of {RECORDERS}, got {recorder!r}")
@@ -59,6 +62,7 @@ class Orchestrator:
         self.drones_per_process = drones_per_process
         self.scenario = scenario
         self.view_port = view_port
+        self.world_args = tuple(world_args)
         self.viewer: ViewerStatus | None = None
         self.out = Path(out)
         self.progress = progress
@@ -83,7 +87,9 @@ class Orchestrator:
         are spawned."""
         self.files = launch.prepare(self.scenario, self.run, self.tmp)
         self.out.parent.mkdir(parents=True, exist_ok=True)
-        world = self._spawn(launch.world(self.files, self.out, self.recorder, self.start_timeout))
+        spec = launch.world(self.files, self.out, self.recorder, self.start_timeout)
+        spec.argv.extend(self.world_args)
+        world = self._spawn(spec)
         self.world_status = WorldStatus(world)
         self.world_status.wait_for("listening", self.children, timeout=30.0)
         if self.view_port is not None:

@@ -11,7 +11,10 @@ and receive:
 * the recorder (and a monitor) may read everything of the run and write nothing but the recorder's own
   liveliness token ``swarm/<run>/recorder/alive``;
 * the viewer (``swarm view``) may read everything of the run and write nothing at all: no put, no
-  token, no queryable, no reply.
+  token, no queryable, no reply;
+* the operator of a hardware flight (``swarm stop`` / ``swarm estop``) may put ``swarm/<run>/world/ctl``
+  and read ``swarm/<run>/world/events`` (the world's acknowledgement), nothing else; no other process may
+  put ``world/ctl`` (the world, which serves it, aside).
 
 What the router denies it drops silently; the sender gets no error. A drone that puts another drone's
 command, or the world state, raises nothing: the sample goes nowhere. A subscriber on a key its owner may
@@ -129,6 +132,18 @@ def acl_config(creds: RunCredentials) -> dict[str, Any]:
         if has_token:
             its.append(_rule(f"{name}-token-in", "ingress", ["liveliness_token"], [keys.recorder_alive(run)]))
         principal(name, cred, its)
+
+    # The operator: world/ctl (stop, estop) and nothing else; nobody else may put it.
+    if creds.operator is not None:
+        principal(
+            "operator",
+            creds.operator,
+            [
+                _rule("operator-ctl-in", "ingress", ["put"], [keys.world_ctl(run)]),
+                _rule("operator-events-in", "ingress", ["declare_subscriber"], [keys.world_events(run)]),
+                _rule("operator-events-out", "egress", ["put"], [keys.world_events(run)]),
+            ],
+        )
 
     # Drones: their own detections and the config in, their own command out, their own token.
     for i in sorted(creds.drones):

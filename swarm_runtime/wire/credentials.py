@@ -161,6 +161,9 @@ class RunCredentials:
         Optional read-only observer (``swarm replay`` reading back, a test).
     viewer : Credentials or None
         Optional read-only ``swarm view`` (the monitor's rights, its own user).
+    operator : Credentials or None
+        Optional operator of a hardware flight: may put only ``swarm/<run>/world/ctl`` (``swarm stop`` /
+        ``swarm estop``).
     """
 
     run: str
@@ -169,6 +172,7 @@ class RunCredentials:
     drones: dict[int, Credentials]
     monitor: Credentials | None = None
     viewer: Credentials | None = None
+    operator: Credentials | None = None
 
     def __post_init__(self) -> None:
         keys.check_run_id(self.run)
@@ -190,7 +194,8 @@ class RunCredentials:
         Returns
         -------
         RunCredentials
-            Users ``world-<run>``, ``recorder-<run>``, ``monitor-<run>``, ``viewer-<run>``, ``drone-<id>-<run>``;
+            Users ``world-<run>``, ``recorder-<run>``, ``monitor-<run>``, ``viewer-<run>``, ``operator-<run>``,
+            ``drone-<id>-<run>``;
             each password
             is ``secrets.token_urlsafe(24)``.
         """
@@ -202,15 +207,15 @@ class RunCredentials:
             drones={int(i): Credentials(f"drone-{int(i)}-{run}", _new_secret()) for i in drone_ids},
             monitor=Credentials(f"monitor-{run}", _new_secret()),
             viewer=Credentials(f"viewer-{run}", _new_secret()),
+            operator=Credentials(f"operator-{run}", _new_secret()),
         )
 
     def all(self) -> list[Credentials]:
-        """Every credential of the run (world, recorder, monitor and viewer if any, drones by id)."""
+        """Every credential of the run (world, recorder, monitor, viewer and operator if any, drones by id)."""
         out = [self.world, self.recorder]
-        if self.monitor is not None:
-            out.append(self.monitor)
-        if self.viewer is not None:
-            out.append(self.viewer)
+        for extra in (self.monitor, self.viewer, self.operator):
+            if extra is not None:
+                out.append(extra)
         out.extend(self.drones[i] for i in sorted(self.drones))
         return out
 
@@ -251,6 +256,8 @@ class RunCredentials:
             out["monitor"] = self.monitor.to_dict()
         if self.viewer is not None:
             out["viewer"] = self.viewer.to_dict()
+        if self.operator is not None:
+            out["operator"] = self.operator.to_dict()
         return out
 
     @classmethod
@@ -265,6 +272,7 @@ class RunCredentials:
         try:
             monitor = data.get("monitor")
             viewer = data.get("viewer")
+            operator = data.get("operator")
             return cls(
                 run=str(data["run"]),
                 world=Credentials.from_dict(data["world"]),
@@ -272,6 +280,7 @@ class RunCredentials:
                 drones={int(k): Credentials.from_dict(v) for k, v in dict(data["drones"]).items()},
                 monitor=Credentials.from_dict(monitor) if monitor is not None else None,
                 viewer=Credentials.from_dict(viewer) if viewer is not None else None,
+                operator=Credentials.from_dict(operator) if operator is not None else None,
             )
         except KeyError as exc:
             raise ValueError(f"run credentials lack {exc.args[0]!r}") from exc

@@ -13,7 +13,9 @@ from swarm_runtime.bag.recording import Recording
 from swarm_runtime.control import frames
 from swarm_runtime.control.barrier import barrier_gradient_norms, fov_barrier
 from swarm_runtime.control.coverage import coverage_cost
+from swarm_runtime.errors import DecodeError
 from swarm_runtime.scenario import Scenario, scenario_from_toml
+from swarm_runtime.wire import messages
 
 
 @dataclass
@@ -60,6 +62,8 @@ class RunMetrics:
     ticks_relaxed: int = 0
     max_slack_distance: float = 0.0
     max_slack_fov: float = 0.0
+    #: Hardware flights: the safety supervisor's decisions (``world/events``) by kind.
+    supervisor_events: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able map (edges as [i, j] lists, drone keys as strings)."""
@@ -158,6 +162,13 @@ def compute(rec: Recording, scenario: Scenario | None = None) -> RunMetrics:
         sim = (len(state_times) - 1) * scenario.dt
         rtf = sim / wall if wall > 0 else None
 
+    events: Counter[str] = Counter()
+    for msg in rec.messages(kinds=["world_events"]):
+        try:
+            events[messages.decode_world_event(msg.payload).kind] += 1
+        except DecodeError:
+            continue
+
     def pct(values, q):
         return float(np.percentile(values, q)) if values else None
 
@@ -195,6 +206,7 @@ def compute(rec: Recording, scenario: Scenario | None = None) -> RunMetrics:
         ticks_relaxed=len(relaxed_ticks),
         max_slack_distance=float(max_slack_distance),
         max_slack_fov=float(max_slack_fov),
+        supervisor_events=dict(sorted(events.items())),
     )
 
 
@@ -239,4 +251,8 @@ def summary_rows(m: RunMetrics) -> list[tuple[str, str]]:
         ("hover ticks", hover),
         ("rejected messages", str(m.rejected_by_world)),
         ("messages recorded", f"{m.messages}" + ("  (TRUNCATED file)" if m.truncated else "")),
-    ]
+    ] + (
+        [("supervisor events", ", ".join(f"{k} {v}" for k, v in m.supervisor_events.items()))]
+        if m.supervisor_events
+        else []
+    )

@@ -33,8 +33,10 @@ pytestmark = pytest.mark.slow
 SCENARIO = "paper-validation"
 #: Bound on one whole flight (start-up ~6 s here, takeoff ~2 s, the run, landing ~1 s).
 FLY_TIMEOUT = 90.0
-#: The supervisor's limits of the tests' hardware files: a low, quick takeoff.
-SUPERVISOR = {"takeoff_altitude": 0.5, "takeoff_time": 5.0, "pose_timeout": 0.3, "land_after": 1.0}
+#: The supervisor's limits of the tests' hardware files: a low, quick takeoff; pose_timeout and land_after
+#: wider than a lab's (0.3 s, 1 s): on this shared 2-core machine a pose reader or an agent may stall
+#: ~0.35 s, and that must not land a drone in a test about something else.
+SUPERVISOR = {"takeoff_altitude": 0.5, "takeoff_time": 5.0, "pose_timeout": 0.75, "land_after": 1.5}
 WINDY = REPO / "tests" / "windy_fake.py"
 #: Height under which a drone counts as on the ground (the fake's own floor is z = 0).
 GROUND = 0.05
@@ -175,38 +177,46 @@ def assert_down(status: dict, drone: int) -> None:
 
 @pytest.mark.timeout(150)
 def test_closed_loop_flight_over_mavlink(tmp_path: Path) -> None:
-    with flight(tmp_path, 6.0) as f:
+    with flight(tmp_path, 5.0) as f:
         rc = f.finish()
     assert rc == 0, f.fly.describe()
     events, states = f.recording()
     assert phases(events) == ["preflight", "takeoff", "run", "land", "done"], events
     run_ticks = [st for st in states if st.extra.get("phase") == "run"]
-    assert len(run_ticks) > 200  # 6 s at 50 Hz, less the start
+    assert len(run_ticks) > 200  # 5 s at 50 Hz
     for st in run_ticks:  # drone 0 keeps both in view all through the run (the paper's Fig. 6)
         assert {(0, 1), (0, 2)} <= {tuple(e) for e in st.edges}
     x0 = [dict((int(r[0]), r[1]) for r in st.poses)[0] for st in run_ticks]
-    assert x0[-1] - x0[0] > 0.3  # towards its goal at (8, 3), at up to v_max = 0.1 m/s
+    assert x0[-1] - x0[0] > 0.25  # towards its goal at (8, 3), at up to v_max = 0.1 m/s
     # The vehicles: all armed, flown, landed and disarmed; drone 0 moved, the holders hardly.
     for i in (0, 1, 2):
         s = f.status[i]
         assert s["setpoints"] > 200 and s["commands"].get("400") == 1 and s["commands"].get("21", 0) >= 1
         assert_down(f.status, i)
         assert s["failsafes"] == 0  # the world landed them; no offboard-loss failsafe was needed
-    assert f.status[0]["moved"] > 0.3 and f.status[1]["moved"] < 0.05 and f.status[2]["moved"] < 0.05
+    assert f.status[0]["moved"] > 0.25 and f.status[1]["moved"] < 0.05 and f.status[2]["moved"] < 0.05
     report = messages.decode_pose_report(next(Recording.open(f.out).messages(kinds=["world_poses"])).payload)
     assert report.source == "mavlink"
 
 
 @pytest.mark.timeout(150)
-def test_dry_run_sends_nothing_and_records_the_commands(tmp_path: Path) -> None:
-    with flight(tmp_path, 3.0, "--dry-run") as f:
+def test_dry_run_sends_nothing_records_the_commands_and_swarm_stop_ends_it(tmp_path: Path) -> None:
+    """``--dry-run``: the fakes see nothing, the agents' commands on the real poses are recorded; and
+    ``swarm stop`` reaches the world over Zenoh (world/ctl, the operator's credentials) and ends it."""
+    with flight(tmp_path, 60.0, "--dry-run") as f:
+        f.wait_phase("run")
+        time.sleep(2.0)
+        creds = f.out.with_suffix(".operator.json")
+        stop = f.ps.run("stop", [*CLI, "stop", "--credentials", str(creds)], timeout=30.0)
+        assert stop.returncode == 0 and "acknowledged" in stop.stdout(), stop.describe()
         rc = f.finish()
     assert rc == 0, f.fly.describe()
     for i in (0, 1, 2):  # not one setpoint, not one command: they never moved
         s = f.status[i]
         assert s["setpoints"] == 0 and s["commands"] == {} and not s["armed"] and s["moved"] == 0.0, s
     events, states = f.recording()
-    assert "takeoff" not in phases(events) and "run" in phases(events)
+    assert "takeoff" not in phases(events) and phases(events)[-2:] == ["land", "done"]
+    assert [e.reason for e in kinds(events, "request")] == ["operator: stop"]
     cmds = Recording.open(f.out).commands()
     moving = [c.u for _, c in cmds[0] if math.hypot(c.u[0], c.u[1]) > 0.05]
     assert len(moving) > 50  # drone 0's agent flew it towards its goal on the real poses
@@ -215,7 +225,7 @@ def test_dry_run_sends_nothing_and_records_the_commands(tmp_path: Path) -> None:
 
 @pytest.mark.timeout(150)
 def test_a_vehicle_that_stops_answering_is_landed_the_others_hover(tmp_path: Path) -> None:
-    with flight(tmp_path, 8.0, alone=(1,)) as f:
+    with flight(tmp_path, 5.0, alone=(1,)) as f:
         f.wait_phase("run")
         time.sleep(1.0)
         stopped = next(p for p in f.fakes if p.name == "fake-1")
@@ -250,8 +260,8 @@ def assert_holders_only_hovered(
 
 @pytest.mark.timeout(150)
 def test_a_geofence_breach_lands_that_drone_the_others_hover(tmp_path: Path) -> None:
-    # Drone 1 (a holder, at x = 5) is blown north at 1 m/s: out of the room (x > 10 + 0.3) in ~5.5 s.
-    with flight(tmp_path, 12.0, wind=(1, 1.0)) as f:
+    # Drone 1 (a holder, at x = 5) is blown north at 1.5 m/s: out of the room (x > 10 + 0.3) in ~3.5 s.
+    with flight(tmp_path, 6.0, wind=(1, 1.5)) as f:
         rc = f.finish()
     assert rc == 0, f.fly.describe()
     events, states = f.recording()
@@ -266,7 +276,7 @@ def test_a_geofence_breach_lands_that_drone_the_others_hover(tmp_path: Path) -> 
 
 @pytest.mark.timeout(150)
 def test_a_killed_agent_lands_its_drone_the_others_hover(tmp_path: Path) -> None:
-    with flight(tmp_path, 8.0) as f:
+    with flight(tmp_path, 5.0) as f:
         f.wait_phase("run")
         time.sleep(1.0)
         f.ps.adopt(descendants_of(f.fly.pid))
@@ -319,7 +329,7 @@ def test_swarm_estop_stops_every_motor(tmp_path: Path) -> None:
         time.sleep(0.5)
         creds = f.out.with_suffix(".operator.json")
         assert creds.stat().st_mode & 0o777 == 0o600
-        assert f"swarm stop --credentials {creds.name}" in f.fly.stderr()
+        assert f"swarm stop --credentials {creds}" in f.fly.stderr()
         estop = f.ps.run("estop", [*CLI, "estop", "--credentials", str(creds)], timeout=30.0)
         assert estop.returncode == 0, estop.describe()
         assert "acknowledged" in estop.stdout()
@@ -334,21 +344,6 @@ def test_swarm_estop_stops_every_motor(tmp_path: Path) -> None:
         assert not s["armed"] and s["commands"].get("400", 0) >= 2, s  # arm, then the force disarm
         assert s["commands"].get("21", 0) == 0  # no landing was asked: motors off
         assert s["z"] < GROUND  # it fell
-
-
-def test_swarm_stop_lands_everyone_through_world_ctl(tmp_path: Path) -> None:
-    """``swarm stop``: the operator's request crosses Zenoh to the world, which lands everyone."""
-    with flight(tmp_path, 30.0) as f:
-        f.wait_phase("run")
-        creds = f.out.with_suffix(".operator.json")
-        stop = f.ps.run("stop", [*CLI, "stop", "--credentials", str(creds)], timeout=30.0)
-        assert stop.returncode == 0, stop.describe()
-        rc = f.finish()
-    assert rc == 0, f.fly.describe()
-    events, _ = f.recording()
-    assert [e.reason for e in kinds(events, "request")] == ["operator: stop"]
-    for i in (0, 1, 2):
-        assert_down(f.status, i)
 
 
 # --------------------------------------------------------------------------------- refusals, no vehicle

@@ -104,8 +104,8 @@ WORLD_MAIN_RULES = [
     ("sample_publish_time_ns", "cmd sample timestamp"),
     ("QueuedWriter.put", "queue samples for the recording"),
     ("QueuedWriter.kick", "queue samples for the recording"),
-    ("_handle_cmd", "apply cmd (bookkeeping)"),
-    ("_pending", "bookkeeping (_pending, hover lists)"),
+    ("CommandIntake.handle", "apply cmd (bookkeeping)"),
+    ("CommandIntake.pending", "bookkeeping (pending, hover lists)"),
     ("encode_world_state", "encode world/state (msgpack)"),
     ("pose_rows", "world/state build (poses, edges)"),
     ("edges", "world/state build (poses, edges)"),
@@ -143,8 +143,8 @@ AGENT_ANCHORS = [
     ("Agent.serve_ring", "ring: ", [("", "idle: waiting for detections (RingChannel.recv)")]),
 ]
 WORLD_ANCHORS = [
-    # The main thread: _collect_lockstep's FifoChannel.recv is where it waits for the agents.
-    ("WorldServer._collect_lockstep", "main: ", WORLD_MAIN_RULES),
+    # The main thread: the intake's FifoChannel.recv is where it waits for the agents.
+    ("CommandIntake.collect_lockstep", "main: ", WORLD_MAIN_RULES),
     ("WorldServer._run_ticks", "main: ", WORLD_MAIN_RULES),
     ("WorldServer._on_liveliness", "liveliness callback: ", WORLD_LIVELINESS_RULES),
     ("WorldServer._watchdog", "", [("", "idle: watchdog")]),

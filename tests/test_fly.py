@@ -216,7 +216,7 @@ def test_dry_run_sends_nothing_records_the_commands_and_swarm_stop_ends_it(tmp_p
         assert s["setpoints"] == 0 and s["commands"] == {} and not s["armed"] and s["moved"] == 0.0, s
     events, states = f.recording()
     assert "takeoff" not in phases(events) and phases(events)[-2:] == ["land", "done"]
-    assert [e.reason for e in kinds(events, "request")] == ["operator: stop"]
+    assert [e.reason for e in kinds(events, "request")] == ["operator (world/ctl): stop"]
     cmds = Recording.open(f.out).commands()
     moving = [c.u for _, c in cmds[0] if math.hypot(c.u[0], c.u[1]) > 0.05]
     assert len(moving) > 50  # drone 0's agent flew it towards its goal on the real poses
@@ -309,7 +309,7 @@ def test_ctrl_c_lands_everyone(tmp_path: Path) -> None:
         rc = f.finish()
     assert rc == 130, f.fly.describe()
     events, states = f.recording()
-    assert [e.reason for e in kinds(events, "request")] == ["operator: stop"]
+    assert [e.reason for e in kinds(events, "request")] == ["operator (SIGINT): stop"]
     assert phases(events)[-2:] == ["land", "done"]
     assert {e.drones for e in kinds(events, "land")} == {(0,), (1,), (2,)}
     assert not kinds(events, "estop")
@@ -338,6 +338,7 @@ def test_swarm_estop_stops_every_motor(tmp_path: Path) -> None:
     events, _ = f.recording()
     (ev,) = kinds(events, "estop")
     assert ev.drones == (0, 1, 2) and phases(events)[-1] == "done"
+    assert [e.reason for e in kinds(events, "request")] == ["operator (world/ctl): estop"]
     assert not [e for e in kinds(events, "land")]
     for i in (0, 1, 2):
         s = f.status[i]

@@ -162,7 +162,7 @@ def test_a_stale_pose_lands_that_drone_and_the_others_hover(rig: Rig) -> None:
 def test_a_dead_agent_lands_its_drone_and_the_others_hover(rig: Rig) -> None:
     rig.to_run()
     rig.silent.add(2)
-    t0 = time.monotonic()
+    t0 = rig.latest[2].issued  # its last command answered detections of then
     while rig.step()["states"][2][1] != "landing":
         assert time.monotonic() - t0 < 5.0
     assert time.monotonic() - t0 >= LIMITS.land_after

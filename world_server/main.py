@@ -70,7 +70,7 @@ def _fly_signals(server: WorldServer) -> None:
         fired["n"] += 1
         if server.stats.ticks == 0 or fired["n"] > 2 or not isinstance(plant, HardwarePlant):
             raise SystemExit(128 + signum)
-        plant.request("stop" if fired["n"] == 1 else "estop", f"signal {signal.Signals(signum).name}")
+        plant.request("stop" if fired["n"] == 1 else "estop", f"operator ({signal.Signals(signum).name})")
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)

@@ -128,6 +128,7 @@ class HardwarePlant:
         self.ids = tuple(scenario.drone_ids)
         self._lock = threading.Lock()
         self._request: str | None = None
+        self._requested_by = ""
         self._poses: dict[int, PoseSample] = {}
         self._decision: Decision | None = None
         self._tick, self._t = 0, 0.0
@@ -156,7 +157,7 @@ class HardwarePlant:
             raise ValueError(f"unknown request {cmd!r}")
         with self._lock:
             if self._request != "estop":
-                self._request = cmd
+                self._request, self._requested_by = cmd, who
         log.warning("%s requested %s", who, cmd)
 
     def close(self) -> None:
@@ -218,14 +219,16 @@ class HardwarePlant:
             cmd_in[i] = None if lc is None or lc.issued < 0 else CommandInput(lc.u, now - lc.issued)
         with self._lock:
             request, self._request = self._request, None
+            who = self._requested_by
         if self._takeoff_error is not None and request is None:
-            request, self._takeoff_error = "stop", None
+            request, who = "stop", f"the sink's takeoff failed ({self._takeoff_error})"
+            self._takeoff_error = None
         try:
             links = self.sink.links_up()
         except HardwareError as exc:
             log.error("link state from %s: %s", self.sink.name, exc)
             links = {}
-        decision = self.supervisor.step(now, self._poses, links, cmd_in, request)
+        decision = self.supervisor.step(now, self._poses, links, cmd_in, request, who or "operator")
         self._decision = decision
         for ev in decision.events:
             self.events += 1

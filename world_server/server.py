@@ -199,7 +199,7 @@ class WorldServer:
             self.rejects.reject(key, exc)
             return
         if isinstance(self.plant, HardwarePlant):
-            self.plant.request(cmd, "the operator (world/ctl)")
+            self.plant.request(cmd, "operator (world/ctl)")
 
     def _publish_hardware(self, kind: str, payload: bytes) -> None:
         """Put a hardware-mode message on ``world/<kind>`` (events, poses) and record it."""

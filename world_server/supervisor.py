@@ -315,6 +315,7 @@ class Supervisor:
         links: Mapping[int, bool],
         commands: Mapping[int, CommandInput | None],
         request: str | None = None,
+        requested_by: str = "operator",
     ) -> Decision:
         """Decide one tick.
 
@@ -330,6 +331,8 @@ class Supervisor:
             Each drone's newest command and its age.
         request : str, optional
             An operator request of this tick: ``"stop"`` or ``"estop"``.
+        requested_by : str
+            Who asked (the ``request`` event says it).
 
         Returns
         -------
@@ -342,22 +345,22 @@ class Supervisor:
         if request is not None and request not in REQUESTS:
             raise ValueError(f"request must be one of {REQUESTS}, got {request!r}")
         if request == "estop":
-            self._event("request", (), "operator: estop")
+            self._event("request", (), f"{requested_by}: estop")
             stop_now = [i for i, d in self.drones.items() if d.state != "stopped"]
             for i in stop_now:
                 self.drones[i].state, self.drones[i].sent_at = "stopped", -math.inf
             if stop_now:
-                self._event("estop", stop_now, "operator estop: motors off")
+                self._event("estop", stop_now, f"estop ({requested_by}): motors off")
             if self.phase != "done":
                 self._enter("done", now, "emergency stop")
         elif request == "stop" and self.phase != "done":
-            self._event("request", (), "operator: stop")
+            self._event("request", (), f"{requested_by}: stop")
             if self.phase == "preflight":
                 self._enter("done", now, "stopped before takeoff: nothing flew")
             elif self.phase in ("takeoff", "run"):
-                self._enter("land", now, "operator stop: everyone lands")
+                self._enter("land", now, f"stop ({requested_by}): everyone lands")
                 for i in list(self.drones):
-                    self._land(i, now, "operator stop")
+                    self._land(i, now, f"stop ({requested_by})")
 
         if self.phase == "preflight":
             self._preflight(now, poses, links)

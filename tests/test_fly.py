@@ -421,3 +421,17 @@ def test_only_the_operator_may_put_world_ctl(tmp_path: Path) -> None:
             s.close()
         router.close()
     assert json.loads(json.dumps(got)) == ["stop"]
+
+
+@pytest.mark.timeout(90)
+def test_hardware_check_sees_every_fake_vehicle(tmp_path: Path) -> None:
+    hw = hardware_file(tmp_path / "hw.toml", [0, 1, 2])
+    with ProcessSet(tmp_path / "logs") as ps:
+        alone = ps.run("alone", [*CLI, "hardware", "check", str(hw), "--timeout", "1.5"], 60.0)
+        fakes = ps.spawn("fakes", [*CLI, "hardware", "fake", SCENARIO, "--hardware", str(hw)])
+        fakes.wait_event("fake_ready", 30.0)
+        check = ps.run(
+            "check", [*CLI, "hardware", "check", str(hw), "--scenario", SCENARIO, "--timeout", "3"], 60.0
+        )
+    assert alone.returncode == 1, alone.describe()  # no vehicle there
+    assert check.returncode == 0, check.describe()

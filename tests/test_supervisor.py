@@ -273,3 +273,26 @@ def test_land_is_resent_while_not_down() -> None:
     for _ in range(110):  # 2.2 s
         lands += f.tick().actions[0].kind == "land"
     assert lands == 2
+
+
+def test_the_supervisor_and_the_plant_are_pure() -> None:
+    """No transport, no file format, no vendor library: the supervisor decides, the plant calls the
+    contracts (a sink, a source, a publish callback)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "world_server"
+    for name in ("supervisor.py", "plant.py"):
+        tree = ast.parse((root / name).read_text(encoding="utf-8"))
+        imported = {
+            a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
+        }
+        imported |= {
+            (n.module or "").split(".")[0]
+            for n in ast.walk(tree)
+            if isinstance(n, ast.ImportFrom) and not n.level
+        }
+        assert not imported & {"zenoh", "mcap", "pymavlink", "cflib", "motioncapture", "msgpack"}, (
+            name,
+            imported,
+        )

@@ -220,6 +220,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
     print_metrics(metrics, args.json, extra)
     if outcome.interrupts:
         return 130
+    if outcome.ok and "run" not in (outcome.world_done.get("phases") or []):
+        _err("the flight never started its run: see the supervisor's lines above")
+        return EXIT_FAIL
     return EXIT_OK if outcome.ok else EXIT_FAIL
 
 

@@ -303,6 +303,7 @@ class WorldServer:
                 "rejected": self.rejects.total,
                 "events": self.plant.events,
                 "phase": self.plant.supervisor.phase,
+                "phases": self.plant.supervisor.reached,
                 "states": {str(k): v for k, v in self.plant.supervisor.states.items()},
             }
         return {

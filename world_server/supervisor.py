@@ -223,6 +223,7 @@ class Supervisor:
         self._events: list[SupervisorEvent] = []
         self._last_preflight_reason = ""
         self._takeoff_sent = True
+        self.reached: list[str] = ["preflight"]  # every phase entered, in order
 
     @classmethod
     def for_scenario(cls, scenario, limits: SupervisorLimits, **kwargs) -> Supervisor:
@@ -250,6 +251,7 @@ class Supervisor:
 
     def _enter(self, phase: str, now: float, reason: str) -> None:
         self.phase = phase
+        self.reached.append(phase)
         self._phase_since = now
         self._event("phase", (), reason)
 

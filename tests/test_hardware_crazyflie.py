@@ -4,6 +4,7 @@ the exact calls, their units and their signs. No radio is touched (no drivers ar
 from __future__ import annotations
 
 import math
+import sys
 import time
 from unittest import mock
 
@@ -158,6 +159,24 @@ def test_takeoff_velocity_units_and_signs_land_estop() -> None:
         sink.close()
 
 
+def test_an_estop_during_the_takeoff_is_not_overtaken_by_the_arming() -> None:
+    import threading
+
+    sink, (cf0, cf1) = _sink()
+    try:
+        takeoff = threading.Thread(target=sink.arm_and_takeoff, args=([0, 1], 0.8, 2.0))
+        takeoff.start()
+        time.sleep(0.05)  # inside the estimator reset
+        sink.estop(0)
+        takeoff.join(timeout=5)
+        cf0.supervisor.send_emergency_stop.assert_called_once_with()
+        cf0.supervisor.send_arming_request.assert_not_called()
+        cf0.high_level_commander.takeoff.assert_not_called()
+        cf1.high_level_commander.takeoff.assert_called_once_with(0.8, 2.0)
+    finally:
+        sink.close()
+
+
 def test_forward_poses_sends_each_fresh_mocap_pose_once() -> None:
     sink, (cf0, cf1) = _sink()
     try:
@@ -185,6 +204,15 @@ def test_without_extpos_nothing_is_forwarded_nor_the_estimator_touched() -> None
         cf0.param.set_value.assert_not_called()
     finally:
         sink.close()
+
+
+def test_without_cflib_start_says_how_to_install_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    for name in [m for m in list(sys.modules) if m == "cflib" or m.startswith("cflib.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "cflib", None)  # import cflib -> ImportError
+    sink = CrazyflieSink({0: "radio://0/80/2M/E7E7E7E7E7"}, cf_factory=FakeCrazyflie)
+    with pytest.raises(HardwareError, match=r"pip install 'swarm-runtime\[crazyflie\]'"):
+        sink.start()
 
 
 def test_cflib_yaw_sign_is_what_the_sink_assumes() -> None:

@@ -19,10 +19,16 @@ What the autopilots do with the frames (read from their sources, December 2026):
   Auto-Guided); for 8 and 9 velocities (and positions) are rotated by the current heading
   (``rotate_body_frame_to_NE``: yaw only, not tilt), and positions in 7, 8 and 9 are offsets from the
   current position; a yaw in 8 / 9 is relative. Any other frame stops the vehicle.
-- PX4: rotates BODY_NED (8) velocities by the current heading (yaw only) into the local frame (the
-  hardware notes, and the receiver's ``velocity_frame`` hand-off to the position controller in the older
-  ``mavlink_receiver.cpp`` read here); BODY_OFFSET_NED (9) is treated like 8 for velocities. The current
-  PX4 source was too big to fetch here: rely on 8, which both treat alike.
+- PX4 (``mavlink_receiver.cpp``, ``handle_message_set_position_target_local_ned``, as stored at commit
+  d96ba2d): accepts LOCAL_NED (1) and BODY_NED (8) only; any other frame, 9 included, is logged
+  "coordinate frame unsupported" and dropped (it does not even keep the offboard stream alive). For 8 it
+  rotates the velocity by the full attitude (``R = Dcmf(vehicle_attitude.q)``: roll and pitch too), so
+  while the vehicle tilts to accelerate a little of the forward velocity becomes vertical and the
+  height-hold ``vz`` leaks into the horizontal (about sin(tilt): 3 % at 2 deg, 17 % at 10 deg).
+
+So frame 8 means the same on both only for a level vehicle. ``[mavlink] frame = "local_ned"`` sends
+LOCAL_NED (1) instead, rotated here by the vehicle's own newest ATTITUDE yaw (yaw only, the same on both
+autopilots); the default stays ``"body_ned"`` (8).
 
 Arming and modes: :meth:`MavlinkVehicles.arm_and_takeoff` streams zero setpoints for
 :data:`PRESTREAM_TIME` s (PX4 accepts OFFBOARD only once setpoints stream, at > 2 Hz), switches mode
@@ -32,14 +38,15 @@ setpoints' ``vz`` (the caller streams :meth:`hover` / :meth:`send_velocity` ever
 sent ``MAV_CMD_NAV_TAKEOFF`` to the altitude (it does not lift off on velocity setpoints). :meth:`land`
 sends ``MAV_CMD_NAV_LAND``; :meth:`estop` force-disarms (``MAV_CMD_COMPONENT_ARM_DISARM``, param1 = 0,
 param2 = 21196: motors off, even in the air). Both are sent without blocking the tick and re-sent by the
-reader thread until acknowledged.
+reader thread until acknowledged. A land or estop while ``arm_and_takeoff`` runs on another thread is
+never overtaken by it: no mode, arm or takeoff command goes to that drone afterwards.
 
 When setpoints stop (the world died, or hangs):
 
 - PX4: after ``COM_OF_LOSS_T`` (1.0 s by default in v1.16) without an offboard setpoint it runs
   ``COM_OBL_RC_ACT`` (default 0 = Position hold; set 4 = Land for a lab without an RC pilot);
-- ArduPilot: after ``GUID_TIMEOUT`` (3 s by default) without a velocity setpoint GUIDED stops the vehicle
-  (it holds position; it does not land).
+- ArduPilot: after ``GUID_TIMEOUT`` (3 s by default, per the hardware notes; not re-read in its source)
+  without a velocity setpoint GUIDED stops the vehicle (it holds position; it does not land).
 
 Link state: a vehicle's link is up while its last HEARTBEAT is younger than ``link_timeout``. One reader
 thread per connection parses everything and also sends our ground-station HEARTBEAT at 1 Hz (a vehicle on
@@ -48,6 +55,7 @@ a ``udpin`` endpoint, such as :mod:`~swarm_runtime.hardware.fake_vehicle`, learn
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -59,12 +67,16 @@ from typing import TYPE_CHECKING, Any
 
 os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY (id 331) is MAVLink 2 only
 
-import contextlib
-
 from pymavlink import mavutil  # noqa: E402
 
 from .base import HardwareError, PoseSample  # noqa: E402
-from .conversions import NedOrigin, body_to_mavlink_body_ned, ned_to_room, quaternion_yaw  # noqa: E402
+from .conversions import (  # noqa: E402
+    NedOrigin,
+    body_ned_to_local_ned,
+    body_to_mavlink_body_ned,
+    ned_to_room,
+    quaternion_yaw,
+)
 
 if TYPE_CHECKING:
     from .config import HardwareConfig
@@ -84,6 +96,10 @@ ARDUPILOT_GUIDED = 4
 HEIGHT_GAIN = 1.5  # 1/s, the height hold's proportional gain
 _ACK_RETRY = 0.3  # s before a non-blocking command is sent again
 _ACK_TRIES = 6
+
+
+class _TakeoffAbortedError(Exception):
+    """A drone was landed or stopped while :meth:`MavlinkVehicles.arm_and_takeoff` worked on it."""
 
 
 @dataclass(frozen=True)
@@ -106,7 +122,8 @@ class VehicleState:
         s since its last HEARTBEAT (``inf`` if none yet).
     armed : bool
     mode : str
-        PX4 mode name (``"OFFBOARD"``...) or ``"custom<N>"`` for another autopilot.
+        PX4 mode name (``"OFFBOARD"``...), ArduCopter mode name (``"GUIDED"``...), or ``"custom<N>"`` for
+        another autopilot.
     height : float
         m above the room floor (``nan`` if unknown).
     autopilot : int or None
@@ -158,6 +175,9 @@ class MavlinkVehicles:
         s without a HEARTBEAT after which a link counts as down.
     max_climb_rate : float
         m/s, bound of the height hold's ``vz``.
+    frame : str
+        ``"body_ned"`` (MAV_FRAME_BODY_NED, 8) or ``"local_ned"`` (MAV_FRAME_LOCAL_NED, 1, rotated here by
+        the vehicle's own yaw).
     """
 
     name = "mavlink"
@@ -170,7 +190,11 @@ class MavlinkVehicles:
         gcs_system_id: int = 255,
         link_timeout: float = 1.0,
         max_climb_rate: float = 0.5,
+        frame: str = "body_ned",
     ) -> None:
+        if frame not in ("body_ned", "local_ned"):
+            raise ValueError(f"frame must be 'body_ned' or 'local_ned', got {frame!r}")
+        self.frame = frame
         self.links = tuple(links)
         self.autopilot = autopilot
         self.gcs_system_id = gcs_system_id
@@ -290,6 +314,9 @@ class MavlinkVehicles:
         Blocks for :data:`PRESTREAM_TIME` s plus the acknowledgements; the climb itself goes on through the
         setpoints the caller streams (their ``vz`` ramps the height to ``altitude`` at about
         ``altitude / duration`` m/s). Raises :class:`HardwareError` naming the vehicle that refused.
+
+        A drone :meth:`land` -ed or :meth:`estop` -ped while this runs (the caller may run it on a thread
+        of its own) is left alone from then on: no arm or takeoff command is sent to it after that.
         """
         drones = list(drones)
         rate = max(altitude / max(duration, 0.1) * 1.5, 0.2)
@@ -301,32 +328,23 @@ class MavlinkVehicles:
         deadline = time.monotonic() + PRESTREAM_TIME
         while time.monotonic() < deadline:
             for d in drones:
-                self._setpoint(d, 0.0, 0.0, 0.0, 0.0)
+                self.send_velocity(d, 0.0, 0.0, 0.0)  # nothing to a drone landed meanwhile
             time.sleep(0.05)
+        if self.autopilot == "px4":
+            mode = (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_OFFBOARD, 0)
+        else:
+            mode = (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED)
+        steps: list[tuple[float, ...]] = [mode, (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)]
+        if self.autopilot == "ardupilot":
+            steps.append((mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude))
         for d in drones:
             v = self._vehicles[d]
-            if self.autopilot == "px4":
-                self._command_blocking(
-                    d,
-                    mavlink.MAV_CMD_DO_SET_MODE,
-                    mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    PX4_OFFBOARD,
-                    0,
-                    keep_streaming=drones,
-                )
-            else:
-                self._command_blocking(
-                    d,
-                    mavlink.MAV_CMD_DO_SET_MODE,
-                    mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    ARDUPILOT_GUIDED,
-                    keep_streaming=drones,
-                )
-            self._command_blocking(d, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, keep_streaming=drones)
-            if self.autopilot == "ardupilot":
-                self._command_blocking(
-                    d, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude, keep_streaming=drones
-                )
+            try:
+                for command, *params in steps:
+                    self._command_blocking(d, int(command), *params, keep_streaming=drones)
+            except _TakeoffAbortedError:
+                log.warning("drone %d was landed or stopped during its takeoff: no more takeoff commands", d)
+                continue
             with self._lock:
                 v.altitude = altitude
                 v.climb_rate = min(rate, self.max_climb_rate * 2)
@@ -375,10 +393,12 @@ class MavlinkVehicles:
         return -v.position[2] if v.position is not None else math.nan
 
     def _mode_name(self, v: _Vehicle) -> str:
-        if v.autopilot == mavlink.MAV_AUTOPILOT_PX4:
-            from .fake_vehicle import px4_mode_name
+        from .fake_vehicle import copter_mode_name, px4_mode_name
 
+        if v.autopilot == mavlink.MAV_AUTOPILOT_PX4:
             return px4_mode_name(v.custom_mode)
+        if v.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            return copter_mode_name(v.custom_mode)
         return f"custom{v.custom_mode}"
 
     def _conn_of(self, drone: int) -> tuple[Any, threading.Lock, VehicleLink]:
@@ -391,11 +411,24 @@ class MavlinkVehicles:
     def _setpoint(self, drone: int, fwd: float, right: float, down: float, yaw_rate: float) -> None:
         conn, lock, link = self._conn_of(drone)
         t_ms = int((time.monotonic() - self._t0) * 1000.0) & 0xFFFFFFFF
+        frame, vx, vy = mavlink.MAV_FRAME_BODY_NED, fwd, right
+        if self.frame == "local_ned":
+            with self._lock:
+                yaw = self._vehicles[drone].yaw
+            if yaw is None:
+                if fwd or right:
+                    log.warning(
+                        "drone %d: no ATTITUDE yet, a LOCAL_NED setpoint cannot be rotated: hovering", drone
+                    )
+                vx = vy = 0.0
+            else:
+                vx, vy = body_ned_to_local_ned(yaw, fwd, right)
+            frame = mavlink.MAV_FRAME_LOCAL_NED
         with lock:
             try:
                 conn.mav.set_position_target_local_ned_send(
-                    t_ms, link.system_id, 1, mavlink.MAV_FRAME_BODY_NED, TYPE_MASK_VELOCITY_YAW_RATE,
-                    0.0, 0.0, 0.0, fwd, right, down, 0.0, 0.0, 0.0, 0.0, yaw_rate,
+                    t_ms, link.system_id, 1, frame, TYPE_MASK_VELOCITY_YAW_RATE,
+                    0.0, 0.0, 0.0, vx, vy, down, 0.0, 0.0, 0.0, 0.0, yaw_rate,
                 )  # fmt: skip
             except OSError as exc:
                 log.debug("setpoint to drone %d not sent: %s", drone, exc)
@@ -422,18 +455,23 @@ class MavlinkVehicles:
     def _command_blocking(
         self, drone: int, command: int, *params: float, keep_streaming: list[int], timeout: float = 3.0
     ) -> None:
-        """Send a command and wait for its ACK (re-sent every 0.3 s, zero setpoints kept streaming)."""
+        """Send a command and wait for its ACK (re-sent every 0.3 s, hover setpoints kept streaming).
+
+        Raises :class:`_TakeoffAbortedError` (before each send) once the drone is landing or stopped."""
         with self._lock:
             self._vehicles[drone].acks.pop(command, None)
         deadline = time.monotonic() + timeout
         tries = 0
         while time.monotonic() < deadline:
+            with self._lock:
+                if self._vehicles[drone].landing:
+                    raise _TakeoffAbortedError(drone)
             self._send_command(drone, command, params, min(tries, 255))
             tries += 1
             resend = time.monotonic() + _ACK_RETRY
             while time.monotonic() < resend:
                 for d in keep_streaming:
-                    self._setpoint(d, 0.0, 0.0, 0.0, 0.0)
+                    self.send_velocity(d, 0.0, 0.0, 0.0)  # the height hold of a drone already armed
                 with self._acked:
                     ack = self._vehicles[drone].acks.get(command)
                     if ack is None:

@@ -34,9 +34,6 @@ from .supervisor import CommandInput, Decision, Supervisor
 
 log = logging.getLogger("world")
 
-#: Bound on the wait for the sink's arming to finish before a land goes out, s.
-TAKEOFF_JOIN_S = 10.0
-
 
 class Plant(Protocol):
     """What the tick loop drives (see the module docstring for the order of the calls)."""
@@ -252,18 +249,10 @@ class HardwarePlant:
         takeoff = [i for i, a in decision.actions.items() if a.kind == "takeoff"]
         if takeoff:
             # arm_and_takeoff blocks (mode switches, acknowledgements): on a thread of its own, so that
-            # the tick goes on (poses, detections, the supervisor's checks, the hover stream).
+            # the tick goes on (poses, detections, the supervisor's checks, the hover stream). A land or
+            # estop sent while it runs is never overtaken by its arming (the sinks see to that).
             self._takeoff = threading.Thread(target=self._arm_and_takeoff, args=(takeoff,), daemon=True)
             self._takeoff.start()
-        stopping = [a.kind for a in decision.actions.values() if a.kind in ("land", "estop")]
-        if stopping and self._takeoff is not None and self._takeoff.is_alive():
-            # The sink is still arming (a takeoff aborted at once): a land sent now would be overtaken
-            # by the arming that follows it. Motors off goes out now and again; a land waits for the arm.
-            if "estop" in stopping:
-                for i, a in decision.actions.items():
-                    if a.kind == "estop":
-                        self._call("estop", i)
-            self._takeoff.join(timeout=TAKEOFF_JOIN_S)
         for i, action in decision.actions.items():
             if action.kind == "velocity":
                 self._call("send_velocity", i, *action.u)

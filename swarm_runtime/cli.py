@@ -344,7 +344,12 @@ def _channel_kind(topic: str) -> str:
         return "-"
     if kind.endswith("/alive"):
         return f"liveliness ({kind.split('/')[0]})"
-    return {"world/state": "world state", "cmd": "command"}.get(kind, kind)
+    names = {
+        "world/events": "supervisor events",
+        "world/poses": "raw poses",
+        "world/ctl": "operator requests",
+    }
+    return {"world/state": "world state", "cmd": "command", **names}.get(kind, kind)
 
 
 def _channel_order(topic: str) -> tuple[int, int, str]:
@@ -357,7 +362,8 @@ def _channel_order(topic: str) -> tuple[int, int, str]:
         return (9, 0, topic)
     if drone is not None:
         return (3, drone, kind)
-    return ({"config": 0, "world/state": 1, "world/alive": 1, "recorder/alive": 2}.get(kind, 9), 0, kind)
+    world = dict.fromkeys(("world/state", "world/alive", "world/events", "world/poses", "world/ctl"), 1)
+    return ({"config": 0, **world, "recorder/alive": 2}.get(kind, 9), 0, kind)
 
 
 def cmd_info(args: argparse.Namespace) -> int:

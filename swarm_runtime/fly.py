@@ -230,7 +230,7 @@ def send_ctl(
                 ev = messages.decode_world_event(sample.payload.to_bytes())
             except Exception:  # noqa: BLE001 - a malformed sample is not our acknowledgement
                 return
-            if ev.kind == "request" and cmd in ev.reason:
+            if ev.kind == "request" and ev.reason.endswith(f": {cmd}"):
                 acks.put(ev)
 
         ready = threading.Event()

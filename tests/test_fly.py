@@ -435,3 +435,23 @@ def test_hardware_check_sees_every_fake_vehicle(tmp_path: Path) -> None:
         )
     assert alone.returncode == 1, alone.describe()  # no vehicle there
     assert check.returncode == 0, check.describe()
+
+
+def test_a_replay_never_puts_world_ctl(tmp_path: Path) -> None:
+    """A flight's recording holds the operator's requests; ``swarm replay`` republishes everything else."""
+    from swarm_runtime.bag.recording import RecordingWriter
+    from swarm_runtime.bag.replay.plan import plan_replay
+    from swarm_runtime.scenario import load_scenario
+
+    scenario = load_scenario(SCENARIO)
+    path = tmp_path / "flight.mcap"
+    with RecordingWriter(path, scenario_toml=scenario.to_toml()) as w:
+        w.write(keys.config("r"), messages.encode_config(scenario.to_map()), log_time_ns=1)
+        state = messages.WorldState(0, 0.0, ((0, 2.0, 3.0, 0.0),), ())
+        w.write(keys.world_state("r"), messages.encode_world_state(state), log_time_ns=2)
+        w.write(keys.world_ctl("r"), messages.encode_ctl("estop"), log_time_ns=3)
+        event = messages.WorldEvent(0, 0.0, "request", "done", (), "operator (world/ctl): estop")
+        w.write(keys.world_events("r"), messages.encode_world_event(event), log_time_ns=4)
+    plan = plan_replay(Recording.open(path))
+    assert keys.world_ctl("r") not in plan.topics
+    assert {keys.world_state("r"), keys.world_events("r")} <= set(plan.topics)

@@ -86,7 +86,10 @@ def plan_replay(rec: Recording, patterns: Iterable[str] | None = None) -> Replay
         raise RecordingError(f"{rec.path}: no swarm/<run>/... topic in this recording: nothing to replay")
     counts = rec.counts
     tokens = tuple(sorted(t for t in counts if is_token_key(t)))
-    data = sorted(t for t in counts if t not in tokens and counts[t] > 0)
+    # An operator's recorded stop / estop is never put again: a replay is not the operator.
+    data = sorted(
+        t for t in counts if t not in tokens and counts[t] > 0 and keys.message_kind(t) != "world_ctl"
+    )
     pats = list(patterns) if patterns is not None else None
     selected = data if pats is None else [t for t in data if any(fnmatch.fnmatchcase(t, p) for p in pats)]
     if not selected:

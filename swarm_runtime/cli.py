@@ -324,8 +324,12 @@ def cmd_credentials(args: argparse.Namespace) -> int:
         credentials.write_private(
             out / "viewer.json", json.dumps({"run": run, **creds.viewer.to_dict()}, indent=2) + "\n"
         )
+    if creds.operator is not None:  # swarm stop / estop of a hardware flight: world/ctl only
+        credentials.write_private(
+            out / "operator.json", json.dumps({"run": run, **creds.operator.to_dict()}, indent=2) + "\n"
+        )
     print(
-        f"wrote {out}/run.json (world: --credentials), recorder.json, viewer.json and drone-<id>.json for drones "
+        f"wrote {out}/run.json (world: --credentials), recorder.json, viewer.json, operator.json and drone-<id>.json for drones "
         f"{list(scenario.drone_ids)} (each host gets only its own file; all mode 0600)"
     )
     return EXIT_OK

@@ -29,6 +29,7 @@ from swarm_runtime.process import RejectLog
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import keys, messages
 
+from .hover import world_stalled
 from .model import HOVER, Command3
 
 log = logging.getLogger("world")
@@ -56,6 +57,10 @@ class RunStats:
     ticks: int = 0
     rejected: int = 0
     hover_ticks: dict[int, int] = field(default_factory=dict)
+    # realtime hovers by cause (world_server.hover): the world itself late by > stale_after, or the agent
+    stall_hover_ticks: dict[int, int] = field(default_factory=dict)
+    agent_hover_ticks: dict[int, int] = field(default_factory=dict)
+    stalled_ticks: int = 0
     late_ticks: dict[int, int] = field(default_factory=dict)
     agent_timeouts: dict[int, int] = field(default_factory=dict)
     wait_us: list[float] = field(default_factory=list)
@@ -117,6 +122,8 @@ class CommandIntake:
         # The main loop's deadline while it blocks on commands (None: not waiting); read by the watchdog.
         self.deadline: float | None = None
         self.rx: zenoh.handlers.Handler | None = None
+        # This tick, realtime: the world itself was late by more than stale_after (reset by the loop).
+        self.stalled = False
 
     def handle(self, sample: zenoh.Sample) -> int | None:
         """Record, check and apply one command sample (main thread); return the drone it updated."""
@@ -206,6 +213,7 @@ class CommandIntake:
         time.sleep(max(0.0, wall0 + (tick + 1) * self.scenario.dt - time.monotonic()))
         self.drain()
         now = time.monotonic()
+        self.stalled = world_stalled(now, self.tick_sent, tick, self.scenario.dt, stale_after)
         commands: dict[int, Command3] = {}
         for i in self.ids:
             latest = self.latest[i]

@@ -40,11 +40,12 @@ from swarm_runtime.hardware.base import HardwareError
 from swarm_runtime.process import RejectLog, emit_status
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import keys, messages, transport
-from swarm_runtime.wire.messages import Detections, WorldState
+from swarm_runtime.wire.messages import WorldState
 
 from .intake import CMD_QUEUE, CommandIntake, RunStats
 from .model import WorldModel
 from .plant import HardwarePlant, Plant, SimulatedPlant
+from .sensor import SensorModel, tick_detections
 
 if TYPE_CHECKING:
     from swarm_runtime.hardware.base import CommandSink, PoseSource, SupervisorLimits
@@ -107,9 +108,12 @@ class WorldServer:
         self.start_timeout = start_timeout
         self.progress_every = progress_every
         self.model = WorldModel(scenario)
+        self.sensor = SensorModel.of(scenario)  # None: perfect sensing, the truth passed through
         self.ids = self.model.ids
         self.stats = RunStats(
             hover_ticks=dict.fromkeys(self.ids, 0),
+            stall_hover_ticks=dict.fromkeys(self.ids, 0),
+            agent_hover_ticks=dict.fromkeys(self.ids, 0),
             late_ticks=dict.fromkeys(self.ids, 0),
             agent_timeouts=dict.fromkeys(self.ids, 0),
         )
@@ -127,6 +131,7 @@ class WorldServer:
             check_limits=hardware is None,  # a flight's supervisor refuses them itself, with an event
         )
         self._hw_pubs: dict[str, zenoh.Publisher] = {}
+        self._initial_state: bytes | None = None  # tick 0's world/state, served to late joiners
         self.plant: Plant
         if hardware is None:
             self.plant = SimulatedPlant(self.model, scenario.ticks)
@@ -211,6 +216,11 @@ class WorldServer:
     def _on_config_query(self, query: zenoh.Query) -> None:
         query.reply(keys.config(self.run), self._config_payload)
 
+    def _on_initial_query(self, query: zenoh.Query) -> None:
+        initial = self._initial_state  # set once, before tick 0's state is published; None: not started
+        if initial is not None:
+            query.reply(keys.world_initial(self.run), initial)
+
     # ------------------------------------------------------------------------------------ the run
 
     def serve(self) -> int:
@@ -223,6 +233,7 @@ class WorldServer:
         )
         with (
             s.declare_queryable(keys.config(run), self._on_config_query),
+            s.declare_queryable(keys.world_initial(run), self._on_initial_query),
             s.declare_subscriber(keys.cmd_all(run), zenoh.handlers.FifoChannel(CMD_QUEUE)) as cmd_sub,
             s.liveliness().declare_subscriber(keys.drone_alive_all(run), self._on_liveliness, history=True),
             s.liveliness().declare_subscriber(keys.recorder_alive(run), self._on_liveliness, history=True),
@@ -310,6 +321,9 @@ class WorldServer:
             "ticks": st.ticks,
             "rejected": self.rejects.total,
             "hover_ticks": {str(k): v for k, v in st.hover_ticks.items()},
+            "stall_hover_ticks": {str(k): v for k, v in st.stall_hover_ticks.items()},
+            "agent_hover_ticks": {str(k): v for k, v in st.agent_hover_ticks.items()},
+            "stalled_ticks": st.stalled_ticks,
             "late_ticks": {str(k): v for k, v in st.late_ticks.items()},
             "agent_timeouts": {str(k): v for k, v in st.agent_timeouts.items()},
         }
@@ -349,12 +363,10 @@ class WorldServer:
                 cond.wait(timeout=min(0.5, deadline - now))
 
     def _publish_detections(self, tick: int, t: float, det_pubs: dict) -> dict[int, list]:
-        seen = self.model.all_detections()
-        near = self.model.all_proximity()
+        seen, sensed = tick_detections(self.model, self.sensor, tick, t)  # seen: the truth, for the edges
         run = self.run
         for i in self.ids:
-            msg = Detections(tick, t, self.model.poses[i], tuple(seen[i]), tuple(near[i]))
-            payload = messages.encode_detections(msg)
+            payload = messages.encode_detections(sensed[i])
             det_pubs[i].put(payload)
             self._record(keys.detections(run, i), payload)
         if self._rec is not None:
@@ -362,16 +374,22 @@ class WorldServer:
         return seen
 
     def _publish_state(
-        self, tick: int, t: float, seen: dict, state_pub, hover: list[int], wait_us: float, extra: dict
+        self, tick: int, t: float, seen: dict, state_pub, hover: list[int], wait_us: float, plant: dict
     ) -> None:
+        extra = {"hover": hover, "rejected": self.rejects.total, "wait_us": wait_us}
+        if self.intake.stalled:
+            extra["stalled"] = True  # only then: every other state stays as it was
+        extra.update(plant)  # a flight's phase and decisions; nothing from the simulator
         state = WorldState(
             tick,
             t,
             tuple(self.model.pose_rows()),
             tuple(WorldModel.edges(seen)),
-            {"hover": hover, "rejected": self.rejects.total, "wait_us": wait_us, **extra},
+            extra,
         )
         payload = messages.encode_world_state(state)
+        if tick == 0:
+            self._initial_state = payload
         state_pub.put(payload)
         self._record(keys.world_state(self.run), payload)
 
@@ -397,11 +415,15 @@ class WorldServer:
             sent = time.perf_counter()
             plant.refresh(tick, t)
             seen = self._publish_detections(tick, t, det_pubs)
+            intake.stalled = False
             commands = collect(tick, wall0)
             wait_us = (time.perf_counter() - sent) * 1e6 if self.scenario.mode == "lockstep" else 0.0
             hover = [i for i in self.ids if i not in commands]
+            by_cause = self.stats.stall_hover_ticks if intake.stalled else self.stats.agent_hover_ticks
             for i in hover:
                 self.stats.hover_ticks[i] += 1
+                by_cause[i] += 1
+            self.stats.stalled_ticks += intake.stalled
             extra = plant.decide(tick, t, commands, intake.latest)
             self._publish_state(tick, t, seen, state_pub, hover, wait_us, extra)
             plant.apply(commands)

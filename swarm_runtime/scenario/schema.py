@@ -12,6 +12,7 @@ from typing import Any
 from swarm_runtime.control.cbf import CbfParams
 from swarm_runtime.control.controller import DroneController
 
+from .sensing import SensorConfig
 from .toml_io import dumps_toml, plain
 
 #: The [cbf] fields of the range row (DESIGN.md), left out of ``to_map`` while it is off and they are default.
@@ -208,6 +209,8 @@ class Scenario:
         The drones, in file order.
     description : str
         Free one-line description.
+    sensor : SensorConfig or None
+        The ``[sensor]`` table; None (absent) is perfect sensing, and :meth:`to_map` then has no ``sensor``.
     """
 
     name: str
@@ -221,6 +224,7 @@ class Scenario:
     task: TaskConfig
     drones: tuple[DroneConfig, ...]
     description: str = ""
+    sensor: SensorConfig | None = None
 
     @property
     def ticks(self) -> int:
@@ -300,7 +304,7 @@ class Scenario:
             if override:
                 entry["task"] = override
             drones.append(entry)
-        return {
+        out = {
             "name": self.name,
             "description": self.description,
             "dt": self.dt,
@@ -312,6 +316,9 @@ class Scenario:
             "task": global_task,
             "drones": drones,
         }
+        if self.sensor is not None:
+            out["sensor"] = self.sensor.to_map()
+        return out
 
     def to_toml(self) -> str:
         """The scenario as TOML text (:meth:`to_map` written compactly; parses back to the same map).

@@ -45,38 +45,21 @@ def _progress(total: int):
 
         def line(row: dict[str, Any], done: int, planned: int) -> None:
             state = "ok" if row["status"] == "ok" else f"ERROR {row['error']}"
+            label = row["variant"] + (f"/{row['level']}" if row.get("level") else "")
             print(
-                f"[{done}/{planned}] {row['variant']} N={row['n']} seed={row['seed']}: {state}",
+                f"[{done}/{planned}] {label} N={row['n']} seed={row['seed']}: {state}",
                 file=sys.stderr,
                 flush=True,
             )
 
         return None, line
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from swarm_runtime.progress import ProgressBar
 
-    bar = Progress(
-        TextColumn("[bold]sweep"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[last]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=Console(stderr=True),
-        transient=True,
-    )
-    task = bar.add_task("sweep", total=total, last="")
+    bar = ProgressBar("sweep", total, count="of", fields=("last",), remaining=True)
 
     def update(row: dict[str, Any], done: int, planned: int) -> None:
         last = f"{row['variant']} N={row['n']} s{row['seed']}" + ("" if row["status"] == "ok" else " FAILED")
-        bar.update(task, completed=done, last=last)
+        bar.update(done, last=last)
 
     return bar, update
 
@@ -85,24 +68,26 @@ def _print_table(summary_groups: list[dict[str, Any]]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(
-        "variant", "N", "runs", "edges kept", "collisions", "relaxed", "min distance (all pairs)",
-        box=None, title="median / worst per N and variant",
-    )  # fmt: skip
+    leveled = any(g.get("level") for g in summary_groups)
+    columns = ["variant", *(["level"] if leveled else []), "N", "runs", "edges kept", "collisions"]
+    columns += [*(["beyond bound"] if leveled else []), "relaxed", "min distance (all pairs)"]
+    title = "median / worst per N, variant" + (" and level" if leveled else "")
+    table = Table(*columns, box=None, title=title)
 
     def pair(stats: dict[str, Any], fmt: str) -> str:
         return " / ".join("-" if stats[k] is None else fmt.format(stats[k]) for k in ("median", "worst"))
 
     for g in summary_groups:
-        table.add_row(
-            g["variant"],
-            str(g["n"]),
+        cells = [g["variant"], *([g.get("level", "")] if leveled else []), str(g["n"])]
+        cells += [
             str(g["runs"]) + (f" ({g['failed']} failed)" if g["failed"] else ""),
             pair(g["edges_kept_run_share"], "{:.0%}"),
             pair(g["collisions"], "{:.0f}"),
-            pair(g["relaxed_share"], "{:.1%}"),
-            pair(g["min_distance_all"], "{:.3f} m"),
-        )
+        ]
+        if leveled:
+            cells.append(pair(g["collisions_beyond_bound"], "{:.0f}"))
+        cells += [pair(g["relaxed_share"], "{:.1%}"), pair(g["min_distance_all"], "{:.3f} m")]
+        table.add_row(*cells)
     Console(highlight=False).print(table)
 
 
@@ -133,8 +118,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(f"swarm sweep: {sweep.name}, {len(plan)} runs, {engine}, {where} -> {out}", file=sys.stderr)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     bar, on_row = _progress(len(plan))
-    if bar is not None:
-        bar.start()
     try:
         result = run_sweep(
             sweep,
@@ -151,7 +134,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return 1
     finally:
         if bar is not None:
-            bar.stop()
+            bar.close()
     if not args.no_plots and result.rows:
         from swarm_runtime.sweep.plots import write_sweep_figures
 

@@ -13,7 +13,9 @@ from swarm_runtime.bag.recording import Recording
 from swarm_runtime.control import frames
 from swarm_runtime.control.barrier import barrier_gradient_norms, fov_barrier
 from swarm_runtime.control.coverage import coverage_cost
+from swarm_runtime.errors import DecodeError
 from swarm_runtime.scenario import Scenario, scenario_from_toml
+from swarm_runtime.wire import messages
 
 
 @dataclass
@@ -68,6 +70,8 @@ class RunMetrics:
     stall_hover_ticks: dict[int, int] = field(default_factory=dict)
     agent_hover_ticks: dict[int, int] = field(default_factory=dict)
     stalled_ticks: int = 0
+    #: Hardware flights: the safety supervisor's decisions (``world/events``) by kind.
+    supervisor_events: dict[str, int] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able map (edges as [i, j] lists, drone keys as strings)."""
@@ -172,6 +176,13 @@ def compute(rec: Recording, scenario: Scenario | None = None) -> RunMetrics:
         sim = (len(state_times) - 1) * scenario.dt
         rtf = sim / wall if wall > 0 else None
 
+    events: Counter[str] = Counter()
+    for msg in rec.messages(kinds=["world_events"]):
+        try:
+            events[messages.decode_world_event(msg.payload).kind] += 1
+        except DecodeError:
+            continue
+
     def pct(values, q):
         return float(np.percentile(values, q)) if values else None
 
@@ -212,6 +223,7 @@ def compute(rec: Recording, scenario: Scenario | None = None) -> RunMetrics:
         ticks_relaxed=len(relaxed_ticks),
         max_slack_distance=float(max_slack_distance),
         max_slack_fov=float(max_slack_fov),
+        supervisor_events=dict(sorted(events.items())),
     )
 
 
@@ -261,4 +273,8 @@ def summary_rows(m: RunMetrics) -> list[tuple[str, str]]:
         ),
         ("rejected messages", str(m.rejected_by_world)),
         ("messages recorded", f"{m.messages}" + ("  (TRUNCATED file)" if m.truncated else "")),
-    ]
+    ] + (
+        [("supervisor events", ", ".join(f"{k} {v}" for k, v in m.supervisor_events.items()))]
+        if m.supervisor_events
+        else []
+    )

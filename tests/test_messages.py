@@ -147,8 +147,8 @@ def check_valid(kind: str, out: Any) -> None:
         assert all(is_int(j) for j in out.qp.proximity) and len(out.qp.proximity) <= MAX_ITEMS
         assert is_float(out.qp.slack_fov) and is_float(out.qp.slack_distance)
         assert out.qp.slack_fov >= 0.0 and out.qp.slack_distance >= 0.0
-        for row in out.qp.h:
-            assert len(row) == 4 and is_int(row[0]) and all(map(is_float, row[1:]))
+        for row in out.qp.h:  # [id, h1, h2, h3], and h4 with the range row
+            assert 4 <= len(row) <= 5 and is_int(row[0]) and all(map(is_float, row[1:]))
     else:
         for row in out.poses:
             assert len(row) == 4 and is_int(row[0]) and all(map(is_float, row[1:]))

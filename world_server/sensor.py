@@ -200,8 +200,7 @@ def tick_detections(
     messages : dict of int to Detections
         What each drone is sent.
     """
-    seen = model.all_detections()
-    near = model.all_proximity()
+    seen, near = model.all_sensed()
     out: dict[int, Detections] = {}
     for i in model.ids:
         pose = model.poses[i]

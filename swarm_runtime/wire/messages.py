@@ -36,6 +36,42 @@ class WorldState:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+#: Operator requests on ``world/ctl``: land everyone, or motors off now.
+CTL_COMMANDS = ("stop", "estop")
+
+
+@dataclass(frozen=True)
+class WorldEvent:
+    """One decision of the world's safety supervisor (hardware mode, ``world/events``).
+
+    ``kind`` says what (``phase``, ``land``, ``hold``, ``landed``, ``estop``, ``reject``, ``request``,
+    ``preflight``), ``phase`` the flight's phase after it, ``drones`` whom it concerns (empty: the whole
+    flight), ``reason`` why, in words.
+    """
+
+    tick: int
+    t: float
+    kind: str
+    phase: str
+    drones: tuple[int, ...]
+    reason: str
+
+
+@dataclass(frozen=True)
+class PoseReport:
+    """The raw poses the world received, as of tick ``tick`` (hardware mode, ``world/poses``).
+
+    ``poses`` rows are ``(id, x, y, theta, age)`` in the room frame, age in s at the tick; ``heights``
+    ``(id, z)`` for the drones whose source measures a height; ``source`` the pose source's name.
+    """
+
+    tick: int
+    t: float
+    source: str
+    poses: tuple[tuple[int, float, float, float, float], ...]
+    heights: tuple[tuple[int, float], ...] = ()
+
+
 # ---------------------------------------------------------------------------------------------- encode
 
 
@@ -101,6 +137,40 @@ def encode_world_state(msg: WorldState) -> bytes:
         }
     )
     return _pack(body)
+
+
+def encode_world_event(msg: WorldEvent) -> bytes:
+    """Encode a world/events message."""
+    return _pack(
+        {
+            "tick": int(msg.tick),
+            "t": _f(msg.t),
+            "kind": str(msg.kind),
+            "phase": str(msg.phase),
+            "drones": [int(i) for i in msg.drones],
+            "reason": str(msg.reason),
+        }
+    )
+
+
+def encode_pose_report(msg: PoseReport) -> bytes:
+    """Encode a world/poses message."""
+    return _pack(
+        {
+            "tick": int(msg.tick),
+            "t": _f(msg.t),
+            "source": str(msg.source),
+            "poses": [[int(i), _f(x), _f(y), _f(th), _f(age)] for i, x, y, th, age in msg.poses],
+            "z": [[int(i), _f(z)] for i, z in msg.heights],
+        }
+    )
+
+
+def encode_ctl(cmd: str) -> bytes:
+    """Encode a world/ctl request (``"stop"`` or ``"estop"``)."""
+    if cmd not in CTL_COMMANDS:
+        raise ValueError(f"ctl cmd must be one of {CTL_COMMANDS}, got {cmd!r}")
+    return _pack({"cmd": cmd})
 
 
 def encode_config(scenario_map: dict[str, Any]) -> bytes:
@@ -189,6 +259,25 @@ def _check_finite(kind: str, extra: dict[Any, Any]) -> None:
 
 def detections_from_map(obj: dict[str, Any]) -> Detections:
     """Validate a decoded detections map."""
+    fast = _fast_detections(obj)
+    return fast if fast is not None else _checked_detections_from_map(obj)
+
+
+def _fast_detections(obj: dict[str, Any]) -> Detections | None:
+    """The shapes an encoder writes, exact types only (see the fast paths below); else None."""
+    tick, t, pose = obj.get("tick"), _fast_float(obj.get("t")), _fast_vec3(obj.get("pose"))
+    if not _fast_id(tick) or t is None or t < 0.0 or pose is None:
+        return None
+    neighbors = _fast_points(obj.get("neighbors"))
+    proximity = _fast_points(obj["proximity"]) if "proximity" in obj else ()
+    if neighbors is None or proximity is None:
+        return None
+    if "captured" in obj or "proximity_captured" in obj:  # a sensor model's frame ticks: the checked path
+        return None
+    return Detections(tick, t, pose, neighbors, proximity)
+
+
+def _checked_detections_from_map(obj: dict[str, Any]) -> Detections:
     kind = "detections"
     tick, t = _stamp(kind, obj)
     pose = _vec(kind, _get(kind, obj, "pose"), "pose", 3)
@@ -248,6 +337,20 @@ def _fast_vec3(v: Any) -> tuple[float, float, float] | None:
 
 def _fast_id(v: Any) -> bool:
     return type(v) is int and 0 <= v <= _INT_LIMIT
+
+
+def _fast_points(v: Any) -> tuple[tuple[int, float, float], ...] | None:
+    if type(v) is not list or len(v) > MAX_ITEMS:
+        return None
+    out = []
+    for row in v:
+        if type(row) is not list or len(row) != 3 or not _fast_id(row[0]):
+            return None
+        x, y = _fast_float(row[1]), _fast_float(row[2])
+        if x is None or y is None:
+            return None
+        out.append((row[0], x, y))
+    return tuple(out)
 
 
 def _fast_cmd(obj: dict[str, Any]) -> Command | None:
@@ -370,6 +473,74 @@ def world_state_from_map(obj: dict[str, Any]) -> WorldState:
     return WorldState(tick, t, tuple(poses), tuple(edges), extra)  # type: ignore[arg-type]
 
 
+def _str(kind: str, value: Any, name: str, max_len: int = 4096) -> str:
+    if not isinstance(value, str):
+        raise DecodeError(kind, f"expected a string, got {type(value).__name__}", name)
+    if len(value) > max_len:
+        raise DecodeError(kind, f"string of {len(value)} characters exceeds {max_len}", name)
+    return value
+
+
+def world_event_from_map(obj: dict[str, Any]) -> WorldEvent:
+    """Validate a decoded world/events map."""
+    kind = "world_events"
+    tick, t = _stamp(kind, obj)
+    drones = tuple(
+        _int(kind, j, f"drones[{n}]", minimum=0)
+        for n, j in enumerate(_list(kind, _get(kind, obj, "drones"), "drones"))
+    )
+    return WorldEvent(
+        tick,
+        t,
+        _str(kind, _get(kind, obj, "kind"), "kind", 64),
+        _str(kind, _get(kind, obj, "phase"), "phase", 64),
+        drones,
+        _str(kind, _get(kind, obj, "reason"), "reason"),
+    )
+
+
+def pose_report_from_map(obj: dict[str, Any]) -> PoseReport:
+    """Validate a decoded world/poses map."""
+    kind = "world_poses"
+    tick, t = _stamp(kind, obj)
+    source = _str(kind, _get(kind, obj, "source"), "source", 64)
+    poses = []
+    for n, item in enumerate(_list(kind, _get(kind, obj, "poses"), "poses")):
+        row = _list(kind, item, f"poses[{n}]", 5)
+        poses.append(
+            (_int(kind, row[0], f"poses[{n}][0]", minimum=0),)
+            + tuple(_float(kind, v, f"poses[{n}][{k + 1}]") for k, v in enumerate(row[1:]))
+        )
+    heights = []
+    for n, item in enumerate(_list(kind, obj.get("z", []), "z")):
+        row = _list(kind, item, f"z[{n}]", 2)
+        heights.append((_int(kind, row[0], f"z[{n}][0]", minimum=0), _float(kind, row[1], f"z[{n}][1]")))
+    return PoseReport(tick, t, source, tuple(poses), tuple(heights))  # type: ignore[arg-type]
+
+
+def ctl_from_map(obj: dict[str, Any]) -> str:
+    """Validate a decoded world/ctl map; return its command (``"stop"`` or ``"estop"``)."""
+    cmd = _get("world_ctl", obj, "cmd")
+    if cmd not in CTL_COMMANDS:
+        raise DecodeError("world_ctl", f"unknown command {cmd!r}; one of {', '.join(CTL_COMMANDS)}", "cmd")
+    return cmd
+
+
+def decode_world_event(payload: bytes | bytearray | memoryview) -> WorldEvent:
+    """Decode and validate a world/events payload; raise :class:`DecodeError` on any defect."""
+    return world_event_from_map(unpack("world_events", payload))
+
+
+def decode_pose_report(payload: bytes | bytearray | memoryview) -> PoseReport:
+    """Decode and validate a world/poses payload; raise :class:`DecodeError` on any defect."""
+    return pose_report_from_map(unpack("world_poses", payload))
+
+
+def decode_ctl(payload: bytes | bytearray | memoryview) -> str:
+    """Decode and validate a world/ctl payload; return ``"stop"`` or ``"estop"``."""
+    return ctl_from_map(unpack("world_ctl", payload))
+
+
 def decode_detections(payload: bytes | bytearray | memoryview) -> Detections:
     """Decode and validate a detections payload; raise :class:`DecodeError` on any defect."""
     return detections_from_map(unpack("detections", payload))
@@ -390,16 +561,163 @@ def decode_config(payload: bytes | bytearray | memoryview) -> dict[str, Any]:
     return unpack("config", payload)
 
 
+# ------------------------------------------------------------------------- the round trip, without bytes
+# What ``decode_x(encode_x(msg))`` gives, for a process that makes a message and reads it back itself (the
+# sweep engine, each message of every tick). msgpack float64 is lossless and the decoders return the very
+# values they were given, so a message whose every field already has the type and range a decoder returns
+# (exact ``int`` / ``float`` / ``str`` / ``tuple``, finite, within the limits) comes back equal to itself,
+# with the same types. These return it as it is, or None when they cannot tell: then the caller takes the
+# real round trip, which raises DecodeError where the wire would. tests/test_messages.py checks both
+# against the real round trip.
+
+
+def _plain_id(v: Any) -> bool:
+    return type(v) is int and 0 <= v <= _INT_LIMIT
+
+
+def _plain_floats(values: Any, length: int) -> bool:
+    if type(values) is not tuple or len(values) != length:
+        return False
+    for v in values:  # noqa: SIM110 - a loop: all() over a generator costs twice as much here
+        if type(v) is not float or v - v:  # v - v is 0.0 when finite, nan for inf and nan
+            return False
+    return True
+
+
+def _plain_stamp(tick: Any, t: Any) -> bool:
+    return _plain_id(tick) and type(t) is float and t - t == 0.0 and t >= 0.0
+
+
+def _plain_points(points: Any, width: int) -> bool:
+    """A tuple of ``(id, float, ..., float)`` tuples of ``width`` (3, 4 or 5) items (unrolled: this runs for
+    every message of every tick)."""
+    if type(points) is not tuple or len(points) > MAX_ITEMS:
+        return False
+    float_ = float
+    for item in points:
+        if type(item) is not tuple or len(item) != width:
+            return False
+        if width == 3:
+            j, x, y = item
+            z = 0.0
+        elif width == 4:
+            j, x, y, z = item
+        else:  # an h entry with the range row: (id, h1, h2, h3, h4)
+            j, x, y, z, w = item
+            if type(w) is not float_ or w - w:
+                return False
+        if type(j) is not int or type(x) is not float_ or type(y) is not float_ or type(z) is not float_:
+            return False
+        if not 0 <= j <= _INT_LIMIT or x - x or y - y or z - z:
+            return False
+    return True
+
+
+def _plain_ids(ids: Any) -> bool:
+    return type(ids) is tuple and len(ids) <= MAX_ITEMS and all(_plain_id(j) for j in ids)
+
+
+def lossless_detections(msg: Detections) -> Detections | None:
+    """``msg`` if ``decode_detections(encode_detections(msg))`` is equal to it with the same types, else None."""
+    if (
+        type(msg) is Detections
+        and _plain_stamp(msg.tick, msg.t)
+        and _plain_floats(msg.pose, 3)
+        and _plain_points(msg.neighbors, 3)
+        and _plain_points(msg.proximity, 3)
+        and _plain_captured(msg.captured, msg.tick)
+        and _plain_captured(msg.proximity_captured, msg.tick)
+    ):
+        return msg
+    return None
+
+
+def _plain_captured(captured: Any, tick: int) -> bool:
+    """A frame's capture tick as the decoder gives it back: absent, or an int no later than the message."""
+    return captured is None or (_plain_id(captured) and captured <= tick)
+
+
+def lossless_cmd(msg: Command) -> Command | None:
+    """``msg`` if ``decode_cmd(encode_cmd(msg))`` is equal to it with the same types, else None."""
+    qp = msg.qp
+    if not (
+        type(msg) is Command
+        and type(qp) is QpReport
+        and _plain_stamp(msg.tick, msg.t)
+        and _plain_floats(msg.u, 3)
+        and _plain_floats(msg.u_des, 3)
+        and type(qp.status) is str
+        and qp.status in QP_STATUSES
+        and type(qp.solve_us) is float
+        and qp.solve_us - qp.solve_us == 0.0
+        and _plain_ids(qp.used)
+        and (_plain_points(qp.h, 4) or _plain_points(qp.h, 5))
+        and _plain_ids(qp.proximity)
+    ):
+        return None
+    fov, distance = qp.slack_fov, qp.slack_distance
+    if (
+        type(fov) is not float
+        or type(distance) is not float
+        or not (0.0 <= fov < math.inf and 0.0 <= distance < math.inf)
+    ):
+        return None
+    return msg
+
+
+def _plain_extra(value: Any) -> bool:
+    """An ``extra`` value that msgpack gives back as it is: an int, a finite float, a short str, or a list
+    of those (a tuple would come back a list)."""
+    kind = type(value)
+    if kind is int:
+        return abs(value) <= _INT_LIMIT
+    if kind is float:
+        return value - value == 0.0
+    if kind is str:
+        return len(value) <= 256
+    if kind is list:
+        return len(value) <= MAX_ITEMS and all(type(v) is not list and _plain_extra(v) for v in value)
+    return False
+
+
+def lossless_world_state(msg: WorldState) -> WorldState | None:
+    """``msg`` if ``decode_world_state(encode_world_state(msg))`` is equal to it with the same types, else
+    None (``extra`` must be a dict of str keys other than the message's own fields, with plain values)."""
+    if not (
+        type(msg) is WorldState
+        and _plain_stamp(msg.tick, msg.t)
+        and _plain_points(msg.poses, 4)
+        and type(msg.edges) is tuple
+        and len(msg.edges) <= MAX_ITEMS
+        and type(msg.extra) is dict
+        and len(msg.extra) <= 64
+    ):
+        return None
+    for edge in msg.edges:
+        if type(edge) is not tuple or len(edge) != 2 or not (_plain_id(edge[0]) and _plain_id(edge[1])):
+            return None
+    for key, value in msg.extra.items():
+        if type(key) is not str or key in ("tick", "t", "poses", "edges") or len(key) > 256:
+            return None
+        if not _plain_extra(value):
+            return None
+    return msg
+
+
 DECODERS = {
     "detections": decode_detections,
     "cmd": decode_cmd,
     "world_state": decode_world_state,
     "config": decode_config,
+    "world_events": decode_world_event,
+    "world_poses": decode_pose_report,
+    "world_ctl": decode_ctl,
 }
 
 
 def decode(kind: str, payload: bytes | bytearray | memoryview) -> Any:
-    """Decode a payload of message kind ``kind`` (``detections``, ``cmd``, ``world_state``, ``config``)."""
+    """Decode a payload of message kind ``kind`` (``detections``, ``cmd``, ``world_state``, ``config``,
+    ``world_events``, ``world_poses``, ``world_ctl``)."""
     try:
         decoder = DECODERS[kind]
     except KeyError:
@@ -497,6 +815,44 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "poses": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM, _NUM)},
             "edges": {"type": "array", "items": _tuple_schema(_ID, _ID)},
         },
+    },
+    "world_events": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "swarm.WorldEvent",
+        "description": "Hardware mode: one decision of the world's safety supervisor (a phase change, a drone "
+        "landed or held and why, an estop, a refused command).",
+        "type": "object",
+        "required": ["tick", "t", "kind", "phase", "drones", "reason"],
+        "properties": {
+            **_STAMP,
+            "kind": {"type": "string"},
+            "phase": {"type": "string"},
+            "drones": {"type": "array", "items": _ID},
+            "reason": {"type": "string"},
+        },
+    },
+    "world_poses": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "swarm.PoseReport",
+        "description": "Hardware mode: the raw poses received, [id, x, y, theta, age] in the room frame "
+        "(age in s at the tick), and the measured heights [id, z].",
+        "type": "object",
+        "required": ["tick", "t", "source", "poses"],
+        "properties": {
+            **_STAMP,
+            "source": {"type": "string"},
+            "poses": {"type": "array", "items": _tuple_schema(_ID, _NUM, _NUM, _NUM, _NUM)},
+            "z": {"type": "array", "items": _tuple_schema(_ID, _NUM)},
+        },
+    },
+    "world_ctl": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "swarm.WorldCtl",
+        "description": "Hardware mode: an operator's request to the world: stop (everyone lands) or estop "
+        "(motors off now).",
+        "type": "object",
+        "required": ["cmd"],
+        "properties": {"cmd": {"type": "string", "enum": list(CTL_COMMANDS)}},
     },
     "config": {
         "$schema": "https://json-schema.org/draft/2020-12/schema",

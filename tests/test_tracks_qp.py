@@ -89,7 +89,7 @@ def test_zero_radius_worst_case_inputs_are_the_paper(relaxation, range_row):
             (plain.slack_fov, plain.slack_distance), abs=1e-12
         )
         assert robust.inputs == tuple(
-            [j, *next((n.x, n.y) for n in inputs if n.id == j), 0.0, 0.0, 0.0, p.v_max] for j in robust.used
+            (j, *next((n.x, n.y) for n in inputs if n.id == j), 0.0, 0.0, 0.0, p.v_max) for j in robust.used
         )
 
 

@@ -452,7 +452,7 @@ class FovCbf(RelaxationSteps):
             cbf_g += (g1, g2) if r else (g1 - 1.0, g2 - 1.0)
             used.append(n.id)
             h_report.append((n.id, *h))
-            report.append(n.as_list(p.v_max))
+            report.append(tuple(n.as_list(p.v_max)))
         k_fov = len(cbf_rows)
         prox: list[int] = []
         if proximity and p.max_proximity:

@@ -969,12 +969,20 @@ def _assert_lossless_is_the_round_trip(msg, lossless, encode, decode) -> bool:
     pose=_seq(_number(), 3, 3) | _seq(_number(), 2, 4),
     neighbors=_points(3),
     proximity=_points(3),
+    captured=st.none() | _stamp_tick(),
+    proximity_captured=st.none() | _stamp_tick(),
 )
-def test_lossless_detections_is_the_round_trip(tick, t, pose, neighbors, proximity):
-    msg = Detections(tick, t, pose, neighbors, proximity)
-    _assert_lossless_is_the_round_trip(
-        msg, messages.lossless_detections, messages.encode_detections, messages.decode_detections
-    )
+def test_lossless_detections_is_the_round_trip(
+    tick, t, pose, neighbors, proximity, captured, proximity_captured
+):
+    msg = Detections(tick, t, pose, neighbors, proximity, captured, proximity_captured)
+    try:
+        _assert_lossless_is_the_round_trip(
+            msg, messages.lossless_detections, messages.encode_detections, messages.decode_detections
+        )
+    except (DecodeError, TypeError, ValueError):
+        # The real round trip refuses it (a frame captured after the message's tick, say): so must the shortcut.
+        assert messages.lossless_detections(msg) is None
 
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -986,12 +994,15 @@ def test_lossless_detections_is_the_round_trip(tick, t, pose, neighbors, proximi
     status=st.sampled_from([*QP_STATUSES, "bogus"]),
     solve_us=_number(),
     used=_seq(_ident()),
-    h=_points(4),
+    h=_points(4) | _points(5),
     proximity=_seq(_ident()),
     slack=st.tuples(_number(), _number()),
+    inputs=st.none() | _points(7),
 )
-def test_lossless_cmd_is_the_round_trip(tick, t, u, u_des, status, solve_us, used, h, proximity, slack):
-    msg = Command(tick, t, u, u_des, QpReport(status, solve_us, used, h, proximity, *slack))
+def test_lossless_cmd_is_the_round_trip(
+    tick, t, u, u_des, status, solve_us, used, h, proximity, slack, inputs
+):
+    msg = Command(tick, t, u, u_des, QpReport(status, solve_us, used, h, proximity, *slack, inputs))
     try:
         _assert_lossless_is_the_round_trip(
             msg, messages.lossless_cmd, messages.encode_cmd, messages.decode_cmd

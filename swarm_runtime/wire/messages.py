@@ -662,7 +662,25 @@ def lossless_cmd(msg: Command) -> Command | None:
         or not (0.0 <= fov < math.inf and 0.0 <= distance < math.inf)
     ):
         return None
+    if qp.inputs is not None and not _plain_inputs(qp.inputs):
+        return None
     return msg
+
+
+def _plain_inputs(rows: Any) -> bool:
+    """``qp.inputs`` as the decoder gives it back: a tuple of ``(id, x, y, r, vx, vy, e)`` tuples, every value
+    a finite float of the right type, ``r`` and ``e`` not negative."""
+    if type(rows) is not tuple or len(rows) > MAX_ITEMS:
+        return False
+    for row in rows:
+        if type(row) is not tuple or len(row) != 7 or not _plain_id(row[0]):
+            return False
+        for v in row[1:]:
+            if type(v) is not float or v - v:
+                return False
+        if row[3] < 0.0 or row[6] < 0.0:
+            return False
+    return True
 
 
 def _plain_extra(value: Any) -> bool:

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm_runtime.errors import RecordingError, ScenarioError, SwarmError
+from swarm_runtime.scenario import with_overrides
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_LOSSY = 0, 1, 2, 3
 
@@ -36,7 +37,8 @@ def _console(stderr: bool = True):
 def _load(args: argparse.Namespace):
     from swarm_runtime.scenario import load_scenario
 
-    return load_scenario(args.scenario).with_overrides(
+    return with_overrides(
+        load_scenario(args.scenario),
         duration=args.duration,
         mode=args.mode,
         cbf_enabled=False if getattr(args, "no_cbf", False) else None,
@@ -164,7 +166,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from swarm_runtime.scenario import load_scenario
 
     try:
-        scenario = load_scenario(args.scenario).with_overrides(duration=args.duration, mode="realtime")
+        scenario = with_overrides(load_scenario(args.scenario), duration=args.duration, mode="realtime")
         load_hardware(args.hardware).check_against(scenario)
     except ScenarioError as exc:
         _err(f"bad scenario or hardware file: {exc}")

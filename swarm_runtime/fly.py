@@ -27,7 +27,7 @@ from pathlib import Path
 
 from swarm_runtime.errors import TransportError
 from swarm_runtime.orchestrator import Orchestrator, RunError
-from swarm_runtime.scenario import Scenario
+from swarm_runtime.scenario import Scenario, with_overrides
 from swarm_runtime.wire import credentials, keys, messages
 
 __all__ = ["FlyOutcome", "fly", "operator_file", "send_ctl"]
@@ -89,7 +89,7 @@ def fly(
     say : callable
         Where the lines for the operator go (stderr).
     """
-    scenario = scenario.with_overrides(mode="realtime")
+    scenario = with_overrides(scenario, mode="realtime")
     hw_arg = str(Path(hardware).resolve()) if Path(hardware).is_file() else hardware
     world_args = ("--hardware", hw_arg, *(("--dry-run",) if dry_run else ()))
     orch = Orchestrator(scenario, Path(out), progress, start_timeout, world_args=world_args)

@@ -26,7 +26,7 @@ from helpers import CLI, Proc, ProcessSet, clean_env, free_endpoint, wait_for
 
 from swarm_runtime.bag.recording import Recording
 from swarm_runtime.errors import TransportError
-from swarm_runtime.scenario import load_scenario
+from swarm_runtime.scenario import load_scenario, with_overrides
 from swarm_runtime.wire import keys, messages
 from swarm_runtime.wire.credentials import Credentials, RunCredentials
 from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV, client_config, open_session
@@ -98,7 +98,7 @@ def _alive_tokens(session: zenoh.Session, run: str) -> set[str]:
 
 @pytest.mark.timeout(200)
 def test_every_forbidden_action_is_denied(tmp_path: Path) -> None:
-    scenario = load_scenario(SCENARIO).with_overrides(duration=DURATION)
+    scenario = with_overrides(load_scenario(SCENARIO), duration=DURATION)
     ticks, dt = scenario.ticks, scenario.dt
     run = f"acl-{secrets.token_hex(3)}"
     endpoint = free_endpoint()

@@ -72,22 +72,25 @@ def test_control_imports_only_control_and_the_errors() -> None:
             assert not bad, f"{module} imports {sorted(bad)}"
 
 
-def test_no_import_cycle_among_the_control_modules() -> None:
-    """No two control modules import each other, directly or through others (issue 17: barrier and cbf
-    did, over CbfParams, which now has its own module)."""
-    control = {
-        m: {d for d in deps if _part(d) == "swarm_runtime.control" and d != m}
+@pytest.mark.parametrize("part", ["swarm_runtime.control", "swarm_runtime.scenario"])
+def test_no_import_cycle_among_the_modules_of_a_part(part: str) -> None:
+    """No two modules of a part import each other, directly or through others (issue 17: control's barrier
+    and cbf did, over CbfParams, which now has its own module; scenario's schema and validate did, over
+    ``with_overrides``, now the validator's function). The package's ``__init__`` (which re-exports its
+    modules) is left out."""
+    modules = {
+        m: {d for d in deps if _part(d) == part and d not in (m, part)}
         for m, deps in GRAPH.items()
-        if _part(m) == "swarm_runtime.control"
+        if _part(m) == part and m != part
     }
-    for start in control:
-        seen, todo = set(), list(control[start])
+    for start in modules:
+        seen, todo = set(), list(modules[start])
         while todo:
             m = todo.pop()
             assert m != start, f"{start} imports itself through {sorted(seen)}"
             if m not in seen:
                 seen.add(m)
-                todo.extend(control.get(m, ()))
+                todo.extend(modules.get(m, ()))
 
 
 @pytest.mark.parametrize("part", ["swarm_runtime.control", "swarm_runtime.wire"])

@@ -55,7 +55,13 @@ from drone_agent.agent import DELAY_ENV
 from swarm_runtime.bag.metrics import compute
 from swarm_runtime.bag.recording import Recording
 from swarm_runtime.control import frames
-from swarm_runtime.scenario import Scenario, load_scenario, scenario_from_map, scenario_from_toml
+from swarm_runtime.scenario import (
+    Scenario,
+    load_scenario,
+    scenario_from_map,
+    scenario_from_toml,
+    with_overrides,
+)
 from swarm_runtime.wire import keys, messages
 from swarm_runtime.wire.transport import client_config, open_session
 
@@ -238,7 +244,7 @@ def by_hand(
 ):
     """World (``--wait-recorder``), monitor, recorder and one agent per drone, started by hand; yields
     :class:`Parts` once tick 0 is out. Everything still running is stopped by PID on the way out."""
-    sc = load_scenario(str(scenario)).with_overrides(duration=duration, mode=mode)
+    sc = with_overrides(load_scenario(str(scenario)), duration=duration, mode=mode)
     endpoint = free_endpoint()
     run = f"fault-{secrets.token_hex(3)}"
     out = tmp / "run.mcap"

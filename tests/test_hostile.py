@@ -36,7 +36,7 @@ from helpers import CLI, Proc, ProcessSet, clean_env, free_endpoint, per_tick_co
 
 from swarm_runtime.bag.metrics import compute
 from swarm_runtime.bag.recording import Recording
-from swarm_runtime.scenario import Scenario, load_scenario
+from swarm_runtime.scenario import Scenario, load_scenario, with_overrides
 from swarm_runtime.wire import keys, messages
 from swarm_runtime.wire.credentials import Credentials
 from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV, client_config, open_session
@@ -343,7 +343,7 @@ def start_run(
 ) -> LiveRun:
     """``swarm credentials``, then world (``--credentials``, ``--wait-recorder``), recorder and agents by hand,
     each with its own credentials in its environment, never on the command line."""
-    scenario = load_scenario(scenario_name).with_overrides(duration=duration)
+    scenario = with_overrides(load_scenario(scenario_name), duration=duration)
     run = f"hostile-{secrets.token_hex(3)}"
     endpoint = free_endpoint()
     creds_dir = tmp / "creds"

@@ -33,7 +33,7 @@ from helpers import CLI, PY, ProcessSet, clean_env
 
 from swarm_runtime.bag.metrics import compute
 from swarm_runtime.bag.recording import Recording
-from swarm_runtime.scenario import load_scenario
+from swarm_runtime.scenario import load_scenario, with_overrides
 from swarm_runtime.wire import keys
 from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV
 
@@ -191,7 +191,7 @@ def run_across(
 ) -> dict[str, Any]:
     """paper-coverage-symmetric in realtime (the start its no-loss figure was measured on): world +
     recorder in the world's namespace, agents in the other one."""
-    scenario = load_scenario("paper-coverage-symmetric").with_overrides(duration=DURATION, mode="realtime")
+    scenario = with_overrides(load_scenario("paper-coverage-symmetric"), duration=DURATION, mode="realtime")
     run = f"multihost-{name}-{os.getpid()}"
     world_ep = f"tcp/{WORLD_IP}:{port}"
     agents_ep = world_ep

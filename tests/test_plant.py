@@ -17,7 +17,7 @@ from test_hardware_crazyflie import FakeCrazyflie
 
 from swarm_runtime.hardware.base import PoseSample, SupervisorLimits
 from swarm_runtime.hardware.crazyflie import CrazyflieSink
-from swarm_runtime.scenario import load_scenario
+from swarm_runtime.scenario import load_scenario, with_overrides
 from swarm_runtime.wire import messages
 from world_server.intake import LatestCommand
 from world_server.model import WorldModel
@@ -51,7 +51,7 @@ class Mocap:
 
 class Rig:
     def __init__(self) -> None:
-        self.scenario = load_scenario("paper-validation").with_overrides(mode="realtime", duration=60.0)
+        self.scenario = with_overrides(load_scenario("paper-validation"), mode="realtime", duration=60.0)
         self.fakes: list[FakeCrazyflie] = []
 
         def factory() -> FakeCrazyflie:

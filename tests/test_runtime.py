@@ -39,7 +39,7 @@ from mcap.reader import make_reader
 
 from swarm_runtime.bag.recording import Recording
 from swarm_runtime.control.cbf import FovCbf
-from swarm_runtime.scenario import Scenario, load_scenario, scenario_from_toml
+from swarm_runtime.scenario import Scenario, load_scenario, scenario_from_toml, with_overrides
 from swarm_runtime.wire import keys, messages
 from swarm_runtime.wire.credentials import RunCredentials
 from swarm_runtime.wire.transport import client_config, open_session
@@ -439,7 +439,7 @@ def attack_drone_1(tmp_path: Path, secured: bool) -> Attack:
     """A paper-validation world (with run credentials, or open), its recorder and agents, and an in-test
     Zenoh client that tries to steer drone 1 and to read its detections. With ``secured`` the intruder
     uses drone 2's credentials (a second session of that user: agent 2 keeps its own)."""
-    scenario = load_scenario("paper-validation").with_overrides(duration=ACL_DURATION)
+    scenario = with_overrides(load_scenario("paper-validation"), duration=ACL_DURATION)
     ids = scenario.drone_ids
     endpoint = free_endpoint()
     run = f"acl-{secrets.token_hex(3)}"
@@ -614,7 +614,7 @@ def test_sigint_mid_run_leaves_no_child_and_a_finished_recording(tmp_path: Path)
     assert not left, f"children left running after swarm run exited: {left}"
     summary = last_json_object(run.stdout())
     assert summary["completed"] is False
-    assert 0 < summary["ticks"] < scenario.with_overrides(duration=600.0).ticks
+    assert 0 < summary["ticks"] < with_overrides(scenario, duration=600.0).ticks
     with open(out, "rb") as fh:
         mcap_summary = make_reader(fh).get_summary()
     assert mcap_summary is not None and mcap_summary.statistics is not None

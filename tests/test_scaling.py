@@ -13,7 +13,7 @@ import pytest
 from helpers import CLI, ProcessSet, free_endpoint, last_json_object, per_tick_counts, wait_for
 
 from swarm_runtime.bag.recording import Recording, recover
-from swarm_runtime.scenario import load_scenario
+from swarm_runtime.scenario import load_scenario, with_overrides
 from swarm_runtime.wire import keys, messages
 
 pytestmark = pytest.mark.slow
@@ -55,7 +55,7 @@ def test_grouped_agents_equal_one_process_per_drone_and_in_world_equals_process_
     """ring-12 with 4 drones a process and the world recording, against one process per drone and a
     separate recorder: both lossless, the same detections (bit for bit) and commands tick for tick, the
     same messages per channel."""
-    sc = load_scenario("ring-12").with_overrides(duration=RING_DURATION)
+    sc = with_overrides(load_scenario("ring-12"), duration=RING_DURATION)
     ticks, ids = sc.ticks, sc.drone_ids
     dur = str(RING_DURATION)
     g_sum, grouped, g_log = _run(
@@ -118,7 +118,7 @@ def test_killing_one_group_process_hovers_exactly_its_drones(tmp_path: Path) -> 
         logs = "\n\n".join(p.describe() for p in (world, *groups.values()))
     assert rc == 0 and codes == {"agents-0": 0, "agents-8": 0}, logs
     done = next(e for e in world.status_events() if e.get("event") == "done")
-    assert done["reason"] == "duration" and done["ticks"] == sc.with_overrides(duration=20).ticks
+    assert done["reason"] == "duration" and done["ticks"] == with_overrides(sc, duration=20).ticks
     rec = Recording.open(out)
     assert not rec.truncated
     hovers = [(s.tick, sorted(s.extra.get("hover", []))) for s in rec.world_states()]

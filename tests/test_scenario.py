@@ -28,6 +28,7 @@ from swarm_runtime.scenario import (
     scenario_as_recorded,
     scenario_from_map,
     scenario_from_toml,
+    with_overrides,
 )
 
 BUILTINS = ("paper-coverage", "paper-validation", "ring-12")
@@ -165,14 +166,14 @@ def test_per_drone_task_merge_and_to_map_diff() -> None:
 
 def test_with_overrides() -> None:
     sc = load_scenario("paper-coverage")
-    other = sc.with_overrides(duration=5, mode="realtime", cbf_enabled=False, seed=7)
+    other = with_overrides(sc, duration=5, mode="realtime", cbf_enabled=False, seed=7)
     assert (other.duration, other.mode, other.cbf_enabled, other.seed) == (5.0, "realtime", False, 7)
     assert other.drones == sc.drones and other.ticks == 250
     with pytest.raises(ScenarioError) as err:
-        sc.with_overrides(mode="fast")
+        with_overrides(sc, mode="fast")
     assert err.value.field == "mode"
     with pytest.raises(ScenarioError) as err:
-        sc.with_overrides(duration=-1.0)
+        with_overrides(sc, duration=-1.0)
     assert err.value.field == "duration"
 
 
@@ -492,4 +493,4 @@ def test_the_sensor_table_round_trips_and_is_absent_by_default() -> None:
     assert (cam.bearing_std_deg, cam.p_detect, cam.p_detect_far, cam.latency_ticks) == (1.0, 0.9, 0.9, 2)
     assert type(cam.bearing_std_deg) is float and prox.perfect and not cam.perfect
     assert scenario_from_toml(noisy.to_toml(), "round trip") == noisy
-    assert noisy.with_overrides(duration=3.0).sensor == noisy.sensor
+    assert with_overrides(noisy, duration=3.0).sensor == noisy.sensor

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from swarm_runtime.control import frames
-from swarm_runtime.scenario import load_scenario, scenario_from_map
+from swarm_runtime.scenario import load_scenario, scenario_from_map, with_overrides
 from swarm_runtime.scenario.sensing import SensorChannel
 from swarm_runtime.wire import messages
 from world_server.model import WorldModel
@@ -215,7 +215,7 @@ def test_a_sensing_run_keeps_the_truth_and_differs_from_perfect() -> None:
     from swarm_runtime.sweep.engine import run_lockstep
 
     noisy = {"camera": {"bearing_std_deg": 2.0, "range_std": 0.1, "p_detect": 0.8, "latency_ticks": 2}}
-    sc = _scenario(noisy, n=6, proximity_range=1.0).with_overrides(duration=1.0)
+    sc = with_overrides(_scenario(noisy, n=6, proximity_range=1.0), duration=1.0)
     run = run_lockstep(sc)
     again = run_lockstep(sc)
     assert [s.poses for s in run.states] == [s.poses for s in again.states]  # deterministic for a seed
@@ -226,7 +226,7 @@ def test_a_sensing_run_keeps_the_truth_and_differs_from_perfect() -> None:
     dets = run.detections()
     assert set(dets) == set(sc.drone_ids) and all(len(v) == sc.ticks for v in dets.values())
     assert any(d.captured == t - 2 for v in dets.values() for t, d in v)
-    other = run_lockstep(sc.with_overrides(seed=sc.seed + 1)).detections()
+    other = run_lockstep(with_overrides(sc, seed=sc.seed + 1)).detections()
     assert [d.neighbors for _, d in other[0]] != [
         d.neighbors for _, d in dets[0]
     ]  # another seed, other noise

@@ -16,7 +16,7 @@ from helpers import CLI, ProcessSet, last_json_object, wait_for
 from swarm_runtime.bag.metrics import compute
 from swarm_runtime.bag.recording import Recording
 from swarm_runtime.control.cbf import CbfParams
-from swarm_runtime.scenario import Scenario, load_scenario, scenario_from_toml
+from swarm_runtime.scenario import Scenario, load_scenario, scenario_from_toml, with_overrides
 from swarm_runtime.sweep.engine import run_lockstep
 from swarm_runtime.sweep.metrics import COLUMNS, formation_rotation
 from swarm_runtime.sweep.plots import FIGURES
@@ -291,7 +291,7 @@ def test_paper_coverage_shows_figs_9_and_10() -> None:
     the CBF two drones come closer than D; with it every initial edge is kept and nobody comes close."""
     sc = load_scenario("paper-coverage")
     assert (sc.world.proximity_range, sc.cbf.relaxation, sc.duration) == (0.0, "uniform", 120.0)
-    free = compute(run_lockstep(sc.with_overrides(cbf_enabled=False)))
+    free = compute(run_lockstep(with_overrides(sc, cbf_enabled=False)))
     assert len(free.initial_edges) == 6 and free.min_pair_distance_all < sc.cbf.safe_distance
     safe = compute(run_lockstep(sc))
     assert safe.initial_edges_lost == [] and safe.min_pair_distance_all > sc.cbf.safe_distance

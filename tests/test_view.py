@@ -32,7 +32,7 @@ from swarm_runtime.bag.recording import Recording
 from swarm_runtime.bag.scene import SceneBuilder
 from swarm_runtime.bag.scene_channels import layout_json
 from swarm_runtime.bag.viewer import LiveView
-from swarm_runtime.scenario import load_scenario
+from swarm_runtime.scenario import load_scenario, with_overrides
 from swarm_runtime.wire import keys, messages
 from swarm_runtime.wire.credentials import RunCredentials
 from swarm_runtime.wire.transport import AGENT_RUNTIME_ENV, client_config, open_session
@@ -45,7 +45,7 @@ class Run:
 
     def __init__(self, ps: ProcessSet, tmp: Path, scenario: str, duration: float) -> None:
         self.ps, self.scenario_name, self.duration = ps, scenario, duration
-        self.scenario = load_scenario(scenario).with_overrides(duration=duration)
+        self.scenario = with_overrides(load_scenario(scenario), duration=duration)
         self.run = f"view-{secrets.token_hex(3)}"
         self.endpoint = free_endpoint()
         self.out = tmp / "run.mcap"

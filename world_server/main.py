@@ -10,7 +10,7 @@ import time
 
 from swarm_runtime.errors import RecordingError, ScenarioError, SwarmError, TransportError
 from swarm_runtime.process import install_signal_handlers, setup_logging
-from swarm_runtime.scenario import load_scenario
+from swarm_runtime.scenario import load_scenario, with_overrides
 from swarm_runtime.wire import credentials, keys, transport
 
 from .plant import HardwarePlant
@@ -88,8 +88,12 @@ def main(argv: list[str] | None = None) -> int:
     setup_logging("world")
     install_signal_handlers()
     try:
-        scenario = load_scenario(args.scenario).with_overrides(
-            duration=args.duration, mode=args.mode, cbf_enabled=False if args.no_cbf else None, seed=args.seed
+        scenario = with_overrides(
+            load_scenario(args.scenario),
+            duration=args.duration,
+            mode=args.mode,
+            cbf_enabled=False if args.no_cbf else None,
+            seed=args.seed,
         )
     except ScenarioError as exc:
         log.error("bad scenario: %s", exc)

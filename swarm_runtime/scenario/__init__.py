@@ -7,7 +7,7 @@ made with) and :mod:`.toml_io` (TOML text in and out).
 
 A scenario fixes everything a run needs: the world step and duration, the clock mode, the room, the CBF
 parameters, the task and the drones' initial poses. :func:`scenario_from_map` is the one validator: the
-TOML loaders, the command-line overrides (:meth:`Scenario.with_overrides`) and a scenario received as a
+TOML loaders, the command-line overrides (:func:`with_overrides`) and a scenario received as a
 map over Zenoh all pass through it. Every field is checked; the first problem found raises
 :class:`~swarm_runtime.errors.ScenarioError` whose ``field`` is the dotted path of the offending field
 (``cbf.beta_deg``, ``drones[1].pose``, ``task.density.sigma``, ...).
@@ -66,7 +66,7 @@ from .schema import (
     TaskConfig,
     WorldConfig,
 )
-from .validate import scenario_from_map, scenario_from_toml
+from .validate import scenario_from_map, scenario_from_toml, with_overrides
 
 __all__ = [
     "DENSITY_KINDS",
@@ -85,4 +85,5 @@ __all__ = [
     "scenario_as_recorded",
     "scenario_from_map",
     "scenario_from_toml",
+    "with_overrides",
 ]

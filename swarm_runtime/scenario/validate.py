@@ -33,7 +33,7 @@ from .schema import (
 from .sensing import parse_sensor
 from .toml_io import loads_toml
 
-__all__ = ["scenario_from_map", "scenario_from_toml"]
+__all__ = ["scenario_from_map", "scenario_from_toml", "with_overrides"]
 
 _TOP_FIELDS = ("name", "description", "dt", "duration", "seed", "mode", "world", "cbf", "task", "drones")
 _TOP_FIELDS += ("tracking",)  # the [tracking] table (control/tracking.py)
@@ -320,3 +320,45 @@ def _parse_scenario(data: Mapping[str, Any], default_name: str | None) -> Scenar
         tracking=_parse_tracking(data["tracking"]) if "tracking" in data else None,
         sensor=parse_sensor(data["sensor"]) if "sensor" in data else None,
     )
+
+
+def with_overrides(
+    scenario: Scenario,
+    *,
+    duration: float | None = None,
+    mode: str | None = None,
+    cbf_enabled: bool | None = None,
+    seed: int | None = None,
+) -> Scenario:
+    """A copy of ``scenario`` with command-line overrides applied, validated again (the validator's own
+    module: it builds the scenario classes, which therefore never import it).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario to start from.
+    duration : float, optional
+        New sim duration, s.
+    mode : str, optional
+        New clock mode.
+    cbf_enabled : bool, optional
+        Enable or disable the CBF filter (``--no-cbf``).
+    seed : int, optional
+        New seed.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        If an override is invalid (the field is named as in the file: ``duration``, ``cbf.enabled``...).
+    """
+    data = scenario.to_map()
+    for key, value in (("duration", duration), ("mode", mode), ("seed", seed)):
+        if value is not None:
+            data[key] = value
+    if cbf_enabled is not None:
+        data["cbf"]["enabled"] = cbf_enabled
+    return scenario_from_map(data, source="<overrides>")

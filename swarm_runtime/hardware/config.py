@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import pathlib
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -59,7 +58,7 @@ from typing import TYPE_CHECKING, Any
 
 from swarm_runtime.errors import ScenarioError
 from swarm_runtime.scenario import fields
-from swarm_runtime.scenario.toml_io import loads_toml
+from swarm_runtime.scenario.toml_io import loads_toml, naming_source, read_named_or_file
 
 from .base import CommandSink, DryRunSink, PoseSource, SupervisorLimits
 from .conversions import AXES, NedOrigin, RoomTransform
@@ -281,28 +280,16 @@ def load_hardware(name_or_path: str) -> HardwareConfig:
         ``field="hardware"`` if no such built-in or file exists or it cannot be read; else naming the
         first bad field.
     """
-    text = str(name_or_path)
-    looks_like_path = "/" in text or "\\" in text or text.endswith(".toml")
-    names = builtin_hardware_names()
-    if not looks_like_path and text in names and re.fullmatch(r"[A-Za-z0-9_.-]+", text):
-        resource = resources.files("swarm_runtime.hardware").joinpath("files", f"{text}.toml")
-        return hardware_from_toml(resource.read_text(encoding="utf-8"), f"built-in {text}", default_name=text)
-    path = pathlib.Path(text)
-    if not path.is_file():
-        if looks_like_path or path.exists():
-            reason = f"no hardware file {text!r}" + (" (not a regular file)" if path.exists() else "")
-        else:
-            reason = f"no built-in hardware file or file named {text!r}; built-ins: {', '.join(names)}"
-        raise ScenarioError("hardware", reason)
-    try:
-        if path.stat().st_size > _MAX_FILE_BYTES:
-            raise ScenarioError("hardware", f"{text}: file larger than {_MAX_FILE_BYTES} bytes")
-        content = path.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise ScenarioError("hardware", f"cannot read {text}: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ScenarioError("hardware", f"{text} is not UTF-8 text: {exc}") from None
-    return hardware_from_toml(content, str(path), default_name=path.stem)
+    content, source, default_name = read_named_or_file(
+        name_or_path,
+        field="hardware",
+        noun="hardware file",
+        file_noun="hardware file",
+        names=builtin_hardware_names(),
+        builtin=lambda name: resources.files("swarm_runtime.hardware").joinpath("files", f"{name}.toml"),
+        max_bytes=_MAX_FILE_BYTES,
+    )
+    return hardware_from_toml(content, source, default_name=default_name)
 
 
 def hardware_from_toml(
@@ -323,12 +310,8 @@ def hardware_from_map(
         On the first invalid, unknown or missing field, naming it (a real file's name is appended to
         the reason).
     """
-    try:
+    with naming_source(source):
         return _parse(data, default_name)
-    except ScenarioError as exc:
-        if source and not source.startswith("<"):
-            raise ScenarioError(exc.field, f"{exc.reason} (in {source})") from None
-        raise
 
 
 def _parse(data: Mapping[str, Any], default_name: str | None) -> HardwareConfig:

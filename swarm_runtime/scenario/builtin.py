@@ -11,6 +11,7 @@ from typing import Any
 from swarm_runtime.errors import ScenarioError
 
 from .schema import Scenario
+from .toml_io import read_named_or_file
 from .validate import scenario_from_toml
 
 __all__ = ["builtin_names", "builtin_path", "builtin_summary", "load_scenario"]
@@ -40,29 +41,16 @@ def load_scenario(name_or_path: str) -> Scenario:
         ``field="scenario"`` if no such built-in or file exists or the file cannot be read; otherwise as
         :func:`scenario_from_toml`.
     """
-    text = str(name_or_path)
-    looks_like_path = "/" in text or "\\" in text or text.endswith(".toml")
-    if not looks_like_path and text in builtin_names():
-        resource = _builtin_resource(text)
-        return scenario_from_toml(resource.read_text(encoding="utf-8"), f"built-in {text}", default_name=text)
-    path = pathlib.Path(text)
-    if not path.is_file():
-        if looks_like_path or path.exists():
-            reason = f"no scenario file {text!r}" + (" (not a regular file)" if path.exists() else "")
-        else:
-            reason = f"no built-in scenario or file named {text!r}; built-ins: {', '.join(builtin_names())}"
-        raise ScenarioError("scenario", reason)
-    try:
-        if path.stat().st_size > _MAX_FILE_BYTES:
-            raise ScenarioError("scenario", f"{text}: file larger than {_MAX_FILE_BYTES} bytes")
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ScenarioError("scenario", f"cannot read {text}: {exc.strerror or exc}") from None
-    try:
-        content = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ScenarioError("scenario", f"{text} is not UTF-8 text: {exc}") from None
-    return scenario_from_toml(content, str(path), default_name=path.stem)
+    content, source, default_name = read_named_or_file(
+        name_or_path,
+        field="scenario",
+        noun="scenario",
+        file_noun="scenario file",
+        names=builtin_names(),
+        builtin=_builtin_resource,
+        max_bytes=_MAX_FILE_BYTES,
+    )
+    return scenario_from_toml(content, source, default_name=default_name)
 
 
 def _builtin_dir() -> Any:

@@ -1,18 +1,97 @@
-"""Scenario TOML text: reading it with errors that say where, and writing it back compactly."""
+"""Scenario TOML text: reading it (a built-in by name or a file by path) with errors that say where, and
+writing it back compactly."""
 
 from __future__ import annotations
 
+import contextlib
 import math
+import pathlib
 import re
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import tomli_w
 
 from swarm_runtime.errors import ScenarioError
 
-__all__ = ["dumps_toml", "loads_toml", "plain"]
+__all__ = ["dumps_toml", "loads_toml", "naming_source", "plain", "read_named_or_file"]
+
+
+def read_named_or_file(
+    name_or_path: str,
+    *,
+    field: str,
+    noun: str,
+    file_noun: str,
+    names: Sequence[str],
+    builtin: Callable[[str], Any],
+    max_bytes: int,
+) -> tuple[str, str, str]:
+    """The text of a built-in by name or of a file by path (scenarios, hardware files).
+
+    A string without a path separator that does not end in ``.toml`` and names a built-in is that
+    built-in; anything else is a file path.
+
+    Parameters
+    ----------
+    name_or_path : str
+        A built-in's name or a file's path.
+    field : str
+        The error's field (``"scenario"``, ``"hardware"``).
+    noun, file_noun : str
+        The kind's words in messages: ``"scenario"`` and ``"scenario file"``; ``"hardware file"`` twice.
+    names : sequence of str
+        The built-ins' names.
+    builtin : callable
+        A built-in's name to its resource (``read_text`` is called on it).
+    max_bytes : int
+        Largest file read, bytes.
+
+    Returns
+    -------
+    (text, source, default_name)
+        ``source`` is ``"built-in NAME"`` or the path; ``default_name`` the built-in's name or the file's stem.
+
+    Raises
+    ------
+    ScenarioError
+        ``field`` if no such built-in or file exists, the file is too large, cannot be read or is not UTF-8.
+    """
+    text = str(name_or_path)
+    looks_like_path = "/" in text or "\\" in text or text.endswith(".toml")
+    if not looks_like_path and text in names and re.fullmatch(r"[A-Za-z0-9_.-]+", text):
+        return builtin(text).read_text(encoding="utf-8"), f"built-in {text}", text
+    path = pathlib.Path(text)
+    if not path.is_file():
+        if looks_like_path or path.exists():
+            reason = f"no {file_noun} {text!r}" + (" (not a regular file)" if path.exists() else "")
+        else:
+            reason = f"no built-in {noun} or file named {text!r}; built-ins: {', '.join(names)}"
+        raise ScenarioError(field, reason)
+    try:
+        if path.stat().st_size > max_bytes:
+            raise ScenarioError(field, f"{text}: file larger than {max_bytes} bytes")
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(field, f"cannot read {text}: {exc.strerror or exc}") from None
+    try:
+        content = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(field, f"{text} is not UTF-8 text: {exc}") from None
+    return content, str(path), path.stem
+
+
+@contextlib.contextmanager
+def naming_source(source: str) -> Iterator[None]:
+    """Append ``(in SOURCE)`` to the reason of a :class:`ScenarioError` raised inside, when ``source`` is a
+    real file name or built-in (not ``<...>``, not empty)."""
+    try:
+        yield
+    except ScenarioError as exc:
+        if source and not source.startswith("<"):
+            raise ScenarioError(exc.field, f"{exc.reason} (in {source})") from None
+        raise
 
 
 def loads_toml(text: str, source: str) -> dict[str, Any]:

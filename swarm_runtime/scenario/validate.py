@@ -31,7 +31,7 @@ from .schema import (
     WorldConfig,
 )
 from .sensing import parse_sensor
-from .toml_io import loads_toml
+from .toml_io import loads_toml, naming_source
 
 __all__ = ["scenario_from_map", "scenario_from_toml", "with_overrides"]
 
@@ -72,12 +72,8 @@ def scenario_from_map(
     ScenarioError
         On the first invalid, unknown or missing field, naming it.
     """
-    try:
+    with naming_source(source):
         return _parse_scenario(data, default_name)
-    except ScenarioError as exc:
-        if source and not source.startswith("<"):
-            raise ScenarioError(exc.field, f"{exc.reason} (in {source})") from None
-        raise
 
 
 def scenario_from_toml(text: str, source: str = "<string>", *, default_name: str | None = None) -> Scenario:

@@ -80,9 +80,31 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def cmd_run(args: argparse.Namespace) -> int:
+def _stopped_and_metrics(outcome: Any, out: Path, what_stopped: str) -> Any:
+    """Say why a run or flight stopped (with the failed child's last stderr lines), then the recording's
+    metrics; ``None`` (after saying why) if there is no recording or it cannot be read."""
     from swarm_runtime.bag.metrics import compute
     from swarm_runtime.bag.recording import Recording
+
+    if not outcome.ok:
+        what = f"{outcome.failed_child} failed: " if outcome.failed_child else ""
+        _err(f"{what_stopped} stopped: {what}{outcome.reason}")
+        if outcome.failed_tail:
+            print(
+                f"--- last lines of {outcome.failed_child}'s stderr ---\n{outcome.failed_tail}",
+                file=sys.stderr,
+            )
+    if not out.exists():
+        _err(f"no recording was written at {out}")
+        return None
+    try:
+        return compute(Recording.open(out))
+    except (SwarmError, ValueError) as exc:
+        _err(f"cannot read the recording {out}: {exc}")
+        return None
+
+
+def cmd_run(args: argparse.Namespace) -> int:
     from swarm_runtime.orchestrator import run_scenario
 
     try:
@@ -132,22 +154,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    if not outcome.ok:
-        what = f"{outcome.failed_child} failed: " if outcome.failed_child else ""
-        _err(f"run stopped: {what}{outcome.reason}")
-        if outcome.failed_tail:
-            print(
-                f"--- last lines of {outcome.failed_child}'s stderr ---\n{outcome.failed_tail}",
-                file=sys.stderr,
-            )
-    if not out.exists():
-        _err(f"no recording was written at {out}")
-        return EXIT_FAIL
-    try:
-        rec = Recording.open(out)
-        metrics = compute(rec)
-    except (SwarmError, ValueError) as exc:
-        _err(f"cannot read the recording {out}: {exc}")
+    metrics = _stopped_and_metrics(outcome, out, "run")
+    if metrics is None:
         return EXIT_FAIL
     print_metrics(metrics, args.json, {"recording": str(out), "completed": outcome.ok})
     if outcome.reason == "interrupted":
@@ -159,8 +167,6 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
-    from swarm_runtime.bag.metrics import compute
-    from swarm_runtime.bag.recording import Recording
     from swarm_runtime.fly import fly
     from swarm_runtime.hardware.config import load_hardware
     from swarm_runtime.scenario import load_scenario
@@ -186,21 +192,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
             )
 
     outcome = fly(scenario, args.hardware, out, dry_run=args.dry_run, progress=progress)
-    if not outcome.ok:
-        what = f"{outcome.failed_child} failed: " if outcome.failed_child else ""
-        _err(f"flight stopped: {what}{outcome.reason}")
-        if outcome.failed_tail:
-            print(
-                f"--- last lines of {outcome.failed_child}'s stderr ---\n{outcome.failed_tail}",
-                file=sys.stderr,
-            )
-    if not out.exists():
-        _err(f"no recording was written at {out}")
-        return EXIT_FAIL
-    try:
-        metrics = compute(Recording.open(out))
-    except (SwarmError, ValueError) as exc:
-        _err(f"cannot read the recording {out}: {exc}")
+    metrics = _stopped_and_metrics(outcome, out, "flight")
+    if metrics is None:
         return EXIT_FAIL
     extra = {"recording": str(out), "completed": outcome.ok, "dry_run": args.dry_run}
     extra.update(

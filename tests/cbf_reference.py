@@ -19,6 +19,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -44,6 +45,27 @@ class RefParams:
     @property
     def t(self) -> float:
         return math.tan(math.radians(self.beta_deg) / 2.0)
+
+
+def ref_params(p: Any, *, with_range: bool = False) -> RefParams:
+    """The reference's parameters of a ``CbfParams`` (read field by field: nothing of ``swarm_runtime`` is
+    imported here): the paper's fields, and with ``with_range`` the range row's (``range_row``, ``gamma_r``,
+    ``detection_range``) too; without it they keep this module's defaults (no range row)."""
+    fields = dict(
+        beta_deg=p.beta_deg,
+        safe_distance=p.safe_distance,
+        v_max=p.v_max,
+        omega_max=p.omega_max,
+        gamma_f=p.gamma_f,
+        gamma_s=p.gamma_s,
+        max_neighbors=p.max_neighbors,
+        H=tuple(p.H),
+        sides=p.speed_polygon_sides,
+        max_proximity=p.max_proximity,
+    )
+    if with_range:
+        fields.update(range_row=p.range_row, gamma_r=p.gamma_r, detection_range=p.detection_range)
+    return RefParams(**fields)
 
 
 def barrier(x: float, y: float, p: RefParams) -> tuple[float, ...]:

@@ -38,21 +38,6 @@ import cbf_reference as ref  # noqa: E402
 # ------------------------------------------------------------------------------------------ helpers
 
 
-def _ref_params(p: CbfParams) -> ref.RefParams:
-    return ref.RefParams(
-        beta_deg=p.beta_deg,
-        safe_distance=p.safe_distance,
-        v_max=p.v_max,
-        omega_max=p.omega_max,
-        gamma_f=p.gamma_f,
-        gamma_s=p.gamma_s,
-        max_neighbors=p.max_neighbors,
-        H=tuple(p.H),
-        sides=p.speed_polygon_sides,
-        max_proximity=p.max_proximity,
-    )
-
-
 def _random_neighbors(
     rng, n: int, inside_deg: float = 55.0, first_id: int = 0
 ) -> list[tuple[int, float, float]]:
@@ -105,7 +90,7 @@ def test_fov_barrier_is_eq3():
 def test_gradient_norms_class_k_rhs_margin():
     rng = np.random.default_rng(1)
     p = CbfParams(gamma_f=1.7, gamma_s=2.3, v_max=0.13)
-    rp = _ref_params(p)
+    rp = ref.ref_params(p)
     t = p.half_fov_tan
     xs, ys = rng.uniform(-4, 4, 40), rng.uniform(-4, 4, 40)
     A_all, b_all, h_all = neighbor_rows(xs, ys, p)
@@ -242,7 +227,7 @@ def test_reference_is_itself_exact():
     checked = 0
     for k in range(60):
         p = PARAM_SETS[k % len(PARAM_SETS)]
-        rp = _ref_params(p)
+        rp = ref.ref_params(p)
         nb = _random_neighbors(rng, int(rng.integers(1, 7)))
         u_des = _random_u_des(rng, p)
         u_ref, feasible, _ = ref.reference_solve(nb, u_des, rp)
@@ -277,7 +262,7 @@ def test_solve_matches_exact_reference():
     for p in PARAM_SETS:
         solver = FovCbf(p)  # one persistent instance per parameter set: warm starts as on a drone
         uniform_solver = FovCbf(dataclasses.replace(p, relaxation="uniform"))
-        rp = _ref_params(p)
+        rp = ref.ref_params(p)
         for _ in range(140):
             n = int(rng.integers(0, 9))
             nb = _random_neighbors(rng, n)
@@ -372,7 +357,7 @@ def test_solve_long_warm_started_sequences():
     previous, unrelated problem): every "optimal" answer is the exact optimum; "relaxed" only when the
     hard QP is infeasible (rare exceptions allowed, as above)."""
     p = CbfParams()
-    rp = _ref_params(p)
+    rp = ref.ref_params(p)
     wrong, relaxed_but_feasible, n_feasible = [], [], 0
     for n in (3, 4, 5, 6, 7, 8):
         rng = np.random.default_rng(7 + n)
@@ -404,7 +389,7 @@ def test_closed_loop_sequences_are_exact_on_every_path():
     certified again); OSQP and the exact dual active-set method take the rest. Every answer is the exact
     optimum, whichever step found it."""
     p = CbfParams()
-    rp = _ref_params(p)
+    rp = ref.ref_params(p)
     rng = np.random.default_rng(21)
     dt, half = 0.02, math.radians(p.beta_deg) / 2.0
     found_by: dict[str, int] = {}
@@ -503,7 +488,7 @@ def test_polish_never_certifies_a_non_optimum_rank_deficient_guess():
     y = np.zeros(A.shape[0])
     y[[1, 3]] = -1.0  # lower bounds of two CBF rows
     y[[18, 19]] = 1.0  # upper bounds of two speed-polygon sides
-    u_ref, feasible, _ = ref.reference_solve(nb, u_des, _ref_params(p))
+    u_ref, feasible, _ = ref.reference_solve(nb, u_des, ref.ref_params(p))
     assert feasible
     x = _polish(P_diag, q, A, lower, upper, y)
     assert x is None or np.max(np.abs(x - u_ref)) <= 1e-8, (x, u_ref)
@@ -512,7 +497,7 @@ def test_polish_never_certifies_a_non_optimum_rank_deficient_guess():
 def test_polish_is_sound_on_random_active_set_guesses():
     """Certified => optimal, for many guessed active sets (1-5 rows near the optimum, right signs)."""
     p = CbfParams()
-    rp = _ref_params(p)
+    rp = ref.ref_params(p)
     rng = np.random.default_rng(9)
     accepted = 0
     for _ in range(150):
@@ -541,7 +526,7 @@ def test_polish_is_sound_on_random_active_set_guesses():
 
 def test_used_are_the_lowest_margin_neighbors():
     p = CbfParams(max_neighbors=3)
-    rp = _ref_params(p)
+    rp = ref.ref_params(p)
     # Margins by construction: near the right border, near the left, too close, comfortable ones.
     nb = [
         (1, 2.0, 0.0),  # centre, far: big margin
@@ -607,7 +592,7 @@ def test_no_neighbors_is_the_weighted_projection_onto_the_speed_set():
     rng = np.random.default_rng(6)
     for p in PARAM_SETS:
         solver = FovCbf(p)
-        rp = _ref_params(p)
+        rp = ref.ref_params(p)
         for _ in range(60):
             u_des = _random_u_des(rng, p)
             res = solver.solve([], u_des)
@@ -767,7 +752,7 @@ def test_safe_command_passes_through_the_speed_limits_step():
     safe, that is the answer (step 0b), and it is the exact optimum. When it is not safe, a later step
     answers, and the answer differs from the pass-through."""
     p = CbfParams()
-    rp = _ref_params(p)
+    rp = ref.ref_params(p)
     far_ahead = [(1, 3.0, 0.0)]
     res = FovCbf(p).solve(far_ahead, (0.3, 0.0, 0.0))  # too fast: the polygon's vertex on +x
     assert res.solver == "speed-limits" and res.status == "optimal"
@@ -787,7 +772,7 @@ def test_relaxed_hot_start_matches_the_full_relaxation(relaxation):
     certified again, answer (solver "hot-start", status "relaxed"); every answer equals a fresh instance's
     full relaxation, and is the documented relaxation by an independent LP."""
     p = CbfParams(relaxation=relaxation)
-    rp = _ref_params(p)
+    rp = ref.ref_params(p)
     solver = FovCbf(p)
     bearing = math.radians(49.0)
     found_by = Counter()
@@ -824,7 +809,7 @@ def test_hot_start_survives_neighbours_coming_going_and_reordering():
     it back, bring in a new one. Every answer stays the exact optimum, and reordering alone keeps the hot
     start answering."""
     p = CbfParams()
-    rp = _ref_params(p)
+    rp = ref.ref_params(p)
     rng = np.random.default_rng(33)
     solver = FovCbf(p)
     # Neighbour 3 starts 6 cm outside D straight ahead, so its distance row binds, and drifts away.
@@ -942,7 +927,7 @@ def test_solve_with_proximity_matches_the_contract(relaxation):
     worst = 0.0
     for base in PARAM_SETS:
         p = dataclasses.replace(base, relaxation=relaxation, max_proximity=int(rng.integers(1, 6)))
-        rp = _ref_params(p)
+        rp = ref.ref_params(p)
         solver = FovCbf(p)
         for _ in range(60):
             nb = _random_neighbors(rng, int(rng.integers(0, 7)))
@@ -980,7 +965,7 @@ def test_safety_first_when_nothing_must_give():
     for relaxation in ("safety-first", "uniform"):
         p = CbfParams(relaxation=relaxation)
         res = FovCbf(p).solve(nb, u_des, prox)
-        want = ref.reference_contract(nb, prox, u_des, _ref_params(p), relaxation)
+        want = ref.reference_contract(nb, prox, u_des, ref.ref_params(p), relaxation)
         assert res.status == want.status == "optimal" and res.proximity == (4, 5)
         assert res.slack_fov == res.slack_distance == res.max_slack == 0.0
         assert np.max(np.abs(np.array(res.u) - want.u)) <= 1e-9
@@ -998,7 +983,7 @@ def test_safety_first_when_only_the_fov_rows_must_give():
     assert safe.status == uniform.status == "relaxed"
     assert safe.slack_distance == 0.0 and safe.slack_fov > 0.0
     assert uniform.slack_distance == uniform.slack_fov > 0.0
-    rp = _ref_params(CbfParams())
+    rp = ref.ref_params(CbfParams())
     want = ref.reference_contract(nb, prox, u_des, rp, "safety-first")
     assert safe.slack_fov == pytest.approx(want.slack_fov, abs=1e-9)
     assert np.max(np.abs(np.array(safe.u) - want.u)) <= 1e-6
@@ -1022,7 +1007,7 @@ def test_safety_first_when_both_must_give():
     p = CbfParams()
     res = FovCbf(p).solve(nb, u_des, prox)
     uniform = FovCbf(CbfParams(relaxation="uniform")).solve(nb, u_des, prox)
-    want = ref.reference_contract(nb, prox, u_des, _ref_params(p), "safety-first")
+    want = ref.reference_contract(nb, prox, u_des, ref.ref_params(p), "safety-first")
     assert res.status == "relaxed" and res.slack_distance > 0.0 and res.slack_fov > 0.0, res
     assert res.slack_distance == pytest.approx(want.slack_distance, abs=1e-9)
     assert res.slack_fov == pytest.approx(want.slack_fov, abs=1e-6)
@@ -1039,7 +1024,7 @@ def test_closed_loop_with_proximity_is_exact_and_hot_started(relaxation):
     every answer equals the contract's (hard or relaxed), and the hot starts (plain and relaxed) answer
     most ticks."""
     p = CbfParams(relaxation=relaxation)
-    rp = _ref_params(p)
+    rp = ref.ref_params(p)
     rng = np.random.default_rng(57)
     dt, reach = 0.02, 1.2
     solver = FovCbf(p)
@@ -1108,7 +1093,7 @@ def test_safety_first_second_lp_on_a_degenerate_vertex():
     ]
     u_des = np.array([0.05981684110710933, 0.05378332311232531, -0.13448539360113423])
     res = FovCbf(p).solve(nb, u_des, prox)
-    want = ref.reference_contract(nb, prox, u_des, _ref_params(p), "safety-first")
+    want = ref.reference_contract(nb, prox, u_des, ref.ref_params(p), "safety-first")
     assert res.status == want.status == "relaxed"
     assert res.slack_distance == pytest.approx(want.slack_distance, abs=1e-9)
     assert res.slack_fov == pytest.approx(want.slack_fov, abs=1e-8)

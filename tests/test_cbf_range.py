@@ -35,24 +35,6 @@ import cbf_reference as ref  # noqa: E402
 RELAXATIONS = ("safety-first", "uniform", "fewest-edges")
 
 
-def _ref_params(p: CbfParams) -> ref.RefParams:
-    return ref.RefParams(
-        beta_deg=p.beta_deg,
-        safe_distance=p.safe_distance,
-        v_max=p.v_max,
-        omega_max=p.omega_max,
-        gamma_f=p.gamma_f,
-        gamma_s=p.gamma_s,
-        max_neighbors=p.max_neighbors,
-        H=tuple(p.H),
-        sides=p.speed_polygon_sides,
-        max_proximity=p.max_proximity,
-        range_row=p.range_row,
-        gamma_r=p.gamma_r,
-        detection_range=p.detection_range,
-    )
-
-
 # ------------------------------------------------------------------------------------------ the equations
 
 
@@ -116,7 +98,7 @@ def test_range_row_against_finite_differences_of_h4_along_the_body_frame_motion(
 def test_neighbor_rows_and_the_margin_with_the_range_row():
     rng = np.random.default_rng(2)
     p = CbfParams(range_row=True, detection_range=2.5, gamma_r=3.0)
-    rp = _ref_params(p)
+    rp = ref.ref_params(p, with_range=True)
     xs, ys = rng.uniform(-3, 3, 20), rng.uniform(-3, 3, 20)
     A, b, h = neighbor_rows(xs, ys, p)
     assert A.shape == (20, 4, 3) and b.shape == (20, 4) and h.shape == (20, 4)
@@ -176,12 +158,14 @@ def test_detection_range_is_unused_without_the_range_row():
 def _check_against_reference(solver: FovCbf, nb, prox, u_des) -> str:
     p = solver.params
     res = solver.solve(nb, u_des, prox)
-    want = ref.reference_contract(nb, prox, u_des, _ref_params(p), p.relaxation)
+    want = ref.reference_contract(nb, prox, u_des, ref.ref_params(p, with_range=True), p.relaxation)
     assert list(res.used) == want.used and list(res.proximity) == want.proximity
     by_id = {j: (x, y) for j, x, y in nb}
     for row in res.h:
         assert len(row) == 5
-        assert row[1:] == pytest.approx(ref.barrier(*by_id[row[0]], _ref_params(p)), abs=1e-12)
+        assert row[1:] == pytest.approx(
+            ref.barrier(*by_id[row[0]], ref.ref_params(p, with_range=True)), abs=1e-12
+        )
     assert res.status == want.status, (nb, prox, list(u_des), res, want)
     assert want.u is not None
     assert np.max(np.abs(np.array(res.u) - want.u)) <= 1e-5, (nb, prox, list(u_des), res, want)
@@ -294,7 +278,7 @@ def test_fewest_edges_loosens_fewer_visibility_rows():
             nb.append((j, d * math.cos(b), d * math.sin(b)))
         u_des = rng.normal(size=3) * np.array([0.3, 0.3, 2.0])
         p = CbfParams(range_row=True, detection_range=3.0)
-        rp = _ref_params(p)
+        rp = ref.ref_params(p, with_range=True)
         answers = {rel: FovCbf(dataclasses.replace(p, relaxation=rel)).solve(nb, u_des) for rel in kept}
         if answers["safety-first"].status != "relaxed":
             continue

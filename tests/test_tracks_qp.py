@@ -26,21 +26,6 @@ import tracks_reference as tref  # noqa: E402
 from helpers import CLI, clean_env, record_run  # noqa: E402
 
 
-def _ref_params(p: CbfParams) -> ref.RefParams:
-    return ref.RefParams(
-        beta_deg=p.beta_deg,
-        safe_distance=p.safe_distance,
-        v_max=p.v_max,
-        omega_max=p.omega_max,
-        gamma_f=p.gamma_f,
-        gamma_s=p.gamma_s,
-        max_neighbors=p.max_neighbors,
-        H=tuple(p.H),
-        sides=p.speed_polygon_sides,
-        max_proximity=p.max_proximity,
-    )
-
-
 def _random_case(rng, n: int, p: CbfParams, radii: bool, estimates: bool):
     inputs = []
     for j in rng.permutation(30)[:n]:
@@ -99,7 +84,7 @@ def test_robust_and_estimated_qp_match_the_independent_reference(relaxation, ran
     rng = np.random.default_rng(1)
     p = CbfParams(relaxation=relaxation, range_row=range_row, detection_range=4.0, gamma_r=1.5)
     range_kw = {"range_row": True, "R": 4.0, "gamma_r": 1.5} if range_row else {}
-    rp = _ref_params(p)
+    rp = ref.ref_params(p)
     cbf = FovCbf(p, robust=True)
     statuses = {"optimal": 0, "relaxed": 0}
     for _ in range(100):
@@ -276,7 +261,7 @@ def test_swarm_verify_and_offline_rebuild_of_a_tracked_recording(tmp_path):
     assert report["ok"] and report["compared"] == 3 * 400
     assert max(d["max_du"] for d in report["drones"]) == 0.0
 
-    rp = _ref_params(s.cbf)
+    rp = ref.ref_params(s.cbf)
     eps0, eps1 = s.tracking.epsilon0, s.tracking.epsilon1
     dets, cmds = {}, {}
     with Recording.open(rec_path) as rec:

@@ -42,6 +42,7 @@ __all__ = [
     "ProcInfo",
     "Proc",
     "ProcessSet",
+    "assert_bad_field_exits_2",
     "children_of",
     "clean_env",
     "cmdline",
@@ -99,6 +100,21 @@ def record_run(tmp: Path, scenario: str, duration: float, *extra: str, timeout: 
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert out.stat().st_size > 0
     return out
+
+
+def assert_bad_field_exits_2(tmp: Path, text: str, field: str) -> None:
+    """``swarm run`` on ``text`` plus one drone (``tmp/bad.toml``), through the real command line: exit code
+    2, ``field`` named on stderr, no traceback."""
+    path = tmp / "bad.toml"
+    path.write_text(text + "[[drones]]\nid = 0\npose = [1, 1, 0]\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "swarm_runtime.cli", "run", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert field in proc.stderr and "Traceback" not in proc.stderr
 
 
 # --------------------------------------------------------------------------------------------- /proc

@@ -31,6 +31,7 @@ from swarm_runtime.errors import ParameterError
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import cbf_reference as ref  # noqa: E402
+from helpers import assert_bad_field_exits_2  # noqa: E402
 
 RELAXATIONS = ("safety-first", "uniform", "fewest-edges")
 
@@ -392,15 +393,4 @@ def test_scenario_range_row_fields_and_the_detection_range_handed_to_the_cbf():
     ],
 )
 def test_bad_range_row_fields_exit_2_naming_the_field(tmp_path: Path, text: str, field: str) -> None:
-    import subprocess
-
-    path = tmp_path / "bad.toml"
-    path.write_text(text + "[[drones]]\nid = 0\npose = [1, 1, 0]\n")
-    proc = subprocess.run(
-        [sys.executable, "-m", "swarm_runtime.cli", "run", str(path)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert proc.returncode == 2, proc.stderr
-    assert field in proc.stderr and "Traceback" not in proc.stderr
+    assert_bad_field_exits_2(tmp_path, text, field)

@@ -5,14 +5,13 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import subprocess
-import sys
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
+from helpers import assert_bad_field_exits_2
 
 from swarm_runtime.control.cbf import CbfParams
 from swarm_runtime.errors import ScenarioError
@@ -419,16 +418,7 @@ def test_paper_scenarios_have_no_proximity_sensor(name: str) -> None:
 )
 def test_bad_new_fields_exit_2_naming_the_field(tmp_path: Path, text: str, field: str) -> None:
     """Through the real command line: one line naming the field, exit code 2, no traceback."""
-    path = tmp_path / "bad.toml"
-    path.write_text(text + "[[drones]]\nid = 0\npose = [1, 1, 0]\n")
-    proc = subprocess.run(
-        [sys.executable, "-m", "swarm_runtime.cli", "run", str(path)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert proc.returncode == 2, proc.stderr
-    assert field in proc.stderr and "Traceback" not in proc.stderr
+    assert_bad_field_exits_2(tmp_path, text, field)
 
 
 def test_a_recording_that_predates_the_relaxation_field_ran_uniform() -> None:

@@ -112,9 +112,10 @@ def test_inprocess_engine_is_bit_identical_to_swarm_run(tmp_path: Path) -> None:
         assert getattr(m_rec, key) == getattr(m_mine, key)
 
 
-@pytest.mark.slow
-def test_sweep_end_to_end_through_the_cli(tmp_path: Path) -> None:
-    sweep_file = _write(tmp_path, "small.toml", SMALL)
+def _sweep_through_the_cli(tmp_path: Path, name: str, text: str) -> list[dict[str, str]]:
+    """``swarm sweep`` on ``text`` (written to ``tmp_path/name``) with 2 workers, into ``tmp_path/out`` (the
+    scenarios into ``tmp_path/scenarios``); it must exit 0. Its rows."""
+    sweep_file = _write(tmp_path, name, text)
     out, scenarios = tmp_path / "out", tmp_path / "scenarios"
     argv = [
         *CLI,
@@ -130,7 +131,13 @@ def test_sweep_end_to_end_through_the_cli(tmp_path: Path) -> None:
     with ProcessSet(tmp_path / "logs") as ps:
         proc = ps.run("swarm-sweep", argv, 180.0)
     assert proc.returncode == 0, proc.describe()
-    rows = read_results(out / "results.csv")
+    return read_results(out / "results.csv")
+
+
+@pytest.mark.slow
+def test_sweep_end_to_end_through_the_cli(tmp_path: Path) -> None:
+    out, scenarios = tmp_path / "out", tmp_path / "scenarios"
+    rows = _sweep_through_the_cli(tmp_path, "small.toml", SMALL)
     assert len(rows) == 8
     assert tuple(rows[0]) == COLUMNS
     keys = {(r["variant"], int(r["n"]), int(r["seed"])) for r in rows}
@@ -520,23 +527,8 @@ def test_a_sensing_run_through_swarm_run_equals_the_engine(tmp_path: Path) -> No
 
 @pytest.mark.slow
 def test_the_sensing_sweep_end_to_end_through_the_cli(tmp_path: Path) -> None:
-    sweep_file = _write(tmp_path, "tiny.toml", TINY_SENSING)
     out, scenarios = tmp_path / "out", tmp_path / "scenarios"
-    argv = [
-        *CLI,
-        "sweep",
-        str(sweep_file),
-        "--out",
-        str(out),
-        "--workers",
-        "2",
-        "--scenarios",
-        str(scenarios),
-    ]
-    with ProcessSet(tmp_path / "logs") as ps:
-        proc = ps.run("swarm-sweep", argv, 180.0)
-    assert proc.returncode == 0, proc.describe()
-    rows = read_results(out / "results.csv")
+    rows = _sweep_through_the_cli(tmp_path, "tiny.toml", TINY_SENSING)
     assert tuple(rows[0]) == COLUMNS and len(rows) == 4
     assert {(r["variant"], r["level"], int(r["seed"])) for r in rows} == {
         ("safe", lv, s) for lv in ("perfect", "poor") for s in (0, 1)

@@ -962,6 +962,15 @@ def _assert_lossless_is_the_round_trip(msg, lossless, encode, decode) -> bool:
     return True
 
 
+def _assert_lossless_or_refused(msg, lossless, encode, decode) -> None:
+    """:func:`_assert_lossless_is_the_round_trip`, or, where the real round trip refuses ``msg`` (or the
+    encoder cannot take it: DecodeError, TypeError, ValueError), the shortcut must have refused it too."""
+    try:
+        _assert_lossless_is_the_round_trip(msg, lossless, encode, decode)
+    except (DecodeError, TypeError, ValueError):
+        assert lossless(msg) is None
+
+
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     tick=_stamp_tick(),
@@ -976,13 +985,10 @@ def test_lossless_detections_is_the_round_trip(
     tick, t, pose, neighbors, proximity, captured, proximity_captured
 ):
     msg = Detections(tick, t, pose, neighbors, proximity, captured, proximity_captured)
-    try:
-        _assert_lossless_is_the_round_trip(
-            msg, messages.lossless_detections, messages.encode_detections, messages.decode_detections
-        )
-    except (DecodeError, TypeError, ValueError):
-        # The real round trip refuses it (a frame captured after the message's tick, say): so must the shortcut.
-        assert messages.lossless_detections(msg) is None
+    # A frame captured after the message's tick, say, is refused by the real round trip: so by the shortcut.
+    _assert_lossless_or_refused(
+        msg, messages.lossless_detections, messages.encode_detections, messages.decode_detections
+    )
 
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -1003,14 +1009,7 @@ def test_lossless_cmd_is_the_round_trip(
     tick, t, u, u_des, status, solve_us, used, h, proximity, slack, inputs
 ):
     msg = Command(tick, t, u, u_des, QpReport(status, solve_us, used, h, proximity, *slack, inputs))
-    try:
-        _assert_lossless_is_the_round_trip(
-            msg, messages.lossless_cmd, messages.encode_cmd, messages.decode_cmd
-        )
-    except (DecodeError, TypeError, ValueError):
-        # The real round trip refuses it (or the encoder cannot take it): the shortcut must not have
-        # taken it either.
-        assert messages.lossless_cmd(msg) is None
+    _assert_lossless_or_refused(msg, messages.lossless_cmd, messages.encode_cmd, messages.decode_cmd)
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -1027,12 +1026,9 @@ def test_lossless_cmd_is_the_round_trip(
 )
 def test_lossless_world_state_is_the_round_trip(tick, t, poses, edges, extra):
     msg = WorldState(tick, t, poses, edges, extra)
-    try:
-        _assert_lossless_is_the_round_trip(
-            msg, messages.lossless_world_state, messages.encode_world_state, messages.decode_world_state
-        )
-    except (DecodeError, TypeError, ValueError):
-        assert messages.lossless_world_state(msg) is None
+    _assert_lossless_or_refused(
+        msg, messages.lossless_world_state, messages.encode_world_state, messages.decode_world_state
+    )
 
 
 def test_lossless_takes_plain_messages_and_refuses_what_the_wire_would_change():

@@ -414,7 +414,12 @@ def _sensing_file() -> dict:
 def test_the_sensing_sweep_is_built_in() -> None:
     data = _sensing_file()
     assert data["counts"] == [3, 4, 6, 8, 10, 12] and data["seeds"] >= 10 and data["duration"] == 40.0
-    assert list(data["levels"]) == ["perfect", "good", "poor"] and data["levels"]["perfect"] == {}
+    assert list(data["levels"]) == ["perfect", "good", "poor"] and "sensor" not in data["levels"]["perfect"]
+    # each level carries the tracked variants' error bound: one sigma of its range noise, none when perfect
+    for level, sigma in (("perfect", 0.0), ("good", 0.02), ("poor", 0.1)):
+        assert data["levels"][level]["tracking"] == {"epsilon0": 0.0, "epsilon1": sigma}
+    for untracked in ("safe", "safe-range"):
+        assert data["variants"][untracked]["tracking"] == {"enabled": False}
     good, poor = (data["levels"][k]["sensor"]["camera"] for k in ("good", "poor"))
     assert (good["bearing_std_deg"], good["range_std"], good["latency_ticks"], good["period_ticks"]) == (
         0.5, 0.02, 1, 1,
@@ -427,6 +432,21 @@ def test_the_sensing_sweep_is_built_in() -> None:
     assert (poor["p_detect"] + poor["p_detect_far"]) / 2 == pytest.approx(0.8)
     assert list(data["variants"]) == ["safe", "safe-range", "tracked", "estimated"]
     assert sweep_from_map({**data, "variants": {"safe": data["variants"]["safe"]}}).size == 6 * 10 * 3
+
+
+def test_tracking_switched_off_is_the_paper_bit_for_bit() -> None:
+    """The sensing sweep's untracked variants carry the level's [tracking] table with ``enabled = false``:
+    their commands must be those of a scenario without the table (the paper's rows, not the robust path)."""
+    from swarm_runtime.scenario import scenario_from_map
+
+    base = with_overrides(load_scenario("ring-12-safe"), duration=1.0).to_map()
+    off = scenario_from_map({**base, "tracking": {"enabled": False, "epsilon0": 0.0, "epsilon1": 0.1}})
+    plain, switched_off = run_lockstep(scenario_from_map(base)), run_lockstep(off)
+    for i in plain.cmds:
+        assert [repr(c.u) + repr(c.qp.h) for _, c in plain.cmds[i]] == [
+            repr(c.u) + repr(c.qp.h) for _, c in switched_off.cmds[i]
+        ]
+        assert all(c.qp.inputs is None for _, c in switched_off.cmds[i])
 
 
 @pytest.mark.parametrize("variant", ["safe", "safe-range", "tracked", "estimated"])

@@ -135,15 +135,10 @@ def _follow(orch: Orchestrator, outcome: FlyOutcome, say: Callable[[str], None])
             except queue.Empty:
                 _check(orch, outcome, say)
                 continue
-            kind = event.get("event")
-            if orch.progress is not None:
-                orch.progress(event)
-            if kind == "done":
-                orch.children.expect_exits()
-                return event
-            if kind == "failed":
-                raise RunError(f"world: {event.get('reason')}: missing agents {event.get('missing')}")
-            if kind == "eof":
+            done = orch.on_world_event(event)
+            if done is not None:
+                return done
+            if event.get("event") == "eof":
                 raise RunError("the world ended without reporting the flight's end", world)
         except KeyboardInterrupt:
             outcome.interrupts += 1

@@ -111,14 +111,22 @@ class Orchestrator:
             event = self.world_status.next(self.children)
             if event is None:
                 continue
-            kind = event.get("event")
-            if self.progress is not None:
-                self.progress(event)
-            if kind == "done":
-                self.children.expect_exits()
-                return event
-            if kind == "failed":
-                raise RunError(f"world: {event.get('reason')}: missing agents {event.get('missing')}")
+            done = self.on_world_event(event)
+            if done is not None:
+                return done
+
+    def on_world_event(self, event: dict) -> dict | None:
+        """Show one of the world's status events (the progress bar); return it when it is ``done`` (the
+        children are then expected to exit), raise RunError when the world failed to start the run."""
+        kind = event.get("event")
+        if self.progress is not None:
+            self.progress(event)
+        if kind == "done":
+            self.children.expect_exits()
+            return event
+        if kind == "failed":
+            raise RunError(f"world: {event.get('reason')}: missing agents {event.get('missing')}")
+        return None
 
     def stop(self, grace: float = 10.0) -> None:
         """Stop everything in order (world, then whoever is left), waiting ``grace`` s at each step."""

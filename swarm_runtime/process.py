@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import signal
@@ -9,6 +10,7 @@ import sys
 import threading
 import time
 from collections import Counter
+from collections.abc import Iterator
 from typing import Any
 
 from swarm_runtime.errors import ScenarioError, SwarmError
@@ -28,6 +30,30 @@ def setup_logging(name: str, level: str | int = "INFO") -> logging.Logger:
     return logging.getLogger(name)
 
 
+#: Critical sections open on the main thread, and a stop signal that arrived inside one.
+_deferred: dict[str, Any] = {"depth": 0, "pending": None}
+
+
+@contextlib.contextmanager
+def stop_signals_deferred() -> Iterator[None]:
+    """Hold back the SystemExit of :func:`install_signal_handlers`' SIGINT / SIGTERM handler until the
+    block ends (main thread).
+
+    The handler raises wherever the main thread is; inside the world's recording queue write, between taking
+    a sample off the queue and writing it, that sample was lost (an interrupted run's recording missed one
+    command so). A signal inside the block is raised as SystemExit as soon as the block is left.
+    """
+    _deferred["depth"] += 1
+    try:
+        yield
+    finally:
+        _deferred["depth"] -= 1
+        signum = _deferred["pending"]
+        if _deferred["depth"] == 0 and signum is not None:
+            _deferred["pending"] = None
+            raise SystemExit(128 + signum)
+
+
 def install_signal_handlers(stop: threading.Event | None = None) -> None:
     """SIGTERM and SIGINT raise SystemExit in the main thread (so ``with`` blocks close Zenoh and files).
 
@@ -40,6 +66,9 @@ def install_signal_handlers(stop: threading.Event | None = None) -> None:
         if stop is not None:
             stop.set()
         if fired["n"] == 1:
+            if _deferred["depth"]:
+                _deferred["pending"] = signum  # raised when the critical section ends
+                return
             raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, handler)

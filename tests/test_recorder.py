@@ -68,3 +68,48 @@ def test_samples_after_close_are_not_taken(tmp_path: Path) -> None:
     recorder.on_sample(_sample("swarm/r/world/state", b"\x80"))  # ignored, no error
     recorder.close()  # idempotent
     assert len(list(Recording.open(out).messages())) == 1
+
+
+def test_a_stop_signal_during_the_queue_write_loses_no_sample(tmp_path: Path) -> None:
+    """The world writes its recording queue on its main thread, where the processes' SIGTERM handler raises
+    SystemExit. A signal that lands while a sample is being written is held until the batch is written
+    (process.stop_signals_deferred, as the world wraps its write): no sample taken off the queue is lost (an
+    interrupted run's recording once missed one command so), and the stop still comes, right after."""
+    import os
+    import signal
+
+    from swarm_runtime.bag.recording import QueuedWriter
+    from swarm_runtime.process import install_signal_handlers, stop_signals_deferred
+
+    out = tmp_path / "interrupted.mcap"
+    queued = QueuedWriter(RecordingWriter(out), threaded=False)
+    real_write = queued.writer.write
+    calls = []
+
+    def write_and_get_killed(*args, **kwargs):
+        calls.append(args[0])
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGTERM)  # lands in the middle of the batch
+            time.sleep(0.05)  # time for the handler to run here, mid-write
+        return real_write(*args, **kwargs)
+
+    queued.writer.write = write_and_get_killed  # type: ignore[method-assign]
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+    install_signal_handlers()
+    try:
+        for k in range(5):
+            queued.put(f"swarm/r/drone/{k}/cmd", b"\x80", time.time_ns())
+        stopped = False
+        try:
+            with stop_signals_deferred():
+                queued.write_pending()
+        except SystemExit as exc:
+            stopped = exc.code == 128 + signal.SIGTERM
+        assert stopped, "the held SIGTERM was never raised"
+        assert len(calls) == 5  # the whole batch was written before it
+        queued.close()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    rec = Recording.open(out)
+    assert sorted(m.topic for m in rec.messages()) == [f"swarm/r/drone/{k}/cmd" for k in range(5)]

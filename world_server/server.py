@@ -37,7 +37,7 @@ from swarm_runtime.bag.recorder import sample_publish_time_ns
 from swarm_runtime.bag.recording import QueuedWriter, RecordingWriter
 from swarm_runtime.errors import DecodeError, RecordingError
 from swarm_runtime.hardware.base import HardwareError
-from swarm_runtime.process import RejectLog, emit_status
+from swarm_runtime.process import RejectLog, emit_status, stop_signals_deferred
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import keys, messages, transport
 from swarm_runtime.wire.messages import WorldState
@@ -370,7 +370,8 @@ class WorldServer:
             det_pubs[i].put(payload)
             self._record(keys.detections(run, i), payload)
         if self._rec is not None:
-            self._rec.write_pending()  # on this thread, while the agents compute: no GIL contention
+            with stop_signals_deferred():  # a Ctrl-C mid-write would lose the sample being written
+                self._rec.write_pending()  # on this thread, while the agents compute: no GIL contention
         return seen
 
     def _publish_state(

@@ -15,6 +15,7 @@ lives once, in :mod:`swarm_runtime.hardware.conversions`.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+import dataclasses
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -196,3 +197,84 @@ class DryRunSink:
 
     def close(self) -> None:
         self.calls["close"] += 1
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """What one vehicle last reported about itself, as its backend decoded it (the supervisor watches it).
+
+    Every field is None when the backend has not heard it (yet) or the vehicle does not report it; the
+    supervisor compares what is known with what it commanded.
+
+    Attributes
+    ----------
+    drone : int
+        The scenario's drone id.
+    stamp : float
+        ``time.monotonic()`` of the newest report this status holds (any field).
+    mode : str or None
+        The autopilot's flight mode by name (PX4 ``"OFFBOARD"``, ``"LAND"``, ``"POSCTL"``...; ArduCopter
+        ``"GUIDED"``, ``"LAND"``...; a Crazyflie's ``"flying"`` / ``"locked"``... from its supervisor bits).
+    offboard : bool or None
+        True when ``mode`` is the one the sink flies in (PX4 OFFBOARD, ArduPilot GUIDED, a Crazyflie taking
+        streamed setpoints).
+    armed : bool or None
+        Armed state (HEARTBEAT's SAFETY_ARMED flag; a Crazyflie's supervisor ``is_armed``).
+    landed : str or None
+        ``"on_ground"``, ``"in_air"``, ``"takeoff"``, ``"landing"`` (MAVLink ``EXTENDED_SYS_STATE``; a
+        Crazyflie's ``is_flying``), None when undefined.
+    battery_v_per_cell : float or None
+        Battery voltage per cell, V.
+    battery_pct : float or None
+        Remaining battery, percent (0-100).
+    failsafe : str or None
+        The newest failsafe / warning text the vehicle sent (``STATUSTEXT`` of severity WARNING or worse;
+        a Crazyflie's tumbled / crashed / locked bits), with no age limit: the supervisor keeps its own.
+    failsafe_stamp : float or None
+        ``time.monotonic()`` when ``failsafe`` arrived.
+    link_ok : bool
+        The link answers (heartbeat / link quality seen within the backend's timeout).
+    """
+
+    drone: int
+    stamp: float
+    mode: str | None = None
+    offboard: bool | None = None
+    armed: bool | None = None
+    landed: str | None = None
+    battery_v_per_cell: float | None = None
+    battery_pct: float | None = None
+    failsafe: str | None = None
+    failsafe_stamp: float | None = None
+    link_ok: bool = True
+
+
+@dataclass(frozen=True)
+class SendStats:
+    """A sink's count of what actually left for one vehicle (not what the supervisor decided).
+
+    Attributes
+    ----------
+    drone : int
+        The scenario's drone id.
+    sent : int
+        Setpoints that left the socket / radio whole.
+    failed : int
+        Sends that failed (any reason), counted in :attr:`failures` by reason.
+    consecutive_failed : int
+        Failed sends since the last good one (a run of them is a supervisor event).
+    max_gap : float
+        Largest time between two good setpoint sends, s (0 before the second).
+    last_sent : float or None
+        ``time.monotonic()`` of the newest good send.
+    failures : Mapping[str, int]
+        Failed sends by reason (``"EAGAIN"``, ``"ENOBUFS"``, ``"short write"``, ``"link closed"``...).
+    """
+
+    drone: int
+    sent: int = 0
+    failed: int = 0
+    consecutive_failed: int = 0
+    max_gap: float = 0.0
+    last_sent: float | None = None
+    failures: Mapping[str, int] = dataclasses.field(default_factory=dict)

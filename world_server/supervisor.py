@@ -27,6 +27,14 @@ fault lands everyone. In the run a command older than the scenario's ``stale_aft
 allows the agents' QP) is never forwarded: the drone hovers that tick and an event says so. An operator
 ``stop`` lands everyone; ``estop`` stops every motor at once, in any phase.
 
+Each vehicle's own reports (:mod:`.vehicle_watch`) are watched in every phase: a vehicle that leaves the
+sink's mode or disarms by itself, lands on its own, sends a failsafe text, is ``lost`` (a ``vehicle``
+event; it leaves the run and is sent nothing more: a pilot or its own failsafe has it); a low battery, a
+height out of its band, a run of failed sends lands it. In the run phase the others then follow
+``on_vehicle_lost`` (``hold``, ``land-all``, ``continue``), as for any drone that leaves the run. An
+operator's stop or estop is answered per vehicle (:mod:`.request_acks`): ``ack`` names the drones whose
+vehicle acknowledged it, ``nack`` the others and why.
+
 Every decision is an :class:`SupervisorEvent`; :meth:`Supervisor.step` returns them with the per-drone
 :class:`Action` of the tick.
 """
@@ -37,20 +45,41 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
-from swarm_runtime.hardware.base import PoseSample, SupervisorLimits
+from swarm_runtime.hardware.base import CommandAck, PoseSample, SendStats, SupervisorLimits, VehicleStatus
 
-Command3 = tuple[float, float, float]
+from .decision import (
+    ACTIONS,
+    EVENT_KINDS,
+    HOVER,
+    NOTHING,
+    PHASES,
+    REQUESTS,
+    STATES,
+    Action,
+    Command3,
+    CommandInput,
+    Decision,
+    SupervisorEvent,
+)
+from .geofence import point_outside_distance
+from .request_acks import RequestAcks
+from .vehicle_watch import Finding, VehicleWatch
 
-PHASES = ("preflight", "takeoff", "run", "land", "done")
-STATES = ("landed", "hovering", "flying", "landing", "stopped")
-#: What a drone is sent this tick: nothing, the takeoff, a velocity, hover (a zero-velocity setpoint,
-#: streamed), land, or motors off.
-ACTIONS = ("none", "takeoff", "velocity", "hover", "land", "estop")
-#: Event kinds: a phase change, a drone told to land / hover / stop and why, a landing confirmed, a
-#: command refused, an operator request.
-EVENT_KINDS = ("phase", "land", "hold", "landed", "estop", "reject", "request", "preflight")
-#: Operator requests.
-REQUESTS = ("stop", "estop")
+__all__ = [
+    "ACTIONS",
+    "EVENT_KINDS",
+    "LANDED_HEIGHT",
+    "PHASES",
+    "RESEND_S",
+    "STATES",
+    "Action",
+    "Command3",
+    "CommandInput",
+    "Decision",
+    "Supervisor",
+    "SupervisorEvent",
+    "point_outside_distance",
+]
 
 #: A drone lower than this, m, counts as landed.
 LANDED_HEIGHT = 0.1
@@ -60,105 +89,7 @@ RESEND_S = 1.0
 #: Relative and absolute tolerance on the speed limits: the agents' QP keeps ``|v| <= v_max`` up to it,
 #: the same slack the simulated world allows (``world_server.intake``).
 LIMIT_RTOL, LIMIT_ATOL = 1e-6, 1e-9
-
-
-@dataclass(frozen=True)
-class Action:
-    """What one drone is sent this tick: ``kind`` in :data:`ACTIONS`; ``u`` the body-frame velocity
-    (vx, vy, omega) of a ``velocity``."""
-
-    kind: str
-    u: Command3 = (0.0, 0.0, 0.0)
-
-
-NOTHING = Action("none")
-HOVER = Action("hover")
-
-
-@dataclass(frozen=True)
-class SupervisorEvent:
-    """One decision of the supervisor.
-
-    Attributes
-    ----------
-    kind : str
-        One of :data:`EVENT_KINDS`.
-    phase : str
-        The phase after the decision.
-    drones : tuple of int
-        The drones it concerns (empty: the flight as a whole).
-    reason : str
-        Why, in words (with the figures that decided it).
-    """
-
-    kind: str
-    phase: str
-    drones: tuple[int, ...]
-    reason: str
-
-
-@dataclass(frozen=True)
-class CommandInput:
-    """A drone's newest command as the world holds it: ``u`` and its age, s (counted from the detections
-    it answers); None when its agent has sent none yet."""
-
-    u: Command3
-    age: float
-
-
-@dataclass(frozen=True)
-class Decision:
-    """The supervisor's answer for one tick.
-
-    Attributes
-    ----------
-    phase : str
-        The phase after this tick.
-    actions : dict of int to Action
-        What to send each drone now.
-    events : tuple of SupervisorEvent
-        The decisions taken this tick, in order.
-    states : dict of int to str
-        Each drone's state after this tick.
-    """
-
-    phase: str
-    actions: dict[int, Action]
-    events: tuple[SupervisorEvent, ...]
-    states: dict[int, str]
-
-    @property
-    def done(self) -> bool:
-        """True once the flight is over (everyone landed or stopped, or it never started)."""
-        return self.phase == "done"
-
-
-def point_outside_distance(x: float, y: float, polygon: Sequence[tuple[float, float]]) -> float:
-    """How far ``(x, y)`` lies outside a convex polygon, m (0 inside or on its border).
-
-    The polygon's vertices may go either way round.
-    """
-    n = len(polygon)
-    area2 = sum(
-        polygon[k][0] * polygon[(k + 1) % n][1] - polygon[(k + 1) % n][0] * polygon[k][1] for k in range(n)
-    )
-    sign = 1.0 if area2 >= 0 else -1.0
-    inside = True
-    for k in range(n):
-        (ax, ay), (bx, by) = polygon[k], polygon[(k + 1) % n]
-        if sign * ((bx - ax) * (y - ay) - (by - ay) * (x - ax)) < 0.0:
-            inside = False
-            break
-    if inside:
-        return 0.0
-    best = math.inf
-    for k in range(n):
-        (ax, ay), (bx, by) = polygon[k], polygon[(k + 1) % n]
-        ex, ey = bx - ax, by - ay
-        length2 = ex * ex + ey * ey
-        s = 0.0 if length2 == 0.0 else max(0.0, min(1.0, ((x - ax) * ex + (y - ay) * ey) / length2))
-        best = min(best, math.hypot(x - (ax + s * ex), y - (ay + s * ey)))
-    return best
+_DOWN = ("landed", "stopped", "lost")
 
 
 @dataclass
@@ -168,6 +99,7 @@ class _Drone:
     link_down_since: float | None = None
     sent_at: float = -math.inf  # when the last land / estop went out
     landing_since: float | None = None
+    released: bool = False  # lost: the release has gone to the sink
 
 
 @dataclass
@@ -219,6 +151,8 @@ class Supervisor:
         if self.land_timeout is None:
             self.land_timeout = self.limits.takeoff_time + 5.0
         self.drones = {i: _Drone() for i in self.ids}
+        self.watch = VehicleWatch(self.ids, self.limits)
+        self._acks = RequestAcks()
         self._phase_since: float | None = None
         self._events: list[SupervisorEvent] = []
         self._last_preflight_reason = ""
@@ -258,12 +192,49 @@ class Supervisor:
     def _airborne(self) -> list[int]:
         return [i for i, d in self.drones.items() if d.state in ("flying", "hovering")]
 
-    def _land(self, drone: int, now: float, reason: str) -> None:
+    def _land(self, drone: int, now: float, reason: str, *, take_lost: bool = False) -> None:
+        """Land ``drone`` (a lost one only when the operator asks: otherwise its vehicle has it)."""
         d = self.drones[drone]
-        if d.state in ("landing", "landed", "stopped"):
+        if d.state in ("landing", "landed", "stopped") or (d.state == "lost" and not take_lost):
             return
         d.state, d.landing_since, d.sent_at, d.held = "landing", now, -math.inf, False
         self._event("land", (drone,), reason)
+
+    def _lose(self, finding: Finding) -> None:
+        """The vehicle decided for itself: the drone leaves the run, sent nothing more."""
+        d = self.drones[finding.drone]
+        d.state, d.held, d.released = "lost", False, False
+        self._event("vehicle", (finding.drone,), f"{finding.reason}: out of the run, left to the vehicle")
+
+    def _act_on(self, findings: Iterable[Finding], now: float) -> list[int]:
+        """Carry out the vehicle findings of this tick; return the drones that left the run."""
+        gone = []
+        for f in findings:
+            if f.outcome == "lost":
+                self._lose(f)
+            else:
+                if f.event:
+                    self._event("vehicle", (f.drone,), f.reason)
+                self._land(f.drone, now, f"vehicle: {f.reason}" if f.event else f.reason)
+            gone.append(f.drone)
+        return gone
+
+    def _after_loss(self, now: float, gone: list[int]) -> None:
+        """The others, once drones ``gone`` left the run, as ``on_vehicle_lost`` says."""
+        policy = self.limits.on_vehicle_lost
+        if policy == "hold":
+            others = [i for i in self._airborne() if not self.drones[i].held]
+            for i in others:
+                self.drones[i].held, self.drones[i].state = True, "hovering"
+            if others:
+                self._event("hold", others, f"drones {gone} left the run: the others hover")
+        elif policy == "land-all":
+            self._enter(
+                "land", now, f"drones {gone} left the run: everyone lands (on_vehicle_lost = land-all)"
+            )
+            for i in self._airborne():
+                self._land(i, now, "on_vehicle_lost = land-all")
+        # "continue": the others fly on with their agents
 
     def _faults(
         self,
@@ -318,6 +289,10 @@ class Supervisor:
         commands: Mapping[int, CommandInput | None],
         request: str | None = None,
         requested_by: str = "operator",
+        *,
+        vehicles: Mapping[int, VehicleStatus] | None = None,
+        sends: Mapping[int, SendStats] | None = None,
+        acks: Mapping[int, CommandAck] | None = None,
     ) -> Decision:
         """Decide one tick.
 
@@ -335,19 +310,50 @@ class Supervisor:
             An operator request of this tick: ``"stop"`` or ``"estop"``.
         requested_by : str
             Who asked (the ``request`` event says it).
+        vehicles : mapping of int to VehicleStatus, optional
+            What each vehicle last reported about itself (the sink's ``vehicle_status()``).
+        sends : mapping of int to SendStats, optional
+            What actually left for each vehicle (the sink's ``send_stats()``).
+        acks : mapping of int to CommandAck, optional
+            Each vehicle's answer to the newest land / estop (the sink's ``acks()``).
 
         Returns
         -------
         Decision
         """
+        vehicles = vehicles or {}
+        sends = sends or {}
         self._events = []
         if self._phase_since is None:
             self._phase_since = now
             self._event("phase", (), "waiting for every pose fresh and inside the room and every link up")
         if request is not None and request not in REQUESTS:
             raise ValueError(f"request must be one of {REQUESTS}, got {request!r}")
+        if request is not None:
+            self._request(request, requested_by, now)
+
+        if self.phase == "preflight":
+            self._preflight(now, poses, links, vehicles, sends)
+        elif self.phase == "takeoff":
+            self._takeoff(now, poses, links, vehicles, sends)
+        elif self.phase in ("run", "land"):
+            self._run_checks(now, poses, links, commands, vehicles, sends)
+        self._landings(now, poses, vehicles)
+        if self.phase in ("takeoff", "run", "land") and all(d.state in _DOWN for d in self.drones.values()):
+            self._enter("done", now, "every drone is down")
+        actions = self._actions(now, commands)
+        settled = self._acks.poll(now, acks or {}, dry_run=self.dry_run)
+        if settled is not None:
+            if settled.failed:
+                said = "; ".join(f"drone {i}: {how}" for i, how in settled.failed.items())
+                self._event("nack", settled.failed, f"{settled.request}: not acknowledged: {said}")
+            who = f"drones {list(settled.accepted)}" if settled.accepted else "no drone"
+            self._event("ack", settled.accepted, f"{settled.request}: acknowledged by {who}")
+        return Decision(self.phase, actions, tuple(self._events), self.states)
+
+    def _request(self, request: str, requested_by: str, now: float) -> None:
+        self._event("request", (), f"{requested_by}: {request}")
         if request == "estop":
-            self._event("request", (), f"{requested_by}: estop")
             stop_now = [i for i, d in self.drones.items() if d.state != "stopped"]
             for i in stop_now:
                 self.drones[i].state, self.drones[i].sent_at = "stopped", -math.inf
@@ -355,31 +361,24 @@ class Supervisor:
                 self._event("estop", stop_now, f"estop ({requested_by}): motors off")
             if self.phase != "done":
                 self._enter("done", now, "emergency stop")
-        elif request == "stop" and self.phase != "done":
-            self._event("request", (), f"{requested_by}: stop")
-            if self.phase == "preflight":
-                self._enter("done", now, "stopped before takeoff: nothing flew")
-            elif self.phase in ("takeoff", "run"):
-                self._enter("land", now, f"stop ({requested_by}): everyone lands")
-                for i in list(self.drones):
-                    self._land(i, now, f"stop ({requested_by})")
-
+            self._acks.start("estop", now, dict.fromkeys(self.drones, "estop"))
+            return
         if self.phase == "preflight":
-            self._preflight(now, poses, links)
-        elif self.phase == "takeoff":
-            self._takeoff(now, poses, links)
-        elif self.phase == "run":
-            self._run_checks(now, poses, links, commands)
-        self._landings(now, poses)
-        if self.phase in ("takeoff", "run", "land") and all(
-            d.state in ("landed", "stopped") for d in self.drones.values()
-        ):
-            self._enter("done", now, "every drone is down")
-        actions = self._actions(now, commands)
-        return Decision(self.phase, actions, tuple(self._events), self.states)
+            self._enter("done", now, "stopped before takeoff: nothing flew")
+        elif self.phase in ("takeoff", "run"):
+            self._enter("land", now, f"stop ({requested_by}): everyone lands")
+        for i in list(self.drones):
+            self._land(i, now, f"stop ({requested_by})", take_lost=True)
+        sent = {i: "land" for i, d in self.drones.items() if d.state == "landing"}
+        self._acks.start("stop", now, sent, already=[i for i in self.drones if i not in sent])
 
-    def _preflight(self, now: float, poses, links) -> None:
+    def _preflight(self, now: float, poses, links, vehicles, sends) -> None:
         faults = self._faults(now, poses, links, fence=0.0, link_grace=0.0)
+        vehicle_faults, findings = self.watch.preflight(vehicles, sends)
+        for f in findings:
+            self._event("vehicle", (f.drone,), f"{f.reason}: the flight may not start")
+        for i, why in vehicle_faults.items():
+            faults.setdefault(i, why)
         if not faults:
             if self.dry_run:
                 for d in self.drones.values():
@@ -389,6 +388,7 @@ class Supervisor:
                 self._enter(
                     "takeoff", now, f"preflight passed: taking off to {self.limits.takeoff_altitude:g} m"
                 )
+                self.watch.takeoff_began(now)
                 for d in self.drones.values():
                     d.state = "hovering"
                 self._takeoff_sent = False
@@ -401,12 +401,18 @@ class Supervisor:
         if now - self._phase_since > self.preflight_timeout:
             self._enter("done", now, f"preflight failed after {self.preflight_timeout:g} s: {reason}")
 
-    def _takeoff(self, now: float, poses, links) -> None:
+    def _heights(self, poses: Mapping[int, PoseSample]) -> dict[int, float]:
+        return {i: s.z for i, s in poses.items()}
+
+    def _takeoff(self, now: float, poses, links, vehicles, sends) -> None:
         lim = self.limits
         faults = self._faults(now, poses, links, fence=lim.geofence_margin, link_grace=lim.link_timeout)
-        if faults:
-            reason = "; ".join(f"drone {i}: {why}" for i, why in sorted(faults.items()))
-            self._enter("land", now, f"takeoff aborted: {reason}")
+        findings = self.watch.check(now, self.phase, self.states, vehicles, sends, self._heights(poses))
+        if faults or findings:
+            said = [f"drone {i}: {why}" for i, why in sorted(faults.items())]
+            said += [f"drone {f.drone}: {f.reason}" for f in findings]
+            self._enter("land", now, f"takeoff aborted: {'; '.join(said)}")
+            self._act_on(findings, now)
             for i in self.drones:
                 self._land(i, now, faults.get(i, "takeoff aborted"))
             return
@@ -431,30 +437,30 @@ class Supervisor:
             for i in self.drones:
                 self._land(i, now, "takeoff failed")
 
-    def _run_checks(self, now: float, poses, links, commands) -> None:
+    def _run_checks(self, now: float, poses, links, commands, vehicles, sends) -> None:
         lim = self.limits
+        findings = self.watch.check(now, self.phase, self.states, vehicles, sends, self._heights(poses))
+        gone = self._act_on(findings, now)
         faults = self._faults(now, poses, links, fence=lim.geofence_margin, link_grace=lim.link_timeout)
-        for i in self._airborne():
-            cmd = commands.get(i)
-            if i not in faults and (cmd is None or cmd.age > lim.land_after):
-                silent = "never" if cmd is None else f"{cmd.age:.2f} s ago"
-                faults[i] = f"agent silent: last command {silent} (land_after {lim.land_after:g} s)"
+        if self.phase == "run":
+            for i in self._airborne():
+                cmd = commands.get(i)
+                if i not in faults and (cmd is None or cmd.age > lim.land_after):
+                    silent = "never" if cmd is None else f"{cmd.age:.2f} s ago"
+                    faults[i] = f"agent silent: last command {silent} (land_after {lim.land_after:g} s)"
         landed_now = [i for i in self._airborne() if i in faults]
         for i in landed_now:
             self._land(i, now, faults[i])
-        if landed_now:
-            others = [i for i in self._airborne() if not self.drones[i].held]
-            for i in others:
-                self.drones[i].held, self.drones[i].state = True, "hovering"
-            if others:
-                self._event("hold", others, f"drones {landed_now} landing: the others hover")
+        gone = sorted(set(gone) | set(landed_now))
+        if gone and self.phase == "run":
+            self._after_loss(now, gone)
         assert self._phase_since is not None
         if self.phase == "run" and now - self._phase_since >= self.run_duration:
             self._enter("land", now, f"run over after {self.run_duration:g} s: everyone lands")
             for i in list(self.drones):
                 self._land(i, now, "end of the run")
 
-    def _landings(self, now: float, poses) -> None:
+    def _landings(self, now: float, poses, vehicles: Mapping[int, VehicleStatus]) -> None:
         assert self.land_timeout is not None
         for i, d in self.drones.items():
             if d.state != "landing" or d.sent_at == -math.inf:
@@ -462,10 +468,13 @@ class Supervisor:
             assert d.landing_since is not None
             sample = poses.get(i)
             z = sample.z if sample is not None else math.nan
+            st = vehicles.get(i)
             if self.dry_run:
                 why = "dry run: nothing was flying"
             elif not math.isnan(z) and z < LANDED_HEIGHT and now - sample.stamp <= self.limits.pose_timeout:  # type: ignore[union-attr]
                 why = f"height {z:.2f} m"
+            elif st is not None and st.landed == "on_ground" and st.armed is False:
+                why = "the vehicle reports it is on the ground, disarmed"
             elif now - d.landing_since > self.land_timeout:
                 why = f"not confirmed after {self.land_timeout:g} s (no fresh height): counted as down"
             else:
@@ -482,6 +491,9 @@ class Supervisor:
                     out[i] = Action("estop" if d.state == "stopped" else "land")
                 else:
                     out[i] = NOTHING
+            elif d.state == "lost":
+                out[i] = NOTHING if d.released else Action("release")
+                d.released = True
             elif d.state == "landed":
                 out[i] = NOTHING
             elif self.phase == "takeoff":

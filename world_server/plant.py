@@ -9,8 +9,10 @@ eq. 2; a hardware plant sends the decisions to the command sink). :meth:`finishe
 :class:`SimulatedPlant` is exactly what the world did before plants existed (``WorldModel.step`` on the
 collected commands, for ``scenario.ticks`` ticks): a ``swarm run`` is bit for bit what it was.
 :class:`HardwarePlant` is a pose source, the supervisor (:mod:`.supervisor`) and a command sink; it
-publishes and records the raw poses it received (``world/poses``) and every supervisor decision
-(``world/events``). It runs until the supervisor says the flight is over (the run phase lasts the
+publishes and records the raw poses it received (``world/poses``), every supervisor decision
+(``world/events``) and, every tick, what each vehicle reports about itself and what actually left for it
+(``world/vehicles``: mode, armed, landed state, battery, link, setpoints sent, failed sends, the largest
+gap), which the supervisor also watches. It runs until the supervisor says the flight is over (the run phase lasts the
 scenario's duration; preflight, takeoff and landing come on top).
 """
 
@@ -23,10 +25,20 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
-from swarm_runtime.hardware.base import CommandSink, HardwareError, PoseSample, PoseSource, SupervisorLimits
+from swarm_runtime.hardware.base import (
+    CommandAck,
+    CommandSink,
+    HardwareError,
+    PoseSample,
+    PoseSource,
+    SendStats,
+    SupervisorLimits,
+    VehicleStatus,
+)
 from swarm_runtime.process import emit_status
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import messages
+from swarm_runtime.wire.vehicle_messages import VehicleReport, VehicleRow, encode_vehicle_report
 
 from .intake import LatestCommand
 from .model import Command3, WorldModel
@@ -95,8 +107,8 @@ class HardwarePlant:
     limits : SupervisorLimits
         The hardware file's ``[supervisor]``.
     publish : callable
-        ``publish(kind, payload)`` with kind ``"events"`` or ``"poses"``: the server puts it on
-        ``world/<kind>`` and records it.
+        ``publish(kind, payload)`` with kind ``"events"``, ``"poses"`` or ``"vehicles"``: the server puts
+        it on ``world/<kind>`` and records it.
     dry_run : bool
         Nothing is flown (the sink sends nothing): no takeoff, landings over at once.
     """
@@ -133,6 +145,7 @@ class HardwarePlant:
         self._takeoff_error: str | None = None
         self.events = 0
         self.running = False
+        self._sends: dict[int, SendStats] = {}
 
     # ------------------------------------------------------------------------------------ lifecycle
 
@@ -225,21 +238,94 @@ class HardwarePlant:
         except HardwareError as exc:
             log.error("link state from %s: %s", self.sink.name, exc)
             links = {}
-        decision = self.supervisor.step(now, self._poses, links, cmd_in, request, who or "operator")
+        vehicles: dict[int, VehicleStatus] = self._ask("vehicle_status")
+        self._sends = sends = self._ask("send_stats")
+        acks: dict[int, CommandAck] = self._ask("acks")
+        decision = self.supervisor.step(
+            now,
+            self._poses,
+            links,
+            cmd_in,
+            request,
+            who or "operator",
+            vehicles=vehicles,
+            sends=sends,
+            acks=acks,
+        )
         self._decision = decision
         for ev in decision.events:
             self.events += 1
             msg = messages.WorldEvent(tick, t, ev.kind, ev.phase, ev.drones, ev.reason)
             self.publish("events", messages.encode_world_event(msg))
-            level = logging.WARNING if ev.kind in ("land", "estop", "reject", "hold") else logging.INFO
+            warn = ("land", "estop", "reject", "hold", "vehicle", "nack")
+            level = logging.WARNING if ev.kind in warn else logging.INFO
             who = f" drones {list(ev.drones)}" if ev.drones else ""
             log.log(level, "supervisor [%s] %s%s: %s", ev.phase, ev.kind, who, ev.reason)
             emit_status("supervisor", kind=ev.kind, phase=ev.phase, drones=list(ev.drones), reason=ev.reason)
+        self.publish("vehicles", encode_vehicle_report(self._vehicle_report(tick, t, links, vehicles, sends)))
         return {
             "phase": decision.phase,
             "sent": [[i, a.kind] for i, a in sorted(decision.actions.items())],
             "states": [[i, s] for i, s in sorted(decision.states.items())],
         }
+
+    def _ask(self, method: str) -> dict:
+        """A sink's telemetry (``vehicle_status``, ``send_stats``, ``acks``); {} from a sink that has none
+        or fails to answer (its link state still lands a drone it cannot reach)."""
+        fn = getattr(self.sink, method, None)
+        if fn is None:
+            return {}
+        try:
+            return dict(fn())
+        except HardwareError as exc:
+            log.error("%s from %s: %s", method, self.sink.name, exc)
+            return {}
+
+    def _vehicle_report(
+        self,
+        tick: int,
+        t: float,
+        links: Mapping[int, bool],
+        vehicles: Mapping[int, VehicleStatus],
+        sends: Mapping[int, SendStats],
+    ) -> VehicleReport:
+        rows = []
+        states = self.supervisor.states
+        for i in self.ids:
+            st, sn = vehicles.get(i), sends.get(i)
+            rows.append(
+                VehicleRow(
+                    i,
+                    state=states.get(i),
+                    mode=st.mode if st else None,
+                    offboard=st.offboard if st else None,
+                    armed=st.armed if st else None,
+                    landed=st.landed if st else None,
+                    battery_v=st.battery_v if st else None,
+                    battery_v_cell=st.battery_v_per_cell if st else None,
+                    battery_pct=st.battery_pct if st else None,
+                    failsafe=st.failsafe if st else None,
+                    link_ok=bool(links.get(i, False)),
+                    sent=sn.sent if sn else None,
+                    failed=sn.failed if sn else None,
+                    max_gap=sn.max_gap if sn else None,
+                )
+            )
+        return VehicleReport(tick, t, tuple(rows))
+
+    def vehicle_summary(self) -> dict[str, dict[str, Any]]:
+        """Per drone, what actually left for its vehicle over the flight (``swarm fly``'s summary)."""
+        out: dict[str, dict[str, Any]] = {}
+        for i in self.ids:
+            sn = self._sends.get(i)
+            if sn is not None:
+                out[str(i)] = {
+                    "sent": sn.sent,
+                    "failed": sn.failed,
+                    "max_gap": round(sn.max_gap, 4),
+                    "failures": dict(sn.failures),
+                }
+        return out
 
     def apply(self, commands: Mapping[int, Command3]) -> None:
         """Send the decisions to the sink (the supervisor is its only caller)."""
@@ -256,7 +342,7 @@ class HardwarePlant:
         for i, action in decision.actions.items():
             if action.kind == "velocity":
                 self._call("send_velocity", i, *action.u)
-            elif action.kind in ("hover", "land", "estop"):
+            elif action.kind in ("hover", "land", "estop", "release"):
                 self._call(action.kind, i)
 
     def _arm_and_takeoff(self, drones: list[int]) -> None:

@@ -61,6 +61,9 @@ WATCHDOG_S = 0.05
 
 __all__ = ["CMD_QUEUE", "RunStats", "WorldServer"]
 
+#: The hardware-mode messages a plant publishes, by kind: their keys.
+_HARDWARE_KEYS = {"events": keys.world_events, "poses": keys.world_poses, "vehicles": keys.world_vehicles}
+
 #: Exit codes.
 EXIT_OK, EXIT_USAGE, EXIT_STARTUP, EXIT_ERROR = 0, 2, 3, 1
 
@@ -207,11 +210,11 @@ class WorldServer:
             self.plant.request(cmd, "operator (world/ctl)")
 
     def _publish_hardware(self, kind: str, payload: bytes) -> None:
-        """Put a hardware-mode message on ``world/<kind>`` (events, poses) and record it."""
+        """Put a hardware-mode message on ``world/<kind>`` (events, poses, vehicles) and record it."""
         pub = self._hw_pubs.get(kind)
         if pub is not None:
             pub.put(payload)
-        self._record(keys.world_events(self.run) if kind == "events" else keys.world_poses(self.run), payload)
+        self._record(_HARDWARE_KEYS[kind](self.run), payload)
 
     def _on_config_query(self, query: zenoh.Query) -> None:
         query.reply(keys.config(self.run), self._config_payload)
@@ -243,8 +246,7 @@ class WorldServer:
             if self.plant.hardware:
                 hardware.enter_context(s.declare_subscriber(keys.world_ctl(run), self._on_ctl))
                 self._hw_pubs = {
-                    "events": transport.block_publisher(s, keys.world_events(run)),
-                    "poses": transport.block_publisher(s, keys.world_poses(run)),
+                    kind: transport.block_publisher(s, key(run)) for kind, key in _HARDWARE_KEYS.items()
                 }
             config_pub = transport.block_publisher(s, keys.config(run))
             state_pub = transport.block_publisher(s, keys.world_state(run))
@@ -316,6 +318,7 @@ class WorldServer:
                 "phase": self.plant.supervisor.phase,
                 "phases": self.plant.supervisor.reached,
                 "states": {str(k): v for k, v in self.plant.supervisor.states.items()},
+                "vehicles": self.plant.vehicle_summary(),
             }
         return {
             "ticks": st.ticks,

@@ -10,12 +10,12 @@ import pytest
 from swarm_runtime.errors import ScenarioError
 from swarm_runtime.hardware.base import DryRunSink, SupervisorLimits
 from swarm_runtime.hardware.config import (
-    build_sink,
     builtin_hardware_names,
     hardware_from_map,
     hardware_from_toml,
     load_hardware,
 )
+from swarm_runtime.hardware.registry import build_sink
 from swarm_runtime.scenario import load_scenario
 
 

@@ -17,10 +17,11 @@ import pytest
 from helpers import wait_for
 
 from swarm_runtime.hardware.base import HardwareError
-from swarm_runtime.hardware.config import build_sink, build_source, load_hardware
+from swarm_runtime.hardware.config import load_hardware
 from swarm_runtime.hardware.conversions import NedOrigin
 from swarm_runtime.hardware.fake_vehicle import FakeVehicle, fake_endpoint
 from swarm_runtime.hardware.mavlink import MavlinkVehicles, VehicleLink
+from swarm_runtime.hardware.registry import build_sink, build_source
 from swarm_runtime.process import parse_status
 from swarm_runtime.scenario import load_scenario
 
@@ -373,18 +374,19 @@ def test_fake_vehicle_process_reports_and_stops_on_sigterm(tmp_path: Path) -> No
         vehicles.start()
         pose = wait_for(lambda: vehicles.latest().get(0), 5.0, "the fake process's pose")
         assert (pose.x, pose.y) == pytest.approx((2.0, 3.0), abs=0.02)
-        for _ in range(5):
-            vehicles.hover(0)
-        time.sleep(0.2)
+        vehicles.hover(0)  # one command: streamed until the world's stall stops it (stall_timeout 0.5 s)
+        time.sleep(1.0)
+        sent = vehicles.setpoints_sent(0)
+        assert 10 <= sent <= 40  # about 0.5 s at 50 Hz (loose: a loaded machine)
         proc.send_signal(signal.SIGUSR1)
         asked = parse_status(proc.stdout.readline())
-        assert asked["event"] == "fake_status" and asked["vehicles"][0]["setpoints"] == 5
+        assert asked["event"] == "fake_status" and asked["vehicles"][0]["setpoints"] == sent
         proc.send_signal(signal.SIGTERM)
         out, _ = proc.communicate(timeout=10)
         final = parse_status(out.strip().splitlines()[-1])
         assert final["event"] == "fake_status" and final["final"] is True
         (status,) = final["vehicles"]
-        assert status["drone"] == 0 and status["setpoints"] == 5 and status["moved"] == 0.0
+        assert status["drone"] == 0 and status["setpoints"] == sent and status["moved"] == 0.0
         assert proc.returncode == 0
     finally:
         vehicles.close()

@@ -11,9 +11,10 @@ import pytest
 from helpers import wait_for
 
 from swarm_runtime.hardware.base import HardwareError
-from swarm_runtime.hardware.config import build_source, hardware_from_map
+from swarm_runtime.hardware.config import hardware_from_map
 from swarm_runtime.hardware.conversions import RoomTransform, quaternion_yaw
 from swarm_runtime.hardware.mocap import MocapSource
+from swarm_runtime.hardware.registry import build_source
 from swarm_runtime.scenario import scenario_from_map
 
 S = math.sqrt(0.5)

@@ -9,6 +9,7 @@ import signal
 import time
 
 from swarm_runtime.errors import RecordingError, ScenarioError, SwarmError, TransportError
+from swarm_runtime.hardware.base import HardwareError
 from swarm_runtime.process import install_signal_handlers, setup_logging
 from swarm_runtime.scenario import load_scenario, with_overrides
 from swarm_runtime.wire import credentials, keys, transport
@@ -47,7 +48,8 @@ def _hardware(args: argparse.Namespace, scenario):
         if args.dry_run:
             raise ScenarioError("dry-run", "only with --hardware")
         return None
-    from swarm_runtime.hardware.config import build_sink, build_source, load_hardware
+    from swarm_runtime.hardware.config import load_hardware
+    from swarm_runtime.hardware.registry import build_sink, build_source
 
     if scenario.mode != "realtime":
         raise ScenarioError(
@@ -100,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         hardware = _hardware(args, scenario)
-    except ScenarioError as exc:
+    except (ScenarioError, HardwareError) as exc:
         log.error("bad hardware: %s", exc)
         return EXIT_USAGE
     creds = None

@@ -3,9 +3,10 @@ MAVLink), the hardware file, and a fake MAVLink vehicle for rehearsals and tests
 
 One concept a module: :mod:`.base` (the contracts: PoseSource, CommandSink, PoseSample, SupervisorLimits,
 HardwareError, DryRunSink), :mod:`.config` (the hardware file: :func:`~.config.load_hardware`,
-:class:`~.config.HardwareConfig`, :func:`~.config.build_source`, :func:`~.config.build_sink`),
+:class:`~.config.HardwareConfig`; plain data, no backend), :mod:`.registry` (which backend a ``kind``
+names: :func:`~.registry.build_source`, :func:`~.registry.build_sink`),
 :mod:`.conversions` (every frame conversion, once), :mod:`.mocap` (motioncapture), :mod:`.mavlink`
-(pymavlink: PX4 / ArduPilot vehicles, source and sink in one), :mod:`.crazyflie` (cflib, an optional GPL
+(a package; pymavlink: PX4 / ArduPilot vehicles, source and sink in one), :mod:`.crazyflie` (cflib, an optional GPL
 extra imported only there), :mod:`.fake_vehicle` (a fake PX4 on loopback UDP) and :mod:`.commands`
 (``swarm hardware check`` / ``fake``). Built-in hardware files are package data in ``files/``.
 """

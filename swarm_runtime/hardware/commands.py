@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING, TextIO
 from swarm_runtime.scenario import fields
 
 from .base import CommandSink, HardwareError, PoseSample, PoseSource
-from .config import HardwareConfig, build_sink, build_source, load_hardware
+from .config import HardwareConfig, load_hardware
+from .registry import build_sink, build_source
 
 if TYPE_CHECKING:
     from swarm_runtime.scenario import Scenario

@@ -24,6 +24,11 @@ File format::
     autopilot = "px4"               # "px4" (OFFBOARD) | "ardupilot" (GUIDED)
     gcs_system_id = 255             # our own MAVLink system id
     frame = "body_ned"              # or "local_ned" (rotated here by the vehicle's yaw; see hardware.mavlink)
+    setpoint_rate = 50.0            # Hz of the setpoint stream (its own thread, whatever the tick's jitter)
+    stall_timeout = 0.5             # s without a command from the world: the stream stops (the autopilot's
+                                    # own failsafe takes over)
+    forward_mocap = "off"           # "odometry" | "vision": each mocap pose into PX4's estimator (EKF2)
+    battery_cells = 0               # cells per battery (0: unknown; for battery_land's V/cell from a pack)
 
     [mocap_to_room]                 # mocap source: p_room = Rz(yaw) A p_mocap + translation
     yaw_deg = 0.0                   # room angle of the mocap x axis, deg counter-clockwise
@@ -32,6 +37,11 @@ File format::
 
     [supervisor]                    # SupervisorLimits; every field optional
     pose_timeout = 0.3
+    on_vehicle_lost = "hold"        # "hold" | "land-all" | "continue": the others, when one leaves the run
+    battery_land = { v_per_cell = 3.3 }   # and/or percent = 10; {} switches it off
+    height_band = 0.5               # m about takeoff_altitude ...
+    height_band_time = 1.0          # ... for longer than this, s: a vehicle event
+    send_fail_limit = 10            # failed setpoint sends in a row: a vehicle event
 
     [[drones]]                      # one per scenario drone, every one of them
     id = 0                          # the scenario's drone id
@@ -44,6 +54,10 @@ File format::
 
 A field a drone's backends do not use (a ``uri`` with a mavlink sink) is an error: a file says only what
 is flown.
+
+This module is plain data and its validator: it imports no backend. Which backend a ``kind`` names is
+:mod:`swarm_runtime.hardware.registry`'s business (:func:`~swarm_runtime.hardware.registry.build_source`,
+:func:`~swarm_runtime.hardware.registry.build_sink`).
 """
 
 from __future__ import annotations
@@ -60,7 +74,7 @@ from swarm_runtime.errors import ScenarioError
 from swarm_runtime.scenario import fields
 from swarm_runtime.scenario.toml_io import loads_toml, naming_source, read_named_or_file
 
-from .base import CommandSink, DryRunSink, PoseSource, SupervisorLimits
+from .base import ON_VEHICLE_LOST, BatteryLimit, SupervisorLimits
 from .conversions import AXES, NedOrigin, RoomTransform
 
 if TYPE_CHECKING:
@@ -68,6 +82,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "AUTOPILOTS",
+    "FORWARD_MOCAP",
     "MAVLINK_FRAMES",
     "MOCAP_SYSTEMS",
     "SINK_KINDS",
@@ -77,8 +92,6 @@ __all__ = [
     "MavlinkConfig",
     "SinkConfig",
     "SourceConfig",
-    "build_sink",
-    "build_source",
     "builtin_hardware_names",
     "hardware_from_map",
     "hardware_from_toml",
@@ -98,9 +111,13 @@ _MAX_FILE_BYTES = 1024 * 1024
 _TOP_FIELDS = ("name", "description", "source", "sink", "mavlink", "mocap_to_room", "supervisor", "drones")
 _SOURCE_FIELDS = ("kind", "system", "options")
 _SINK_FIELDS = ("kind", "extpos")
-_MAVLINK_FIELDS = ("autopilot", "gcs_system_id", "frame")
+_MAVLINK_FIELDS = (
+    "autopilot", "gcs_system_id", "frame", "setpoint_rate", "stall_timeout", "forward_mocap", "battery_cells"
+)  # fmt: skip
 #: ``[mavlink] frame``: how velocity setpoints are framed (see :mod:`swarm_runtime.hardware.mavlink`).
 MAVLINK_FRAMES = ("body_ned", "local_ned")
+#: ``[mavlink] forward_mocap``: how a mocap pose goes into the vehicle's estimator, or not at all.
+FORWARD_MOCAP = ("off", "odometry", "vision")
 _TRANSFORM_FIELDS = ("yaw_deg", "translation", "axes")
 _SUPERVISOR_FIELDS = tuple(f.name for f in dataclasses.fields(SupervisorLimits))
 _DRONE_FIELDS = ("id", "body", "uri", "system_id", "endpoint", "origin", "north_deg")
@@ -159,11 +176,25 @@ class MavlinkConfig:
     frame : str
         ``"body_ned"`` (MAV_FRAME_BODY_NED, 8) or ``"local_ned"`` (MAV_FRAME_LOCAL_NED, 1, rotated by the
         vehicle's own yaw here).
+    setpoint_rate : float
+        Hz of the setpoint stream.
+    stall_timeout : float
+        s without a command from the world after which a vehicle's stream stops (less than PX4's
+        ``COM_OF_LOSS_T`` of 1 s and ArduPilot's ``GUID_TIMEOUT`` of 3 s: the world's stall shows as a gap).
+    forward_mocap : str
+        ``"off"``, ``"odometry"`` (ODOMETRY) or ``"vision"`` (VISION_POSITION_ESTIMATE): each fresh mocap
+        pose into the vehicle's estimator (a mocap source only).
+    battery_cells : int
+        Cells of each vehicle's battery; 0: unknown (a pack voltage then gives no voltage per cell).
     """
 
     autopilot: str = "px4"
     gcs_system_id: int = 255
     frame: str = "body_ned"
+    setpoint_rate: float = 50.0
+    stall_timeout: float = 0.5
+    forward_mocap: str = "off"
+    battery_cells: int = 0
 
 
 @dataclass(frozen=True)
@@ -338,6 +369,10 @@ def _parse(data: Mapping[str, Any], default_name: str | None) -> HardwareConfig:
     if "mavlink" in data and not uses_mavlink:
         raise ScenarioError("mavlink", "only used with a mavlink source or sink")
     mavlink = _mavlink(data.get("mavlink", {}))
+    if mavlink.forward_mocap != "off" and (source.kind != "mocap" or sink.kind != "mavlink"):
+        raise ScenarioError(
+            "mavlink.forward_mocap", 'only used with source.kind = "mocap" and sink.kind = "mavlink"'
+        )
     if "mocap_to_room" in data and source.kind != "mocap":
         raise ScenarioError("mocap_to_room", 'only used with source.kind = "mocap"')
     transform = _transform(data.get("mocap_to_room", {}))
@@ -393,7 +428,23 @@ def _mavlink(value: Any) -> MavlinkConfig:
     if gcs > 255:
         raise ScenarioError("mavlink.gcs_system_id", f"must be <= 255, got {gcs}")
     frame = fields.choice(value.get("frame", "body_ned"), "mavlink.frame", MAVLINK_FRAMES)
-    return MavlinkConfig(autopilot=autopilot, gcs_system_id=gcs, frame=frame)
+    rate = fields.positive(value.get("setpoint_rate", 50.0), "mavlink.setpoint_rate", " Hz")
+    if not 2.0 < rate <= 500.0:
+        raise ScenarioError(
+            "mavlink.setpoint_rate", f"must be > 2 Hz (PX4's minimum) and <= 500, got {rate:g}"
+        )
+    stall = fields.positive(value.get("stall_timeout", 0.5), "mavlink.stall_timeout", " s")
+    forward = fields.choice(value.get("forward_mocap", "off"), "mavlink.forward_mocap", FORWARD_MOCAP)
+    cells = fields.integer(value.get("battery_cells", 0), "mavlink.battery_cells", 0)
+    return MavlinkConfig(
+        autopilot=autopilot,
+        gcs_system_id=gcs,
+        frame=frame,
+        setpoint_rate=rate,
+        stall_timeout=stall,
+        forward_mocap=forward,
+        battery_cells=cells,
+    )
 
 
 def _transform(value: Any) -> RoomTransform:
@@ -415,6 +466,12 @@ def _supervisor(value: Any) -> SupervisorLimits:
         name = f"supervisor.{key}"
         if key == "geofence_margin":
             values[key] = fields.non_negative(value[key], name, " m")
+        elif key == "on_vehicle_lost":
+            values[key] = fields.choice(value[key], name, ON_VEHICLE_LOST)
+        elif key == "battery_land":
+            values[key] = _battery_land(value[key], name)
+        elif key == "send_fail_limit":
+            values[key] = fields.integer(value[key], name, 1)
         else:
             values[key] = fields.positive(value[key], name, " m/s" if key == "max_speed" else "")
     limits = SupervisorLimits(**values)
@@ -424,6 +481,21 @@ def _supervisor(value: Any) -> SupervisorLimits:
             f"must be < takeoff_altitude ({limits.takeoff_altitude}), got {limits.altitude_tolerance}",
         )
     return limits
+
+
+def _battery_land(value: Any, name: str) -> BatteryLimit:
+    fields.table(value, name, ("v_per_cell", "percent"))
+    v = value.get("v_per_cell")
+    pct = value.get("percent")
+    if v is not None:
+        v = fields.positive(v, f"{name}.v_per_cell", " V")
+        if v > 5.0:
+            raise ScenarioError(f"{name}.v_per_cell", f"a cell's voltage, at most 5 V, got {v:g}")
+    if pct is not None:
+        pct = fields.non_negative(pct, f"{name}.percent", " %")
+        if pct > 100.0:
+            raise ScenarioError(f"{name}.percent", f"must be <= 100, got {pct:g}")
+    return BatteryLimit(v_per_cell=v, percent=pct)
 
 
 def _endpoint(value: Any, name: str) -> str:
@@ -520,58 +592,3 @@ def _drones(value: Any, source: SourceConfig, sink: SinkConfig) -> tuple[DroneHa
             )
         )
     return tuple(out)
-
-
-# --------------------------------------------------------------------------------------------- backends
-
-
-def build_source(hw: HardwareConfig, scenario: Scenario | None = None) -> PoseSource:
-    """The pose source the file names, for its drones (not started).
-
-    Raises
-    ------
-    ScenarioError
-        As :meth:`HardwareConfig.check_against`, when a scenario is given.
-    """
-    if scenario is not None:
-        hw.check_against(scenario)
-    if hw.source.kind == "mocap":
-        from .mocap import MocapSource
-
-        return MocapSource.from_config(hw)
-    from .mavlink import MavlinkVehicles
-
-    return MavlinkVehicles.from_config(hw)
-
-
-def build_sink(
-    hw: HardwareConfig,
-    scenario: Scenario | None = None,
-    source: PoseSource | None = None,
-    *,
-    dry_run: bool = False,
-) -> CommandSink:
-    """The command sink the file names (not started).
-
-    With a mavlink source and a mavlink sink, the source object itself is returned: one connection per
-    vehicle serves both. With ``dry_run`` a :class:`~swarm_runtime.hardware.base.DryRunSink` (nothing is
-    sent; a mavlink source still sends its ground-station HEARTBEAT, which it needs to hear the vehicles).
-
-    Raises
-    ------
-    ScenarioError
-        As :meth:`HardwareConfig.check_against`, when a scenario is given.
-    """
-    if scenario is not None:
-        hw.check_against(scenario)
-    if dry_run:
-        return DryRunSink(hw.drone_ids)
-    if hw.sink.kind == "mavlink":
-        from .mavlink import MavlinkVehicles
-
-        if isinstance(source, MavlinkVehicles):
-            return source
-        return MavlinkVehicles.from_config(hw)
-    from .crazyflie import CrazyflieSink
-
-    return CrazyflieSink.from_config(hw)

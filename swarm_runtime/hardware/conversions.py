@@ -8,7 +8,9 @@ counter-clockwise. Each vendor frame enters or leaves through one function here:
   the room (:class:`RoomTransform`, :func:`mocap_to_room`), with an optional y-up axis convention.
 - MAVLink (NED: x north, y east, z down, yaw clockwise seen from above): :func:`ned_to_room` /
   :func:`room_to_ned` through each vehicle's local-origin placement (:class:`NedOrigin`), and the body
-  command to ``MAV_FRAME_BODY_NED`` (:func:`body_to_mavlink_body_ned`).
+  command to ``MAV_FRAME_BODY_NED`` (:func:`body_to_mavlink_body_ned`); a room pose (mocap) into a vehicle's
+  estimator as NED position and FRD-body-in-NED orientation (:func:`room_pose_to_ned`,
+  :func:`quaternion_to_euler`).
 - Crazyflie: the body command to a hover setpoint (:func:`body_to_crazyflie_hover`).
 """
 
@@ -30,7 +32,10 @@ __all__ = [
     "mocap_to_room",
     "ned_to_room",
     "quaternion_multiply",
+    "quaternion_to_euler",
     "quaternion_yaw",
+    "room_orientation_to_ned",
+    "room_pose_to_ned",
     "room_to_ned",
     "room_velocity_to_ned",
     "yaw_quaternion",
@@ -229,3 +234,47 @@ def body_to_crazyflie_hover(vx: float, vy: float, omega: float) -> tuple[float, 
         m/s, m/s, deg/s counter-clockwise.
     """
     return (vx, vy, math.degrees(omega))
+
+
+def room_orientation_to_ned(origin: NedOrigin, q_room: Quaternion) -> Quaternion:
+    """A body's room-frame orientation (FLU body, z-up room) as an FRD body in the vehicle's NED frame.
+
+    ``q_ned = q(NED <- room) * q_room * q(FLU <- FRD)``: the room -> NED rotation is a half turn about the
+    horizontal axis half-way between room x and north (``(0, cos(n/2), sin(n/2), 0)`` for north at room
+    angle ``n``), FRD -> FLU a half turn about the forward axis (``(0, 1, 0, 0)``). Returned with ``w >= 0``.
+    """
+    n = origin.north
+    q = quaternion_multiply((0.0, math.cos(n / 2.0), math.sin(n / 2.0), 0.0), q_room)
+    q = quaternion_multiply(q, (0.0, 1.0, 0.0, 0.0))
+    norm = math.sqrt(sum(c * c for c in q))
+    sign = 1.0 if q[0] >= 0.0 else -1.0
+    return tuple(sign * c / norm for c in q)  # type: ignore[return-value]
+
+
+def room_pose_to_ned(
+    origin: NedOrigin,
+    x: float,
+    y: float,
+    z: float,
+    theta: float,
+    orientation: Quaternion | None = None,
+) -> tuple[tuple[float, float, float], Quaternion]:
+    """A room pose (motion capture) as what a PX4 estimator takes (ODOMETRY / VISION_POSITION_ESTIMATE):
+    NED position ``(north, east, down)`` and the FRD body's orientation in NED ``(w, x, y, z)``.
+
+    ``orientation`` is the full room-frame orientation when the source measures it; without it the body
+    is taken as level with yaw ``theta``.
+    """
+    north, east, down, _ = room_to_ned(origin, x, y, theta, z)
+    q_room = orientation if orientation is not None else yaw_quaternion(theta)
+    return (north, east, down), room_orientation_to_ned(origin, q_room)
+
+
+def quaternion_to_euler(q: Quaternion) -> tuple[float, float, float]:
+    """``(roll, pitch, yaw)`` (z-y-x Euler, rad) of a ``(w, x, y, z)`` quaternion (VISION_POSITION_ESTIMATE's
+    angles: for an FRD body in NED, roll right-wing-down, pitch nose-up, yaw clockwise from north)."""
+    w, x, y, z = q
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw

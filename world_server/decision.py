@@ -100,14 +100,18 @@ class Decision:
         The decisions taken this tick, in order.
     states : dict of int to str
         Each drone's state after this tick.
+    waiting : bool
+        An operator's request still waits for its vehicles' answers (the world ticks on until they come).
     """
 
     phase: str
     actions: dict[int, Action]
     events: tuple[SupervisorEvent, ...]
     states: dict[int, str]
+    waiting: bool = False
 
     @property
     def done(self) -> bool:
-        """True once the flight is over (everyone landed, stopped or lost, or it never started)."""
-        return self.phase == "done"
+        """True once the flight is over (everyone landed, stopped or lost, or it never started) and no
+        operator request waits for its vehicles' answers."""
+        return self.phase == "done" and not self.waiting

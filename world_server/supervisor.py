@@ -349,7 +349,7 @@ class Supervisor:
                 self._event("nack", settled.failed, f"{settled.request}: not acknowledged: {said}")
             who = f"drones {list(settled.accepted)}" if settled.accepted else "no drone"
             self._event("ack", settled.accepted, f"{settled.request}: acknowledged by {who}")
-        return Decision(self.phase, actions, tuple(self._events), self.states)
+        return Decision(self.phase, actions, tuple(self._events), self.states, self._acks.request is not None)
 
     def _request(self, request: str, requested_by: str, now: float) -> None:
         self._event("request", (), f"{requested_by}: {request}")

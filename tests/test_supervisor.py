@@ -234,7 +234,8 @@ def test_estop_stops_every_motor(when: str) -> None:
     if when == "landing":
         f.tick("stop")
     d = f.tick("estop")
-    assert d.done and {a.kind for a in d.actions.values()} == {"estop"}
+    # the flight is over, but the world ticks on until the vehicles answered (no sink here: 3 s)
+    assert d.phase == "done" and d.waiting and {a.kind for a in d.actions.values()} == {"estop"}
     assert set(d.states.values()) == {"stopped"}
     d = f.tick()
     assert {a.kind for a in d.actions.values()} == {"none"}

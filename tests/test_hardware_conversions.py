@@ -14,7 +14,10 @@ from swarm_runtime.hardware.conversions import (
     body_to_mavlink_body_ned,
     mocap_to_room,
     ned_to_room,
+    quaternion_to_euler,
     quaternion_yaw,
+    room_orientation_to_ned,
+    room_pose_to_ned,
     room_to_ned,
     room_velocity_to_ned,
     yaw_quaternion,
@@ -104,3 +107,72 @@ def test_body_to_crazyflie_hover_signs_and_units() -> None:
     assert yawrate == pytest.approx(
         45.0
     )  # deg/s, counter-clockwise positive (cflib start_turn_left sends +rate)
+
+
+# ------------------------------------------------------------------ a mocap pose into PX4's estimator
+
+
+def _rotate(q, v):
+    """Vector ``v`` rotated by the ``(w, x, y, z)`` quaternion ``q``."""
+    w, x, y, z = q
+    r = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ]
+    return tuple(sum(r[i][k] * v[k] for k in range(3)) for i in range(3))
+
+
+def _axis_angle(axis, angle):
+    s = math.sin(angle / 2)
+    return (math.cos(angle / 2), axis[0] * s, axis[1] * s, axis[2] * s)
+
+
+def test_room_pose_to_ned_position_signs() -> None:
+    o = NedOrigin()  # north along room x, east along room -y
+    (n, e, d), q = room_pose_to_ned(o, 2.0, 1.0, 1.5, 0.0)
+    assert (n, e, d) == pytest.approx((2.0, -1.0, -1.5))  # room +y is west; up is -down
+    assert q == pytest.approx((1.0, 0.0, 0.0, 0.0))  # level, facing north: FRD = NED
+    placed = NedOrigin(x=1.0, y=1.0, north=math.pi / 2)  # north along room +y
+    (n, e, d), _ = room_pose_to_ned(placed, 1.0, 3.0, 0.0, 0.0)
+    assert (n, e, d) == pytest.approx((2.0, 0.0, 0.0))
+
+
+@pytest.mark.parametrize(("theta", "yaw_ned"), [(math.pi / 2, -math.pi / 2), (-0.3, 0.3), (math.pi, math.pi)])
+def test_room_yaw_counter_clockwise_is_ned_yaw_clockwise(theta: float, yaw_ned: float) -> None:
+    _, q = room_pose_to_ned(NedOrigin(), 0.0, 0.0, 1.0, theta)
+    roll, pitch, yaw = quaternion_to_euler(q)
+    assert (roll, pitch) == pytest.approx((0.0, 0.0), abs=1e-12)
+    assert math.remainder(yaw - yaw_ned, 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_nose_up_in_the_room_is_positive_pitch_in_ned() -> None:
+    # a rotation about the room body's left (+y) axis by -0.2 rad lifts the nose (x towards +z)
+    q_room = _axis_angle((0.0, 1.0, 0.0), -0.2)
+    assert _rotate(q_room, (1.0, 0.0, 0.0))[2] > 0
+    _, q = room_pose_to_ned(NedOrigin(), 0.0, 0.0, 1.0, 0.0, q_room)
+    roll, pitch, yaw = quaternion_to_euler(q)
+    assert pitch == pytest.approx(0.2) and roll == pytest.approx(0.0, abs=1e-12)
+    assert _rotate(q, (1.0, 0.0, 0.0))[2] < 0  # the FRD forward axis points up: negative down
+
+
+def test_left_wing_up_in_the_room_is_positive_roll_in_ned() -> None:
+    # about the room body's forward axis by +0.3 rad: the left wing (+y) goes up, the right one down
+    q_room = _axis_angle((1.0, 0.0, 0.0), 0.3)
+    _, q = room_pose_to_ned(NedOrigin(), 0.0, 0.0, 1.0, 0.0, q_room)
+    roll, pitch, _ = quaternion_to_euler(q)
+    assert roll == pytest.approx(0.3) and pitch == pytest.approx(0.0, abs=1e-12)
+    assert _rotate(q, (0.0, 1.0, 0.0))[2] > 0  # the FRD right axis points down
+
+
+def test_room_orientation_to_ned_with_north_elsewhere() -> None:
+    # north along room +y: a body facing room +y faces north (yaw 0); one facing room +x faces east (+90 deg)
+    o = NedOrigin(north=math.pi / 2)
+    assert quaternion_to_euler(room_orientation_to_ned(o, yaw_quaternion(math.pi / 2)))[2] == pytest.approx(
+        0.0
+    )
+    assert quaternion_to_euler(room_orientation_to_ned(o, yaw_quaternion(0.0)))[2] == pytest.approx(
+        math.pi / 2
+    )
+    q = room_orientation_to_ned(o, _axis_angle((0.3, -0.5, 0.8), 1.1))
+    assert sum(c * c for c in q) == pytest.approx(1.0) and q[0] >= 0

@@ -15,6 +15,7 @@ import contextlib
 import errno
 import os
 import threading
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -23,12 +24,12 @@ os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY (id 331) is MAVLink 2 only
 
 from pymavlink import mavutil  # noqa: E402
 
-from ..base import HardwareError  # noqa: E402
+from ..base import HardwareError, SendStats  # noqa: E402
 from ..conversions import NedOrigin  # noqa: E402
 
 mavlink = mavutil.mavlink
 
-__all__ = ["CountingPort", "Link", "VehicleLink", "open_link"]
+__all__ = ["CountingPort", "Link", "SendCounter", "VehicleLink", "open_link"]
 
 #: The outcome of a message no socket call was made for (a ``udpin`` endpoint nobody has written to).
 NO_PEER = "no peer yet"
@@ -136,3 +137,30 @@ def open_link(endpoint: str, source_system: int) -> Link:
     except (OSError, ValueError) as exc:
         raise HardwareError(f"mavlink: cannot open {endpoint}: {exc}") from None
     return Link(conn, endpoint)
+
+
+class SendCounter:
+    """What actually left for one vehicle: setpoints sent whole, failed sends by why, the largest gap
+    between two good ones (not thread-safe: the owner locks)."""
+
+    def __init__(self) -> None:
+        self.sent = 0
+        self.failed = 0
+        self.consecutive = 0
+        self.max_gap = 0.0
+        self.last: float | None = None
+        self.failures: Counter[str] = Counter()
+
+    def record(self, outcome: str, now: float) -> None:
+        if outcome == "ok":
+            if self.last is not None:
+                self.max_gap = max(self.max_gap, now - self.last)
+            self.sent, self.consecutive, self.last = self.sent + 1, 0, now
+        else:
+            self.failed += 1
+            self.consecutive += 1
+            self.failures[outcome] += 1
+
+    def snapshot(self, drone: int) -> SendStats:
+        return SendStats(drone, self.sent, self.failed, self.consecutive, self.max_gap, self.last,
+                         dict(self.failures))  # fmt: skip

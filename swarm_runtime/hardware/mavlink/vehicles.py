@@ -11,7 +11,6 @@ import logging
 import math
 import threading
 import time
-from collections import Counter
 from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -21,11 +20,10 @@ from ..conversions import (
     body_ned_to_local_ned,
     body_to_mavlink_body_ned,
     ned_to_room,
-    quaternion_to_euler,
-    room_pose_to_ned,
 )
 from .acks import CommandTracker, result_name
-from .link import Link, VehicleLink, mavlink, open_link
+from .forward import send_pose
+from .link import Link, SendCounter, VehicleLink, mavlink, open_link
 from .streamer import SetpointStreamer
 from .telemetry import VehicleState, VehicleTelemetry
 
@@ -56,32 +54,6 @@ class _TakeoffAbortedError(Exception):
     """A drone was landed or stopped while :meth:`MavlinkVehicles.arm_and_takeoff` worked on it."""
 
 
-class _Sends:
-    """What actually left for one vehicle (guarded by the owner's lock)."""
-
-    def __init__(self) -> None:
-        self.sent = 0
-        self.failed = 0
-        self.consecutive = 0
-        self.max_gap = 0.0
-        self.last: float | None = None
-        self.failures: Counter[str] = Counter()
-
-    def record(self, outcome: str, now: float) -> None:
-        if outcome == "ok":
-            if self.last is not None:
-                self.max_gap = max(self.max_gap, now - self.last)
-            self.sent, self.consecutive, self.last = self.sent + 1, 0, now
-        else:
-            self.failed += 1
-            self.consecutive += 1
-            self.failures[outcome] += 1
-
-    def snapshot(self, drone: int) -> SendStats:
-        return SendStats(drone, self.sent, self.failed, self.consecutive, self.max_gap, self.last,
-                         dict(self.failures))  # fmt: skip
-
-
 class _Vehicle:
     """One vehicle's mutable state (guarded by the owner's lock)."""
 
@@ -94,7 +66,7 @@ class _Vehicle:
         self.landing = False  # landed, stopped or released: no more setpoints
         self.released = False
         self.target: tuple[float, float, float] | None = None  # body (vx, vy, omega), the newest command
-        self.sends = _Sends()
+        self.sends = SendCounter()
         self.forwarded_stamp = -math.inf
         self.forward_failed = 0
 
@@ -296,22 +268,10 @@ class MavlinkVehicles:
             self._forward(v, pose)
 
     def _forward(self, v: _Vehicle, pose: PoseSample) -> None:
-        (n, e, d), q = room_pose_to_ned(v.link.origin, pose.x, pose.y, pose.z, pose.theta, pose.orientation)
-        usec = int(pose.stamp * 1e6)
         link = self._conns.get(v.link.endpoint)
         if link is None:
             return
-        unknown = [math.nan] + [0.0] * 20  # covariance unknown: the estimator's own noise parameters
-        if self.forward_mocap == "odometry":
-            outcome = link.send(
-                "odometry_send",
-                usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, n, e, d, list(q),
-                math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, unknown, unknown,
-                0, mavlink.MAV_ESTIMATOR_TYPE_VISION, 100,
-            )  # fmt: skip
-        else:
-            roll, pitch, yaw = quaternion_to_euler(q)
-            outcome = link.send("vision_position_estimate_send", usec, n, e, d, roll, pitch, yaw, unknown, 0)
+        outcome = send_pose(link, self.forward_mocap, v.link.origin, pose)
         if outcome != "ok":
             with self._lock:
                 v.forward_failed += 1

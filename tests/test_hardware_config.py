@@ -121,6 +121,22 @@ def _drones_with(i: int, **entry):
         (_mavlink_map(supervisor={"max_speed": -0.1}), "supervisor.max_speed"),
         (_mavlink_map(supervisor={"takeoff_altitude": 0.1}), "supervisor.altitude_tolerance"),
         (_mavlink_map(supervisor={"timeout": 1}), "supervisor.timeout"),
+        (_mavlink_map(supervisor={"on_vehicle_lost": "panic"}), "supervisor.on_vehicle_lost"),
+        (_mavlink_map(supervisor={"battery_land": 3.3}), "supervisor.battery_land"),
+        (_mavlink_map(supervisor={"battery_land": {"volts": 3.3}}), "supervisor.battery_land.volts"),
+        (
+            _mavlink_map(supervisor={"battery_land": {"v_per_cell": 14.8}}),
+            "supervisor.battery_land.v_per_cell",
+        ),
+        (_mavlink_map(supervisor={"battery_land": {"percent": 120}}), "supervisor.battery_land.percent"),
+        (_mavlink_map(supervisor={"height_band": 0}), "supervisor.height_band"),
+        (_mavlink_map(supervisor={"send_fail_limit": 0}), "supervisor.send_fail_limit"),
+        (_mavlink_map(supervisor={"send_fail_limit": 2.5}), "supervisor.send_fail_limit"),
+        (_mavlink_map(mavlink={"setpoint_rate": 1.0}), "mavlink.setpoint_rate"),
+        (_mavlink_map(mavlink={"stall_timeout": 0}), "mavlink.stall_timeout"),
+        (_mavlink_map(mavlink={"forward_mocap": "bridge"}), "mavlink.forward_mocap"),
+        (_mavlink_map(mavlink={"forward_mocap": "odometry"}), "mavlink.forward_mocap"),  # no mocap source
+        (_mavlink_map(mavlink={"battery_cells": -1}), "mavlink.battery_cells"),
         (_mavlink_map(drones=[]), "drones"),
         (_mavlink_map(drones={"id": 0}), "drones"),
         (_drones_with(0, id=-1), "drones[0].id"),
@@ -217,3 +233,49 @@ def test_dry_run_sink_sends_nothing_and_counts() -> None:
     assert sink.links_up() == {0: True, 1: True, 2: True}
     assert sink.calls["send_velocity"] == 1 and sink.calls["arm_and_takeoff"] == 1
     assert sink.last_velocity == {1: (0.2, 0.0, 0.1)}
+
+
+def test_the_vehicle_watch_and_stream_fields() -> None:
+    from swarm_runtime.hardware.base import BatteryLimit
+
+    hw = hardware_from_map(
+        _mavlink_map(
+            supervisor={"on_vehicle_lost": "land-all", "battery_land": {"percent": 20}, "send_fail_limit": 4},
+            mavlink={"setpoint_rate": 30.0, "stall_timeout": 0.4, "battery_cells": 3},
+        ),
+        default_name="t",
+    )
+    assert hw.supervisor.on_vehicle_lost == "land-all" and hw.supervisor.send_fail_limit == 4
+    assert hw.supervisor.battery_land == BatteryLimit(v_per_cell=None, percent=20.0)
+    assert (hw.mavlink.setpoint_rate, hw.mavlink.stall_timeout, hw.mavlink.battery_cells) == (30.0, 0.4, 3)
+    off = hardware_from_map(_mavlink_map(supervisor={"battery_land": {}}), default_name="t")
+    assert off.supervisor.battery_land.breached(2.0, 0.0) is None
+    default = load_hardware("fake-mavlink").supervisor
+    assert default.on_vehicle_lost == "hold" and default.battery_land.v_per_cell == 3.3
+    assert load_hardware("px4-mocap").mavlink.forward_mocap == "odometry"
+
+
+def test_the_registry_names_what_is_unknown_and_what_is_there() -> None:
+    from swarm_runtime.hardware import registry
+    from swarm_runtime.hardware.base import HardwareError
+    from swarm_runtime.hardware.config import SINK_KINDS, SOURCE_KINDS
+
+    assert set(registry.SOURCES) == set(SOURCE_KINDS) and set(registry.SINKS) == set(SINK_KINDS)
+    with pytest.raises(HardwareError, match=r"sink 'ros': unknown or not installed: .*; available: mavlink"):
+        registry.backend("sink", "ros")
+    assert registry.backend("source", "mavlink").__name__ == "MavlinkVehicles"
+    assert "mocap" in registry.available("source")
+
+
+def test_the_hardware_file_imports_no_backend() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; import swarm_runtime.hardware.config as c; c.load_hardware('fake-mavlink');"
+        "bad = [m for m in ('swarm_runtime.hardware.mavlink', 'swarm_runtime.hardware.mocap',"
+        " 'swarm_runtime.hardware.crazyflie', 'swarm_runtime.hardware.registry', 'pymavlink') if m in sys.modules];"
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stdout + done.stderr

@@ -22,7 +22,7 @@ from .base import HardwareError, PoseSample
 from .conversions import RoomTransform, mocap_rotation_to_room, mocap_to_room
 
 if TYPE_CHECKING:
-    from .config import HardwareConfig
+    from .config_types import HardwareConfig
 
 log = logging.getLogger("swarm.hardware.mocap")
 

@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
 from ..base import CommandAck, HardwareError, PoseSample, SendStats, VehicleStatus
-from ..config import FORWARD_MOCAP
+from ..config_types import FORWARD_MOCAP
 from ..conversions import (
     body_ned_to_local_ned,
     body_to_mavlink_body_ned,
@@ -28,7 +28,7 @@ from .streamer import SetpointStreamer
 from .telemetry import VehicleState, VehicleTelemetry
 
 if TYPE_CHECKING:
-    from ..config import HardwareConfig
+    from ..config_types import HardwareConfig
 
 log = logging.getLogger("swarm.hardware.mavlink")
 

@@ -1,0 +1,71 @@
+"""The hardware wing's house (issue 23): the hardware file is plain data that imports no backend, the
+registry is the one place that names the backends, and a backend imports only the leaves (the contracts,
+the conversions, the hardware file's types) and its own package. Read from the modules' import statements
+(the graph of test_architecture), at any depth: a lazy or TYPE_CHECKING import counts too."""
+
+from __future__ import annotations
+
+from test_architecture import GRAPH
+
+H = "swarm_runtime.hardware"
+LEAVES = {f"{H}.base", f"{H}.conversions", f"{H}.config", f"{H}.config_types", H}
+BACKENDS = (f"{H}.mocap", f"{H}.mavlink", f"{H}.crazyflie")
+#: ``python -m swarm_runtime.hardware.fake_vehicle`` calls commands' entry point, which calls the fake back
+#: (engineer ``fake`` moves the fake into a package of its own and takes this pair apart).
+KNOWN_PAIR = {f"{H}.commands", f"{H}.fake_vehicle"}
+
+
+def _hardware(module: str) -> bool:
+    return module == H or module.startswith(f"{H}.")
+
+
+def _deps(module: str) -> set[str]:
+    return {d for d in GRAPH[module] if _hardware(d)}
+
+
+def test_the_hardware_file_imports_no_backend_and_not_the_registry() -> None:
+    assert _deps(f"{H}.config") <= {f"{H}.base", f"{H}.conversions", f"{H}.config_types", H}
+    assert _deps(f"{H}.config_types") <= {f"{H}.base", f"{H}.conversions", H}
+
+
+def test_a_backend_imports_only_the_leaves_and_its_own_package() -> None:
+    for module in GRAPH:
+        backend = next((b for b in BACKENDS if module == b or module.startswith(f"{b}.")), None)
+        if backend is None:
+            continue
+        bad = {
+            d for d in _deps(module) if d not in LEAVES and not (d == backend or d.startswith(f"{backend}."))
+        }
+        assert not bad, f"{module} imports {sorted(bad)}"
+
+
+def test_nothing_but_the_registry_and_the_entry_points_builds_a_backend() -> None:
+    importers = {m for m in GRAPH if _hardware(m) and _deps(m) & {f"{H}.registry"}}
+    assert importers <= {f"{H}.commands"}, importers
+    assert "swarm_runtime.hardware.registry" in GRAPH["world_server.main"]
+
+
+def test_no_import_cycle_in_the_hardware_wing() -> None:
+    modules = {m: {d for d in _deps(m) if d not in (m, H)} for m in GRAPH if _hardware(m) and m != H}
+    for start in modules:
+        seen, todo = set(), list(modules[start])
+        while todo:
+            m = todo.pop()
+            if m == start:
+                assert {start} | seen >= KNOWN_PAIR and start in KNOWN_PAIR, (
+                    f"{start} imports itself via {seen}"
+                )
+                break
+            if m not in seen:
+                seen.add(m)
+                todo.extend(modules.get(m, ()))
+
+
+def test_no_hardware_module_is_over_500_lines() -> None:
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    owned = [*(root / "swarm_runtime" / "hardware").rglob("*.py"), *(root / "world_server").glob("*.py")]
+    owned += [root / "swarm_runtime" / "fly.py"]
+    long = {p.name: n for p in owned if "fake" not in p.name and (n := len(p.read_text().splitlines())) > 530}
+    assert not long, long

@@ -16,7 +16,7 @@ import pytest
 
 from swarm_runtime.errors import ScenarioError
 from swarm_runtime.hardware.commands import hardware_check
-from swarm_runtime.hardware.fake_vehicle import FakeVehicle
+from swarm_runtime.hardware.fake import FakeVehicle
 from swarm_runtime.process import parse_status
 from swarm_runtime.scenario import scenario_from_map
 
@@ -139,7 +139,7 @@ def test_hardware_fake_process_with_only(tmp_path: Path) -> None:
         [
             sys.executable,
             "-m",
-            "swarm_runtime.hardware.fake_vehicle",
+            "swarm_runtime.hardware.fake",
             str(scenario),
             "--hardware",
             str(hw),
@@ -176,7 +176,7 @@ def test_hardware_fake_refuses_a_scenario_it_does_not_map(tmp_path: Path) -> Non
         [
             sys.executable,
             "-m",
-            "swarm_runtime.hardware.fake_vehicle",
+            "swarm_runtime.hardware.fake",
             "paper-validation",
             "--hardware",
             str(hw),

@@ -19,7 +19,7 @@ from helpers import wait_for
 from swarm_runtime.hardware.base import HardwareError
 from swarm_runtime.hardware.config import build_sink, build_source, load_hardware
 from swarm_runtime.hardware.conversions import NedOrigin
-from swarm_runtime.hardware.fake_vehicle import FakeVehicle, fake_endpoint
+from swarm_runtime.hardware.fake import FakeVehicle, fake_endpoint
 from swarm_runtime.hardware.mavlink import MavlinkVehicles, VehicleLink
 from swarm_runtime.process import parse_status
 from swarm_runtime.scenario import load_scenario
@@ -78,12 +78,28 @@ def test_heartbeat_pose_and_link(pair) -> None:
     assert state.mode == "AUTO.LOITER" and not state.armed and state.heartbeat_age < 1.5
 
 
-def test_offboard_is_refused_before_setpoints_stream(pair) -> None:
+def test_offboard_is_accepted_as_px4_accepts_it(pair) -> None:
+    """PX4's rule (Commander / UserModeIntention, offboardCheck): disarmed, any mode change is accepted, but
+    arming in OFFBOARD needs the offboard signal; armed, OFFBOARD needs a setpoint younger than COM_OF_LOSS_T,
+    and one is enough (no onset delay)."""
     fake, vehicles = pair
     wait_for(lambda: vehicles.links_up()[0], 5.0, "the fake's heartbeat")
+    vehicles._command_blocking(0, 176, 1, 6, 0, keep_streaming=[], timeout=1.0)  # disarmed: accepted
+    assert fake.mode == "OFFBOARD" and fake.setpoints == 0
     with pytest.raises(HardwareError, match="TEMPORARILY_REJECTED"):
-        vehicles._command_blocking(0, 176, 1, 6, 0, keep_streaming=[], timeout=1.0)
-    assert fake.mode == "AUTO.LOITER" and fake.setpoints == 0
+        vehicles._command_blocking(0, 400, 1, 0, keep_streaming=[], timeout=1.0)  # no offboard signal
+    assert not fake.armed
+    vehicles._command_blocking(0, 176, 1, 4, 3, keep_streaming=[], timeout=1.0)  # AUTO.LOITER
+    vehicles._command_blocking(0, 400, 1, 0, keep_streaming=[], timeout=1.0)  # armed in Hold, on the ground
+    with pytest.raises(HardwareError, match="TEMPORARILY_REJECTED"):
+        vehicles._command_blocking(0, 176, 1, 6, 0, keep_streaming=[], timeout=1.0)  # armed, no signal
+    vehicles.hover(0)  # one setpoint
+    vehicles._command_blocking(0, 176, 1, 6, 0, keep_streaming=[], timeout=1.0)
+    assert fake.mode == "OFFBOARD" and fake.armed and fake.setpoints == 1
+    vehicles._command_blocking(0, 400, 0, 0, keep_streaming=[], timeout=1.0)  # disarm on the ground
+    assert not fake.armed
+    causes = [c["cause"] for c in fake.status()["changes"]]
+    assert all("from 255/" in c for c in causes[:4]), causes  # each change names the command's sender
     # arm_and_takeoff streams first: then OFFBOARD and arming are accepted
     vehicles.arm_and_takeoff([0], 1.0, 2.0)
     assert fake.mode == "OFFBOARD" and fake.armed
@@ -156,7 +172,7 @@ def test_ardupilot_guided_takeoff_velocity_guid_timeout_and_land() -> None:
     vehicles.start()
     try:
         wait_for(
-            lambda: _pose(vehicles) and vehicles.state(0).mode == "LOITER", 5.0, "an ArduCopter heartbeat"
+            lambda: _pose(vehicles) and vehicles.state(0).mode == "STABILIZE", 5.0, "an ArduCopter heartbeat"
         )
         vehicles.arm_and_takeoff([0], 0.5, 1.0)
         assert fake.armed and fake.commands[22] == 1  # MAV_CMD_NAV_TAKEOFF
@@ -195,18 +211,20 @@ def test_local_ned_frame_is_rotated_by_the_vehicles_yaw() -> None:
 
 
 def test_an_unsupported_frame_does_not_keep_the_offboard_stream(pair) -> None:
-    """PX4 drops frame 9 (BODY_OFFSET_NED) before it counts as an offboard setpoint; so does the fake."""
+    """PX4 drops frame 9 (BODY_OFFSET_NED) before it counts as an offboard setpoint; so does the fake: armed,
+    OFFBOARD stays refused while only frame-9 setpoints stream."""
     fake, vehicles = pair
     wait_for(lambda: vehicles.links_up()[0], 5.0, "the fake's heartbeat")
+    vehicles._command_blocking(0, 400, 1, 0, keep_streaming=[], timeout=1.0)  # armed in Hold, on the ground
     conn, lock, link = vehicles._conn_of(0)
-    t_end = time.monotonic() + 1.3
+    t_end = time.monotonic() + 1.0
     while time.monotonic() < t_end:
         with lock:
             conn.mav.set_position_target_local_ned_send(0, 7, 1, 9, 1479, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
         time.sleep(0.05)
     with pytest.raises(HardwareError, match="TEMPORARILY_REJECTED"):
         vehicles._command_blocking(0, 176, 1, 6, 0, keep_streaming=[], timeout=1.0)
-    assert fake.setpoints >= 20 and fake.mode == "AUTO.LOITER"
+    assert fake.setpoints >= 15 and fake.mode == "AUTO.LOITER"
 
 
 def test_an_estop_during_the_arming_is_not_overtaken_by_it(pair) -> None:
@@ -339,7 +357,7 @@ def test_mavlink_source_and_sink_share_one_object() -> None:
 
 
 def test_fake_vehicle_process_reports_and_stops_on_sigterm(tmp_path: Path) -> None:
-    """``python -m swarm_runtime.hardware.fake_vehicle`` as its own process, one drone of the scenario."""
+    """``python -m swarm_runtime.hardware.fake`` as its own process, one drone of the scenario."""
     port = _free_udp_port()
     hw_file = tmp_path / "hw.toml"
     hw_file.write_text(
@@ -355,7 +373,7 @@ def test_fake_vehicle_process_reports_and_stops_on_sigterm(tmp_path: Path) -> No
         [
             sys.executable,
             "-m",
-            "swarm_runtime.hardware.fake_vehicle",
+            "swarm_runtime.hardware.fake",
             str(scenario_file),
             "--hardware",
             str(hw_file),

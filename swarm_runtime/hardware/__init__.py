@@ -6,6 +6,6 @@ HardwareError, DryRunSink), :mod:`.config` (the hardware file: :func:`~.config.l
 :class:`~.config.HardwareConfig`, :func:`~.config.build_source`, :func:`~.config.build_sink`),
 :mod:`.conversions` (every frame conversion, once), :mod:`.mocap` (motioncapture), :mod:`.mavlink`
 (pymavlink: PX4 / ArduPilot vehicles, source and sink in one), :mod:`.crazyflie` (cflib, an optional GPL
-extra imported only there), :mod:`.fake_vehicle` (a fake PX4 on loopback UDP) and :mod:`.commands`
+extra imported only there), :mod:`.fake` (fake PX4 / ArduCopter vehicles on loopback UDP) and :mod:`.commands`
 (``swarm hardware check`` / ``fake``). Built-in hardware files are package data in ``files/``.
 """

@@ -20,6 +20,8 @@ from .config import HardwareConfig, build_sink, build_source, load_hardware
 if TYPE_CHECKING:
     from swarm_runtime.scenario import Scenario
 
+    from .fake.process import FakeOptions
+
 __all__ = ["CheckRow", "hardware_check", "hardware_fake"]
 
 
@@ -195,18 +197,24 @@ def _close(source: PoseSource | None, sink: CommandSink | None) -> None:
         source.close()
 
 
-def hardware_fake(scenario: Scenario, hw: HardwareConfig | str, only: list[int] | None = None) -> int:
+def hardware_fake(
+    scenario: Scenario,
+    hw: HardwareConfig | str,
+    only: list[int] | None = None,
+    options: FakeOptions | None = None,
+) -> int:
     """Run one fake MAVLink vehicle per drone of ``scenario`` (or of ``only``) until SIGINT / SIGTERM.
 
     Each listens on the fake side of its drone's endpoint (see
-    :func:`~swarm_runtime.hardware.fake_vehicle.fake_endpoint`), on the ground at the drone's initial
+    :func:`~swarm_runtime.hardware.fake.process.fake_endpoint`), on the ground at the drone's initial
     pose. Status lines (``@swarm {"event": "fake_ready"...}``, ``fake_status`` at the end and on
-    SIGUSR1) go to stdout; a human line per vehicle to stderr.
+    SIGUSR1) go to stdout; a human line per vehicle, and per mode or arming change, to stderr.
 
     Returns
     -------
     int
-        0 after a clean stop; 1 if a vehicle could not be started (its port taken...).
+        0 after a clean stop; 2 if a port is taken (another fake on it); 1 if a vehicle could not be
+        started otherwise.
 
     Raises
     ------
@@ -214,19 +222,11 @@ def hardware_fake(scenario: Scenario, hw: HardwareConfig | str, only: list[int] 
         A bad hardware file, a mapping that does not fit the scenario, no mavlink in it, or an ``only``
         drone not in the scenario.
     """
-    from .fake_vehicle import fake_endpoint, run_fakes
+    from .fake.process import run_fakes
 
     config = load_hardware(hw) if isinstance(hw, str) else hw
-    config.check_against(scenario)
-    for d in only or scenario.drone_ids:
-        link = config.drone(d) if d in config.drone_ids else None
-        if link is not None and link.endpoint is not None:
-            x, y, theta = scenario.drone(d).pose if d in scenario.drone_ids else (0.0, 0.0, 0.0)
-            try:
-                where = fake_endpoint(link.endpoint)
-            except HardwareError as exc:
-                print(f"swarm hardware fake: {exc}", file=sys.stderr)
-                return 1
-            print(f"fake vehicle: drone {d}, sysid {link.system_id}, {where}, at ({x:.2f}, {y:.2f}, "
-                  f"{math.degrees(theta):.0f} deg) on the ground", file=sys.stderr)  # fmt: skip
-    return run_fakes(scenario, config, only)
+    try:
+        return run_fakes(scenario, config, only, options=options)
+    except HardwareError as exc:
+        print(f"swarm hardware fake: {exc}", file=sys.stderr)
+        return 1

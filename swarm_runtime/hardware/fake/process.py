@@ -1,0 +1,220 @@
+"""The fake vehicles' process: one :class:`~.protocol.FakeVehicle` per drone of a scenario, its status line.
+
+``swarm hardware fake SCENARIO --hardware HW`` and ``python -m swarm_runtime.hardware.fake SCENARIO
+--hardware HW`` both end in :func:`run_fakes`. It prints ``@swarm {"event": "fake_ready", ...}`` once every
+vehicle listens, ``fake_status`` (each vehicle's :meth:`~.protocol.FakeVehicle.status`, with its mode and
+arming changes and their causes) on SIGUSR1 and at the end (SIGINT / SIGTERM), a line per mode or arming
+change on stderr as it happens, and makes every vehicle fail safe on SIGUSR2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from swarm_runtime.errors import ScenarioError
+from swarm_runtime.hardware.base import HardwareError
+
+from .link import PortInUseError
+from .protocol import FakeVehicle
+
+if TYPE_CHECKING:
+    from swarm_runtime.hardware.config import HardwareConfig
+    from swarm_runtime.scenario import Scenario
+
+__all__ = ["FakeOptions", "add_fake_arguments", "fake_endpoint", "main", "options_from_args", "run_fakes"]
+
+_LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+@dataclass(frozen=True)
+class FakeOptions:
+    """The knobs of ``swarm hardware fake`` (see :class:`~.protocol.FakeVehicle` for each).
+
+    ``estimator`` None: ``"vision"`` when the hardware file's pose source is mocap (the vehicle is meant to
+    fly on forwarded mocap), else ``"gnss"``.
+    """
+
+    estimator: str | None = None
+    battery_time: float = 600.0
+    battery_start: float = 1.0
+    failsafe_at: float | None = None
+    params: dict[str, float] = field(default_factory=dict)
+
+
+def fake_endpoint(world_endpoint: str) -> str:
+    """The fake vehicle's side of a hardware file's endpoint (the world's side).
+
+    ``udpout:H:P`` (the world sends to the vehicle) -> ``udpin:H:P``; ``udpin:H:P`` (the world listens, as
+    for PX4 SITL) -> ``udpout:H:P`` (``0.0.0.0`` as ``127.0.0.1``).
+
+    Raises
+    ------
+    HardwareError
+        For any other kind of endpoint, or a host that is not loopback: a fake never leaves the machine.
+    """
+    kind, _, rest = world_endpoint.partition(":")
+    host, _, port = rest.rpartition(":")
+    if kind == "udpout":
+        fake_kind = "udpin"
+    elif kind == "udpin":
+        fake_kind = "udpout"
+        host = "127.0.0.1" if host == "0.0.0.0" else host
+    else:
+        raise HardwareError(f"a fake vehicle needs a udpin: or udpout: endpoint, got {world_endpoint!r}")
+    if host not in _LOOPBACK and not host.startswith("127."):
+        raise HardwareError(f"a fake vehicle only runs on loopback, not on {host!r} ({world_endpoint})")
+    return f"{fake_kind}:{host}:{port}"
+
+
+def _emit(event: str, **fields: Any) -> None:
+    from swarm_runtime.process import emit_status
+
+    emit_status(event, **fields)
+
+
+def run_fakes(
+    scenario: Scenario,
+    hw: HardwareConfig,
+    only: list[int] | None = None,
+    *,
+    options: FakeOptions | None = None,
+    stop: threading.Event | None = None,
+    vehicle_class: type[FakeVehicle] = FakeVehicle,
+) -> int:
+    """Run one fake vehicle per drone of ``scenario`` (or of ``only``) until SIGINT / SIGTERM or ``stop``.
+
+    Each sits at its drone's initial pose on the fake side of its endpoint (:func:`fake_endpoint`).
+
+    Returns
+    -------
+    int
+        0 on a clean stop; 2 if a port is in use (another fake on it); 1 if a vehicle could not be started
+        otherwise.
+
+    Raises
+    ------
+    ScenarioError
+        The file does not map the scenario's drones, has a non-mavlink source or sink, or ``only`` names
+        a drone not in the scenario.
+    """
+    options = options or FakeOptions()
+    hw.check_against(scenario)
+    if "mavlink" not in (hw.source.kind, hw.sink.kind):
+        raise ScenarioError(
+            "sink.kind", "fake vehicles speak MAVLink: the file has no mavlink source or sink"
+        )
+    ids = list(scenario.drone_ids) if not only else list(only)
+    for drone_id in ids:
+        if drone_id not in scenario.drone_ids:
+            raise ScenarioError("only", f"drone {drone_id} is not in scenario {scenario.name!r}")
+    estimator = options.estimator or ("vision" if hw.source.kind == "mocap" else "gnss")
+    stop = stop or threading.Event()
+    report = threading.Event()
+    failsafe = threading.Event()
+    vehicles: list[FakeVehicle] = []
+    previous: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+        previous[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, lambda *_: report.set())
+        previous[signal.SIGUSR2] = signal.signal(signal.SIGUSR2, lambda *_: failsafe.set())
+    try:
+        for drone_id in ids:
+            link = hw.drone(drone_id)
+            assert link.endpoint is not None and link.system_id is not None
+            where = fake_endpoint(link.endpoint)
+            x, y, theta = scenario.drone(drone_id).pose
+            vehicle = vehicle_class(
+                link.system_id, where, (x, y, theta), drone=drone_id, seed=scenario.seed,
+                autopilot=hw.mavlink.autopilot, estimator=estimator, battery_time=options.battery_time,
+                battery_start=options.battery_start, failsafe_at=options.failsafe_at, params=options.params,
+            )  # fmt: skip
+            vehicle.start()
+            vehicles.append(vehicle)
+            print(f"fake vehicle: drone {drone_id}, sysid {link.system_id}, {hw.mavlink.autopilot} ({estimator}), "
+                  f"{where}, at ({x:.2f}, {y:.2f}, {theta * 57.29577951308232:.0f} deg) on the ground",
+                  file=sys.stderr)  # fmt: skip
+        _emit("fake_ready", vehicles=[{"drone": v.drone, "endpoint": v.endpoint} for v in vehicles])
+        while not stop.wait(0.1):
+            if report.is_set():
+                report.clear()
+                _emit("fake_status", vehicles=[v.status() for v in vehicles])
+            if failsafe.is_set():
+                failsafe.clear()
+                for v in vehicles:
+                    v.demand_failsafe()
+        return 0
+    except PortInUseError as exc:
+        print(f"swarm hardware fake: {exc}", file=sys.stderr)
+        return 2
+    except (HardwareError, ValueError) as exc:
+        print(f"swarm hardware fake: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        for v in vehicles:
+            v.stop()
+        if vehicles:
+            _emit("fake_status", vehicles=[v.status() for v in vehicles], final=True)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        if not sep or not name:
+            raise ValueError
+        return name.strip(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--param wants NAME=NUMBER, got {text!r}") from None
+
+
+def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
+    """The fake's own options (for ``swarm hardware fake`` and ``python -m swarm_runtime.hardware.fake``)."""
+    parser.add_argument("--estimator", choices=("gnss", "vision"),
+                        help="gnss: GPS-aided; vision: valid only with fused mocap / vision poses, drifting "
+                             "without (default: vision when the hardware file's source is mocap)")  # fmt: skip
+    parser.add_argument("--battery-time", type=float, default=600.0, metavar="S",
+                        help="s of flight on a full battery (default 600)")  # fmt: skip
+    parser.add_argument("--battery-start", type=float, default=1.0, metavar="FRACTION",
+                        help="initial charge, 0-1 (default 1)")  # fmt: skip
+    parser.add_argument("--failsafe-at", type=float, metavar="S",
+                        help="fail safe (land, with a failsafe text) S s after lift-off; SIGUSR2 does it at once")  # fmt: skip
+    parser.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+                        help="set an autopilot parameter at start (repeatable), e.g. COM_LOW_BAT_ACT=2")  # fmt: skip
+
+
+def options_from_args(args: argparse.Namespace) -> FakeOptions:
+    """:class:`FakeOptions` from parsed :func:`add_fake_arguments` options."""
+    return FakeOptions(
+        estimator=args.estimator,
+        battery_time=args.battery_time,
+        battery_start=args.battery_start,
+        failsafe_at=args.failsafe_at,
+        params=dict(args.param),
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m swarm_runtime.hardware.fake SCENARIO --hardware HW [--only ID ...] [fake options]``."""
+    from swarm_runtime.hardware.config import load_hardware
+    from swarm_runtime.scenario import load_scenario
+
+    parser = argparse.ArgumentParser(prog="python -m swarm_runtime.hardware.fake")
+    parser.add_argument("scenario")
+    parser.add_argument("--hardware", required=True)
+    parser.add_argument("--only", type=int, nargs="+")
+    add_fake_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run_fakes(load_scenario(args.scenario), load_hardware(args.hardware), args.only,
+                         options=options_from_args(args))  # fmt: skip
+    except ScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2

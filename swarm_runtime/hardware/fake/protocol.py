@@ -283,10 +283,7 @@ class FakeVehicle:
                     self.model.step(now, min(now - last, 0.1))
                     self._stream(now)
             except Exception as exc:  # noqa: BLE001 - never die silently: count it, log it once, go on
-                kind = type(exc).__name__
-                if not self.errors[kind]:
-                    log.exception("fake vehicle %d: %s", self.system_id, kind)
-                self.errors[kind] += 1
+                self._count_error("tick", exc)
             last = now
             next_tick += period
             delay = next_tick - time.monotonic()
@@ -294,6 +291,12 @@ class FakeVehicle:
                 next_tick = time.monotonic()
             elif delay > 0:
                 self._stop.wait(delay)
+
+    def _count_error(self, where: str, exc: Exception) -> None:
+        kind = f"{where}: {type(exc).__name__}"
+        if not self.errors[kind]:
+            log.error("fake vehicle %d: %s: %s", self.system_id, kind, exc)
+        self.errors[kind] += 1
 
     def _receive(self, now: float) -> None:
         assert self._link is not None
@@ -309,7 +312,10 @@ class FakeVehicle:
                 continue
             for msg in msgs:
                 with self._lock:
-                    self._handle(msg, addr, now)
+                    try:
+                        self._handle(msg, addr, now)
+                    except Exception as exc:  # noqa: BLE001 - a message we cannot handle is dropped, counted
+                        self._count_error(f"handle {msg.get_type()}", exc)
 
     def _reply(self, addr: tuple[str, int] | None) -> None:
         assert self._writer is not None
@@ -489,7 +495,7 @@ class FakeVehicle:
         table = self.params
         self._reply(addr)
         if index < 0:
-            self.mav.param_value_send(b"_HASH_CHECK", table.hash_value(), 5, len(table), -1)
+            self.mav.param_value_send(b"_HASH_CHECK", table.hash_value(), 5, len(table), 65535)  # -1
         else:
             p = table.by_index(index)
             assert p is not None
@@ -504,7 +510,10 @@ class FakeVehicle:
                 self._next[msg_id] = now + interval
                 if msg_id == 242 and not self.model.position_valid(now):
                     continue
-                self._emit(msg_id, now)
+                try:
+                    self._emit(msg_id, now)
+                except Exception as exc:  # noqa: BLE001 - one bad message must not stop the others
+                    self._count_error(f"emit {msg_id}", exc)
         for _ in range(min(20, len(self._param_queue))):
             index, addr = self._param_queue.popleft()
             self._send_param(index, addr)

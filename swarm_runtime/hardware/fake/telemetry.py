@@ -44,6 +44,10 @@ _CAP_PARAM_FLOAT, _CAP_COMMAND_INT, _CAP_BYTEWISE, _CAP_LOCAL_NED = 2, 8, 16, 12
 _CAP_MAVLINK2, _CAP_C_CAST = 8192, 131072
 
 
+def _centiamps(current: float) -> int:
+    return max(-1, min(INT16_MAX, int(round(current * 100.0))))
+
+
 def _t_ms(model: VehicleModel, now: float) -> int:
     return int((now - model.t0) * 1000.0) & 0xFFFFFFFF
 
@@ -96,7 +100,7 @@ def send_sys_status(mav: Any, model: VehicleModel, now: float) -> None:
         health,
         200,
         int(b.voltage * 1000),
-        int(b.current * 100),
+        _centiamps(b.current),
         int(round(b.remaining * 100)),
         0,
         0,
@@ -155,7 +159,7 @@ def send_battery_status(mav: Any, model: VehicleModel) -> None:
     voltages = [cell] * min(b.cells, 10) + [UINT16_MAX] * (10 - min(b.cells, 10))
     state = {0: 1, 1: 2, 2: 3, 3: 4}[model.battery_level]
     mav.battery_status_send(
-        0, 1, 1, INT16_MAX, voltages, int(b.current * 100), int(b.consumed_mah), -1,
+        0, 1, 1, INT16_MAX, voltages, _centiamps(b.current), int(b.consumed_mah), -1,
         int(round(b.remaining * 100)), 0, state,
     )  # fmt: skip
 

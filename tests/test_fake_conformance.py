@@ -126,13 +126,17 @@ def _take_off_offboard_land(fake: FakeVehicle, c: Client, altitude: float) -> No
     battery = tel.battery()
     assert 14.0 < battery.voltage_v < 16.3 and 0.0 < battery.remaining_percent <= 100.0
     causes = [ch["cause"] for ch in fake.status()["changes"]]
-    assert any(cause.startswith("COMPONENT_ARM_DISARM from 245/190 at 127.0.0.1:") for cause in causes), causes
+    assert any(cause.startswith("COMPONENT_ARM_DISARM from 245/190 at 127.0.0.1:") for cause in causes), (
+        causes
+    )
 
 
 def test_mavsdk_flies_the_fake_px4(px4) -> None:
     fake, c = px4
     _wait(lambda: _healthy(c), 5.0, "healthy and armable")
-    assert c.telemetry.flight_mode() == FlightMode.HOLD and c.telemetry.landed_state() == LandedState.ON_GROUND
+    assert (
+        c.telemetry.flight_mode() == FlightMode.HOLD and c.telemetry.landed_state() == LandedState.ON_GROUND
+    )
     c.action.set_takeoff_altitude(1.2)  # PARAM_SET MIS_TAKEOFF_ALT, answered as PX4 answers it
     assert c.param.get_param_float("MIS_TAKEOFF_ALT") == pytest.approx(1.2)
     assert fake.params.get("MIS_TAKEOFF_ALT") == pytest.approx(1.2)

@@ -40,7 +40,9 @@ class Gcs:
     """A bare ground station on one fake (system ``sysid``, component 190)."""
 
     def __init__(self, port: int, sysid: int = 255) -> None:
-        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid, source_component=190)
+        self.conn = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=sysid, source_component=190
+        )
         self.sysid = sysid
         self.texts: list[str] = []
         self.history: deque[Any] = deque(maxlen=5000)
@@ -60,7 +62,9 @@ class Gcs:
             self.texts.append(msg.text)
         return msg
 
-    def wait(self, kind: str, pred: Callable[[Any], bool] = lambda m: True, timeout: float = 3.0, each=None) -> Any:
+    def wait(
+        self, kind: str, pred: Callable[[Any], bool] = lambda m: True, timeout: float = 3.0, each=None
+    ) -> Any:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if each is not None:
@@ -194,7 +198,9 @@ def test_health_home_version_and_message_requests() -> None:
     try:
         status = gcs.wait("SYS_STATUS")
         for bit in (1, 2, 4, 32, mavlink.MAV_SYS_STATUS_PREARM_CHECK):
-            assert status.onboard_control_sensors_present & bit and status.onboard_control_sensors_health & bit
+            assert (
+                status.onboard_control_sensors_present & bit and status.onboard_control_sensors_health & bit
+            )
         assert 16000 < status.voltage_battery < 16300 and status.battery_remaining == 100
         assert gcs.command(512, 242) == 0 and gcs.seen("HOME_POSITION")[-1].altitude == 488000
         assert gcs.command(520, 1) == 0  # its answer comes before the ACK
@@ -260,9 +266,13 @@ def test_failsafe_at_and_a_battery_that_runs_down() -> None:
         gcs.climb(fake, 0.3)
         low = gcs.wait("STATUSTEXT", lambda m: m.text.startswith("Low battery"), 3.0, each=gcs.setpoint)
         assert low.severity == mavlink.MAV_SEVERITY_WARNING
-        gcs.wait("STATUSTEXT", lambda m: m.text == "Failsafe activated: battery critical", 3.0, each=gcs.setpoint)
+        gcs.wait(
+            "STATUSTEXT", lambda m: m.text == "Failsafe activated: battery critical", 3.0, each=gcs.setpoint
+        )
         assert fake.mode == "AUTO.LAND"
-        battery = gcs.wait("BATTERY_STATUS", lambda m: m.charge_state >= mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL)
+        battery = gcs.wait(
+            "BATTERY_STATUS", lambda m: m.charge_state >= mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL
+        )
         assert battery.battery_remaining < 7 and battery.voltages[4] == 65535
     finally:
         gcs.close()
@@ -279,7 +289,9 @@ def test_vision_fused_holds_the_estimate_and_without_it_the_vehicle_cannot_fly()
         assert not status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK
         gcs.setpoint()
         assert gcs.command(176, 1, 6) == 0  # disarmed: any mode
-        assert gcs.command(400, 1, each=gcs.setpoint) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # no position
+        assert (
+            gcs.command(400, 1, each=gcs.setpoint) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        )  # no position
 
         def forward(vz: float = 0.0) -> None:  # what the world's mocap would see: the true pose
             m = fake.model
@@ -301,7 +313,9 @@ def test_vision_fused_holds_the_estimate_and_without_it_the_vehicle_cannot_fly()
         stopped = time.monotonic()  # the mocap stops: it drifts, then its position is invalid
         gcs.wait("LOCAL_POSITION_NED", lambda m: math.dist((m.x, m.y), fake.model.pos[:2]) > 0.02, 3.0,
                  each=gcs.setpoint)  # fmt: skip
-        gcs.wait("STATUSTEXT", lambda m: m.text == "Failsafe activated: no offboard signal", 4.0, each=gcs.setpoint)
+        gcs.wait(
+            "STATUSTEXT", lambda m: m.text == "Failsafe activated: no offboard signal", 4.0, each=gcs.setpoint
+        )
         assert time.monotonic() - stopped > 1.4 and fake.mode == "AUTO.LAND"
         assert fake.status()["vision"]["fused"] > 20
     finally:
@@ -315,7 +329,9 @@ def test_odometry_is_fused_only_in_the_frames_and_types_px4_routes_to_ekf2() -> 
         q, cov = (1.0, 0.0, 0.0, 0.0), [math.nan] * 21
         for frame, estimator in ((1, 2), (20, 3), (14, 2), (1, 6)):
             gcs.conn.mav.odometry_send(0, frame, 12, 0, 0, 0, q, 0, 0, 0, 0, 0, 0, cov, cov, 0, estimator)
-        gcs.wait("SYS_STATUS", lambda m: m.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+        gcs.wait(
+            "SYS_STATUS", lambda m: m.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        )
         assert fake.status()["vision"] == {"fused": 2, "odometry_bad_frame": 1, "odometry_not_vision": 1}
     finally:
         gcs.close()

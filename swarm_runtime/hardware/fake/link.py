@@ -18,7 +18,7 @@ from swarm_runtime.hardware.base import HardwareError
 
 __all__ = ["CLIENT_TIMEOUT", "PortInUseError", "UdpLink", "Writer"]
 
-#: s after its last datagram that a client still gets the telemetry.
+#: s after its last datagram that a client still gets the telemetry (the newest one always does).
 CLIENT_TIMEOUT = 5.0
 
 
@@ -83,6 +83,10 @@ class UdpLink:
         elif self.server:
             now = time.monotonic()
             targets = [a for a, t in self.clients.items() if now - t < CLIENT_TIMEOUT]
+            if (
+                not targets and self.clients
+            ):  # all quiet: keep talking to the newest (as PX4 keeps its remote)
+                targets = [max(self.clients, key=self.clients.__getitem__)]
         else:
             targets = [self.peer] if self.peer is not None else []
         for addr in targets:

@@ -44,6 +44,7 @@ class FakeOptions:
     battery_time: float = 600.0
     battery_start: float = 1.0
     failsafe_at: float | None = None
+    deaf_at: float | None = None
     params: dict[str, float] = field(default_factory=dict)
 
 
@@ -133,7 +134,8 @@ def run_fakes(
             vehicle = vehicle_class(
                 link.system_id, where, (x, y, theta), drone=drone_id, seed=scenario.seed,
                 autopilot=hw.mavlink.autopilot, estimator=estimator, battery_time=options.battery_time,
-                battery_start=options.battery_start, failsafe_at=options.failsafe_at, params=options.params,
+                battery_start=options.battery_start, failsafe_at=options.failsafe_at, deaf_at=options.deaf_at,
+                params=options.params,
             )  # fmt: skip
             vehicle.start()
             vehicles.append(vehicle)
@@ -186,6 +188,9 @@ def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
                         help="initial charge, 0-1 (default 1)")  # fmt: skip
     parser.add_argument("--failsafe-at", type=float, metavar="S",
                         help="fail safe (land, with a failsafe text) S s after lift-off; SIGUSR2 does it at once")  # fmt: skip
+    parser.add_argument("--deaf-at", type=float, metavar="S",
+                        help="hear nothing from S s after lift-off while still sending (the lost setpoints of "
+                             "issue 20, on purpose)")  # fmt: skip
     parser.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                         help="set an autopilot parameter at start (repeatable), e.g. COM_LOW_BAT_ACT=2")  # fmt: skip
 
@@ -197,6 +202,7 @@ def options_from_args(args: argparse.Namespace) -> FakeOptions:
         battery_time=args.battery_time,
         battery_start=args.battery_start,
         failsafe_at=args.failsafe_at,
+        deaf_at=args.deaf_at,
         params=dict(args.param),
     )
 

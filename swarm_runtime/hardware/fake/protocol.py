@@ -38,7 +38,7 @@ import random
 import sys
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY and COMMAND_ACK's target fields need MAVLink 2
@@ -55,6 +55,7 @@ from .estimator import Estimator  # noqa: E402
 from .lag import VelocityLag  # noqa: E402
 from .link import UdpLink, Writer  # noqa: E402
 from .model import UNSUPPORTED, VehicleModel  # noqa: E402
+from .param_protocol import ParamServer  # noqa: E402
 from .params import ParamTable, copter_params, px4_params  # noqa: E402
 
 mavlink = mavutil.mavlink
@@ -103,6 +104,9 @@ class FakeVehicle:
         Initial charge, 0-1.
     failsafe_at : float, optional
         s after lift-off at which it fails safe (lands, with a failsafe text).
+    deaf_at : float, optional
+        s after lift-off from which it hears nothing more (every datagram dropped and counted as
+        ``deaf_dropped``) while it goes on sending: what a second process on its port did in issue 20.
     params : dict, optional
         Parameter overrides (name -> value), applied at start.
     """
@@ -124,6 +128,7 @@ class FakeVehicle:
         battery_time: float = 600.0,
         battery_start: float = 1.0,
         failsafe_at: float | None = None,
+        deaf_at: float | None = None,
         params: dict[str, float] | None = None,
     ) -> None:
         if autopilot not in ("px4", "ardupilot"):
@@ -156,6 +161,8 @@ class FakeVehicle:
             battery=Battery(cells=cells, capacity_mah=capacity, flight_time=battery_time, remaining=battery_start),
             failsafe_at=failsafe_at,
         )  # fmt: skip
+        self.deaf_at = deaf_at
+        self.deaf_dropped = 0
         self.commands: Counter[int] = Counter()
         self.vision = Counter[str]()
         self.errors: Counter[str] = Counter()
@@ -166,7 +173,6 @@ class FakeVehicle:
         }  # fmt: skip
         self._defaults = dict(self._intervals)
         self._next = dict.fromkeys(self._intervals, 0.0)
-        self._param_queue: deque[tuple[int, tuple[str, int]]] = deque()
         self._chunk_id = 0
         self._reported_changes = 0
         self._lock = threading.Lock()
@@ -175,6 +181,7 @@ class FakeVehicle:
         self._link: UdpLink | None = None
         self._writer: Writer | None = None
         self.mav: Any = None
+        self.param_server: ParamServer | None = None
 
     # ------------------------------------------------------------------------------ the old surface
 
@@ -215,6 +222,7 @@ class FakeVehicle:
         self._writer = Writer(self._link)
         self.mav = mavlink.MAVLink(self._writer, srcSystem=self.system_id, srcComponent=1)
         self.mav.robust_parsing = True
+        self.param_server = ParamServer(self.params, self.mav, self._writer, px4=self.autopilot == "px4")
         self._thread = threading.Thread(target=self._run, name=f"fake-vehicle-{self.system_id}", daemon=True)
         self._thread.start()
 
@@ -266,6 +274,7 @@ class FakeVehicle:
                 "sent": link.sent if link else 0,
                 "send_errors": dict(link.send_errors) if link else {},
                 "errors": dict(self.errors),
+                "deaf_dropped": self.deaf_dropped,
                 "texts": list(self.texts_sent[-20:]),
                 "changes": [c.as_dict() for c in m.changes[-50:]],
             }
@@ -305,6 +314,10 @@ class FakeVehicle:
             if got is None:
                 return
             data, addr = got
+            m = self.model
+            if self.deaf_at is not None and m.liftoff_at is not None and now - m.liftoff_at >= self.deaf_at:
+                self.deaf_dropped += 1
+                continue
             try:
                 msgs = self.mav.parse_buffer(data) or []
             except Exception:  # noqa: BLE001 - a malformed datagram is dropped
@@ -338,7 +351,7 @@ class FakeVehicle:
                 msg.coordinate_frame, int(msg.type_mask), (msg.vx, msg.vy, msg.vz), msg.yaw_rate, now
             )
         elif kind.startswith("PARAM_") and mine:
-            self._param(msg, addr)
+            self.param_server.handle(msg, addr)
         elif kind == "VISION_POSITION_ESTIMATE":
             self.vision["fused" if self.model.vision((msg.x, msg.y, msg.z), now) else "ignored_by_param"] += 1
         elif kind == "ODOMETRY":
@@ -448,60 +461,6 @@ class FakeVehicle:
         self._reply(None)
         return _ACCEPTED
 
-    # -------------------------------------------------------------------------------- parameters
-
-    def _param(self, msg: Any, addr: tuple[str, int]) -> None:
-        kind, table, px4 = msg.get_type(), self.params, self.model.px4
-        if getattr(msg, "target_component", 0) not in (0, 1):
-            return
-        if kind == "PARAM_REQUEST_LIST":
-            restart = bool(self._param_queue)
-            self._param_queue.clear()
-            if px4 and not restart:
-                self._param_queue.append((-1, addr))
-            self._param_queue.extend((i, addr) for i in range(len(table)))
-        elif kind == "PARAM_REQUEST_READ":
-            name = msg.param_id
-            if msg.param_index < 0 and px4 and name == "_HASH_CHECK":
-                self._send_param(-1, addr)
-                return
-            index = table.index(name) if msg.param_index < 0 else int(msg.param_index)
-            if table.by_index(index) is None:
-                if px4:
-                    self._reply(addr)
-                    self.mav.param_error_send(
-                        msg.get_srcSystem(), msg.get_srcComponent(), name.encode()[:16], msg.param_index, 1
-                    )
-                    self._reply(None)
-                return
-            self._send_param(index, addr)
-        elif kind == "PARAM_SET":
-            name = msg.param_id
-            if px4 and name == "_HASH_CHECK":
-                self._param_queue.clear()  # the ground station's cache matched: the dump stops
-                return
-            param, status = table.set(name, msg.param_value, msg.param_type)
-            if status == "unknown":
-                if px4:
-                    self._reply(addr)
-                    self.mav.param_error_send(
-                        msg.get_srcSystem(), msg.get_srcComponent(), name.encode()[:16], -1, 1
-                    )
-                    self._reply(None)
-            elif status == "ok":
-                self._send_param(table.index(name), None)
-
-    def _send_param(self, index: int, addr: tuple[str, int] | None) -> None:
-        table = self.params
-        self._reply(addr)
-        if index < 0:
-            self.mav.param_value_send(b"_HASH_CHECK", table.hash_value(), 5, len(table), 65535)  # -1
-        else:
-            p = table.by_index(index)
-            assert p is not None
-            self.mav.param_value_send(p.name.encode(), table.encode(p), p.type, len(table), index)
-        self._reply(None)
-
     # ------------------------------------------------------------------------------------ streams
 
     def _stream(self, now: float) -> None:
@@ -514,9 +473,7 @@ class FakeVehicle:
                     self._emit(msg_id, now)
                 except Exception as exc:  # noqa: BLE001 - one bad message must not stop the others
                     self._count_error(f"emit {msg_id}", exc)
-        for _ in range(min(20, len(self._param_queue))):
-            index, addr = self._param_queue.popleft()
-            self._send_param(index, addr)
+        self.param_server.pump()
         m = self.model
         while m.texts:
             severity, text = m.texts.pop(0)

@@ -17,7 +17,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from helpers import CLI, PY, REPO, ProcessSet, wait_for
+from helpers import CLI, PY, ProcessSet, wait_for
 from pymavlink import mavutil
 from test_fly import Flight, assert_down, assert_holders_only_hovered, hardware_file, kinds
 
@@ -29,30 +29,34 @@ from swarm_runtime.wire.vehicle_messages import VehicleReport, decode_vehicle_re
 pytestmark = pytest.mark.slow
 
 SCENARIO = "paper-validation"
-BATTERY = REPO / "tests" / "battery_fake.py"
 #: The issue's bound: a vehicle event within 0.5 s of the vehicle's report.
 DETECT_S = 0.5
 
 
 @contextlib.contextmanager
 def flight(
-    tmp: Path, duration: float, *, alone: tuple[int, ...] = (), battery: float | None = None, **supervisor
+    tmp: Path,
+    duration: float,
+    *,
+    alone: tuple[int, ...] = (),
+    fake_args: tuple[str, ...] = (),
+    alone_args: tuple[str, ...] = (),
+    **supervisor,
 ) -> Iterator[tuple[Flight, dict[int, int]]]:
-    """Fakes up (drones in ``alone`` each a process of its own; with ``battery`` every fake drains at that
-    many V/cell/s once armed), then ``swarm fly``; yields the flight and each drone's fake UDP port."""
+    """Fakes up (``python -m swarm_runtime.hardware.fake`` with ``fake_args``; drones in ``alone`` each a
+    process of its own with ``alone_args`` too), then ``swarm fly``; yields the flight and each drone's fake
+    UDP port."""
     ids = [0, 1, 2]
     hw = hardware_file(tmp / "hw.toml", ids, **supervisor)
     ports = {d.id: int(d.endpoint.rsplit(":", 1)[1]) for d in load_hardware(str(hw)).drones}
     out = tmp / "fly.mcap"
     with ProcessSet(tmp / "logs") as ps:
-        groups = [[i] for i in alone] + [[i for i in ids if i not in alone]]
+        groups = [([i], alone_args) for i in alone] + [([i for i in ids if i not in alone], ())]
         fakes = []
-        for group in groups:
-            name = f"fake-{group[0]}" if len(group) == 1 else "fakes"
-            if battery is not None:
-                argv = [PY, str(BATTERY), SCENARIO, str(hw), str(battery), *map(str, group)]
-            else:
-                argv = [*CLI, "hardware", "fake", SCENARIO, "--hardware", str(hw), "--only", *map(str, group)]
+        for group, extra in groups:
+            name = f"fake-{group[0]}" if len(group) == 1 and group[0] in alone else "fakes"
+            argv = [PY, "-m", "swarm_runtime.hardware.fake", SCENARIO, "--hardware", str(hw), "--only",
+                    *map(str, group), *fake_args, *extra]  # fmt: skip
             fakes.append(ps.spawn(name, argv))
         for fake in fakes:
             fake.wait_event("fake_ready", 30.0)
@@ -131,32 +135,28 @@ def test_a_pilot_switching_a_vehicle_takes_it_out_of_the_run(tmp_path: Path, mod
 
 @pytest.mark.timeout(150)
 def test_a_vehicle_whose_setpoints_stop_arriving_fails_safe_and_the_world_says_so(tmp_path: Path) -> None:
-    """The stop of issue 20, made on purpose: a second socket bound to drone 2's fake port with
-    SO_REUSEADDR (as ``udpin`` binds) takes every datagram meant for it; the world's sends still succeed,
-    the fake hears nothing, fails safe to AUTO.LAND after COM_OF_LOSS_T, and the supervisor sees the mode
-    change: a vehicle event, drone 2 out of the run, world/state true to it."""
-    with flight(tmp_path, 10.0, alone=(2,)) as (f, ports):
+    """The stop of issue 20, made on purpose: drone 2's fake goes deaf 4 s after lift-off (``--deaf-at``:
+    it hears nothing and goes on sending, what a second process bound to its port with SO_REUSEADDR made of
+    it). The world's sends still leave whole; the fake fails safe to AUTO.LAND after COM_OF_LOSS_T, and the
+    supervisor sees the mode change: a vehicle event, drone 2 out of the run, world/state true to it."""
+    with flight(tmp_path, 10.0, alone=(2,), alone_args=("--deaf-at", "4")) as (f, ports):
         f.wait_phase("run")
-        time.sleep(0.5)
         thief = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         thief.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        thief.bind(("127.0.0.1", ports[2]))
-        thief.settimeout(2.0)
-        try:
-            stolen = [thief.recv(2048) for _ in range(20)]  # the world's setpoints, here instead
-            wait_for(lambda: "vehicle drones [2]" in f.fly.stderr(), 6.0, "the vehicle event")
-        finally:
-            thief.close()
+        with pytest.raises(OSError), contextlib.closing(thief):  # the fake binds exclusively now
+            thief.bind(("127.0.0.1", ports[2]))
+        wait_for(lambda: "vehicle drones [2]" in f.fly.stderr(), 15.0, "the vehicle event")
         rc = f.finish()
     assert rc == 0, f.fly.describe()
-    assert len(stolen) == 20
     events, states = f.recording()
     (ev,) = kinds(events, "vehicle")
     assert ev.drones == (2,) and "OFFBOARD -> AUTO.LAND" in ev.reason
     seen = first_report_tick(f.out, 2, lambda r: r.mode == "AUTO.LAND")
     assert 0 <= (ev.tick - seen) * (states[1].t - states[0].t) <= DETECT_S
     assert_state_true_from(states, ev.tick, 2, "lost")
-    assert f.status[2]["failsafes"] == 1  # the fake's own offboard-loss failsafe
+    assert f.status[2]["failsafes"] >= 1 and f.status[2]["deaf_dropped"] > 0  # its own offboard-loss failsafe
+    stats = [r for _, rep in reports(f.out) for r in rep.vehicles if r.id == 2 and r.failed is not None]
+    assert stats[-1].failed == 0  # nothing failed at the sender: only the vehicle's own report shows it
     assert kinds(events, "hold")[0].drones == (0, 1)
     for i in (0, 1, 2):
         assert_down(f.status, i)
@@ -164,21 +164,19 @@ def test_a_vehicle_whose_setpoints_stop_arriving_fails_safe_and_the_world_says_s
 
 @pytest.mark.timeout(150)
 def test_a_battery_that_runs_down_lands_that_drone(tmp_path: Path) -> None:
-    # 4.0 V/cell until armed, then 0.12 V/cell/s: under 3.6 V/cell ~3.3 s after arming, in the run
+    # drone 1's fake starts at 35 % and empties in 40 s of flight: under 25 % about 4 s after lift-off
     with flight(
-        tmp_path, 8.0, battery=0.12, battery_land="{ v_per_cell = 3.6 }", on_vehicle_lost='"land-all"'
-    ) as (
-        f,
-        _,
-    ):
+        tmp_path, 8.0, alone=(1,), alone_args=("--battery-start", "0.35", "--battery-time", "40"),
+        battery_land="{ percent = 25 }",
+    ) as (f, _):  # fmt: skip
         rc = f.finish()
     assert rc == 0, f.fly.describe()
     events, states = f.recording()
-    low = [e for e in kinds(events, "land") if "battery_land 3.6 V/cell" in e.reason]
-    assert low and low[0].phase == "run", [e.reason for e in kinds(events, "land")]
-    assert any(e.kind == "phase" and "land-all" in e.reason for e in events)  # the others landed too
-    v = [r for _, rep in reports(f.out) for r in rep.vehicles if r.battery_v_cell is not None]
-    assert v and min(r.battery_v_cell for r in v) < 3.6 and max(r.battery_v for r in v) == pytest.approx(12.0)
+    low = [e for e in kinds(events, "land") if "battery_land 25 %" in e.reason]
+    assert low and low[0].phase == "run" and low[0].drones == (1,), [e.reason for e in kinds(events, "land")]
+    assert kinds(events, "hold")[0].drones == (0, 2)
+    rows = [r for _, rep in reports(f.out) for r in rep.vehicles if r.id == 1 and r.battery_pct is not None]
+    assert rows and min(r.battery_pct for r in rows) < 25 and rows[0].battery_v_cell is not None
     for i in (0, 1, 2):
         assert_down(f.status, i)
 

@@ -8,11 +8,10 @@ from __future__ import annotations
 from test_architecture import GRAPH
 
 H = "swarm_runtime.hardware"
-LEAVES = {f"{H}.base", f"{H}.conversions", f"{H}.config", f"{H}.config_types", H}
+LEAVES = {f"{H}.base", f"{H}.conversions", f"{H}.config", f"{H}.config_types", f"{H}.autopilot_modes", H}
 BACKENDS = (f"{H}.mocap", f"{H}.mavlink", f"{H}.crazyflie")
-#: ``python -m swarm_runtime.hardware.fake_vehicle`` calls commands' entry point, which calls the fake back
-#: (engineer ``fake`` moves the fake into a package of its own and takes this pair apart).
-KNOWN_PAIR = {f"{H}.commands", f"{H}.fake_vehicle"}
+#: The packages of the wing: their ``__init__`` re-exports their modules, and is left out of the cycle check.
+PACKAGES = {H, f"{H}.mavlink", f"{H}.fake"}
 
 
 def _hardware(module: str) -> bool:
@@ -46,16 +45,16 @@ def test_nothing_but_the_registry_and_the_entry_points_builds_a_backend() -> Non
 
 
 def test_no_import_cycle_in_the_hardware_wing() -> None:
-    modules = {m: {d for d in _deps(m) if d not in (m, H)} for m in GRAPH if _hardware(m) and m != H}
+    modules = {
+        m: {d for d in _deps(m) if d != m and d not in PACKAGES}
+        for m in GRAPH
+        if _hardware(m) and m not in PACKAGES
+    }
     for start in modules:
         seen, todo = set(), list(modules[start])
         while todo:
             m = todo.pop()
-            if m == start:
-                assert {start} | seen >= KNOWN_PAIR and start in KNOWN_PAIR, (
-                    f"{start} imports itself via {seen}"
-                )
-                break
+            assert m != start, f"{start} imports itself via {sorted(seen)}"
             if m not in seen:
                 seen.add(m)
                 todo.extend(modules.get(m, ()))
@@ -67,5 +66,9 @@ def test_no_hardware_module_is_over_500_lines() -> None:
     root = Path(__file__).resolve().parents[1]
     owned = [*(root / "swarm_runtime" / "hardware").rglob("*.py"), *(root / "world_server").glob("*.py")]
     owned += [root / "swarm_runtime" / "fly.py"]
-    long = {p.name: n for p in owned if "fake" not in p.name and (n := len(p.read_text().splitlines())) > 530}
+    long = {
+        p.name: n
+        for p in owned
+        if not {"fake", "fake_vehicle.py"} & set(p.parts) and (n := len(p.read_text().splitlines())) > 530
+    }
     assert not long, long

@@ -6,7 +6,8 @@ HardwareError, DryRunSink), :mod:`.config` (the hardware file: :func:`~.config.l
 :class:`~.config.HardwareConfig`; plain data, no backend), :mod:`.registry` (which backend a ``kind``
 names: :func:`~.registry.build_source`, :func:`~.registry.build_sink`),
 :mod:`.conversions` (every frame conversion, once), :mod:`.mocap` (motioncapture), :mod:`.mavlink`
-(a package; pymavlink: PX4 / ArduPilot vehicles, source and sink in one), :mod:`.crazyflie` (cflib, an optional GPL
-extra imported only there), :mod:`.fake_vehicle` (a fake PX4 on loopback UDP) and :mod:`.commands`
+(a package; pymavlink: PX4 / ArduPilot vehicles, source and sink in one), :mod:`.crazyflie` (cflib, an
+optional GPL extra imported only there), :mod:`.fake` (fake PX4 / ArduCopter vehicles on loopback UDP),
+:mod:`.autopilot_modes` (the autopilots' mode numbers, shared by the sink and the fakes) and :mod:`.commands`
 (``swarm hardware check`` / ``fake``). Built-in hardware files are package data in ``files/``.
 """

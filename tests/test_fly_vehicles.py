@@ -138,7 +138,8 @@ def test_a_vehicle_whose_setpoints_stop_arriving_fails_safe_and_the_world_says_s
     """The stop of issue 20, made on purpose: drone 2's fake goes deaf 4 s after lift-off (``--deaf-at``:
     it hears nothing and goes on sending, what a second process bound to its port with SO_REUSEADDR made of
     it). The world's sends still leave whole; the fake fails safe to AUTO.LAND after COM_OF_LOSS_T, and the
-    supervisor sees the mode change: a vehicle event, drone 2 out of the run, world/state true to it."""
+    supervisor sees its failsafe text or the mode change: a vehicle event, drone 2 out of the run,
+    world/state true to it."""
     with flight(tmp_path, 10.0, alone=(2,), alone_args=("--deaf-at", "4")) as (f, ports):
         f.wait_phase("run")
         thief = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -149,9 +150,9 @@ def test_a_vehicle_whose_setpoints_stop_arriving_fails_safe_and_the_world_says_s
         rc = f.finish()
     assert rc == 0, f.fly.describe()
     events, states = f.recording()
-    (ev,) = kinds(events, "vehicle")
-    assert ev.drones == (2,) and "OFFBOARD -> AUTO.LAND" in ev.reason
-    seen = first_report_tick(f.out, 2, lambda r: r.mode == "AUTO.LAND")
+    (ev,) = kinds(events, "vehicle")  # its failsafe text or its mode change, whichever came first
+    assert ev.drones == (2,) and ("OFFBOARD -> AUTO.LAND" in ev.reason or "Failsafe activated" in ev.reason)
+    seen = first_report_tick(f.out, 2, lambda r: r.mode == "AUTO.LAND" or r.failsafe is not None)
     assert 0 <= (ev.tick - seen) * (states[1].t - states[0].t) <= DETECT_S
     assert_state_true_from(states, ev.tick, 2, "lost")
     assert f.status[2]["failsafes"] >= 1 and f.status[2]["deaf_dropped"] > 0  # its own offboard-loss failsafe

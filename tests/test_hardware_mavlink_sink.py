@@ -12,7 +12,9 @@ import os
 import socket
 import time
 
-os.environ.setdefault("MAVLINK20", "1")  # before pymavlink: ODOMETRY and the ack's target fields are MAVLink 2
+os.environ.setdefault(
+    "MAVLINK20", "1"
+)  # before pymavlink: ODOMETRY and the ack's target fields are MAVLink 2
 
 import pytest  # noqa: E402
 from helpers import wait_for  # noqa: E402
@@ -176,3 +178,24 @@ def test_a_fresh_mocap_pose_goes_into_the_estimator_once(peer) -> None:
     assert quaternion_to_euler(tuple(odo.q))[2] == pytest.approx(-math.pi / 2)
     assert odo.time_usec == int(stamp * 1e6)
     assert sink.state(0).height == pytest.approx(1.2)  # and the height hold uses it
+
+
+def test_forwarded_mocap_is_fused_by_a_fake_px4_on_vision() -> None:
+    """``forward_mocap = "odometry"`` against the fake PX4 on a vision estimator: every pose fused."""
+    from swarm_runtime.hardware.fake import FakeVehicle
+
+    port = _port()
+    fake = FakeVehicle(3, f"udpin:127.0.0.1:{port}", (1.0, 2.0, 0.0), estimator="vision", seed=4)
+    fake.start()
+    sink = MavlinkVehicles([VehicleLink(0, 3, f"udpout:127.0.0.1:{port}")], forward_mocap="odometry")
+    sink.start()
+    try:
+        wait_for(lambda: sink.links_up()[0], 5.0, "the fake's heartbeat")
+        for _ in range(20):
+            sink.forward_poses({0: PoseSample(0, 1.0, 2.0, 0.0, 0.0, time.monotonic(), "mocap")})
+            time.sleep(0.02)
+        wait_for(lambda: fake.status()["vision"].get("fused", 0) >= 15, 3.0, "the poses fused")
+        assert not {k for k in fake.status()["vision"] if k != "fused"}  # none refused
+    finally:
+        sink.close()
+        fake.stop()

@@ -213,3 +213,96 @@ def test_the_simulated_plant_is_the_model_step() -> None:
     b.step(cmds)
     assert a.poses == b.poses and not plant.finished(scenario.ticks - 1) and plant.finished(scenario.ticks)
     assert all(math.isfinite(v) for p in a.poses.values() for v in p)
+
+
+def test_world_vehicles_is_published_every_tick(rig: Rig) -> None:
+    from swarm_runtime.wire.vehicle_messages import decode_vehicle_report
+
+    rig.to_run()
+    reports = [decode_vehicle_report(p) for k, p in rig.published if k == "vehicles"]
+    assert len(reports) == rig.tick and [r.tick for r in reports] == list(range(rig.tick))
+    last = reports[-1]
+    assert [row.id for row in last.vehicles] == [0, 1, 2]
+    assert all(row.state == "flying" and row.link_ok for row in last.vehicles)
+
+
+class _ReportingSink:
+    """A sink whose vehicles report what the test says, and that records what it is asked."""
+
+    name = "reporting"
+
+    def __init__(self, ids) -> None:
+        from swarm_runtime.hardware.base import VehicleStatus
+
+        self.calls: list[tuple[str, int]] = []
+        self.status = {i: VehicleStatus(i, 0.0, "AUTO.LOITER", False, False, "on_ground") for i in ids}
+
+    def start(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    def links_up(self) -> dict[int, bool]:
+        return dict.fromkeys(self.status, True)
+
+    def forward_poses(self, poses) -> None: ...
+
+    def arm_and_takeoff(self, drones, altitude, duration) -> None:
+        import dataclasses
+
+        for i in drones:
+            self.status[i] = dataclasses.replace(self.status[i], mode="OFFBOARD", offboard=True, armed=True)
+
+    def __getattr__(self, method: str):
+        if method in ("send_velocity", "hover", "land", "estop", "release"):
+            return lambda drone, *args: self.calls.append((method, drone))
+        raise AttributeError(method)
+
+    def vehicle_status(self):
+        return dict(self.status)
+
+    def send_stats(self):
+        return {}
+
+    def acks(self):
+        return {}
+
+
+def test_a_vehicle_that_leaves_offboard_is_released_and_the_record_says_so() -> None:
+    import dataclasses
+
+    from swarm_runtime.wire.vehicle_messages import decode_vehicle_report
+
+    scenario = with_overrides(load_scenario("paper-validation"), mode="realtime", duration=60.0)
+    source, sink, published = Mocap(scenario), _ReportingSink(scenario.drone_ids), []
+    plant = HardwarePlant(
+        WorldModel(scenario), scenario, source, sink, LIMITS, lambda k, p: published.append((k, p))
+    )
+    latest = {i: LatestCommand() for i in scenario.drone_ids}
+    source.z = dict.fromkeys(source.z, 0.8)
+    tick = 0
+
+    def step() -> dict:
+        nonlocal tick
+        now = time.monotonic()
+        for lc in latest.values():
+            lc.tick, lc.u, lc.received, lc.issued = tick, (0.05, 0.0, 0.0), now, now
+        plant.refresh(tick, tick * 0.02)
+        extra = plant.decide(tick, tick * 0.02, {}, latest)
+        plant.apply({})
+        tick += 1
+        return extra
+
+    while step()["phase"] != "run":
+        assert tick < 50
+        if plant._takeoff is not None:
+            plant._takeoff.join(2.0)
+    step()
+    sink.status[2] = dataclasses.replace(sink.status[2], mode="POSCTL", offboard=False)
+    extra = step()
+    assert dict(extra["states"])[2] == "lost" and ("release", 2) in sink.calls
+    step()
+    assert sink.calls.count(("release", 2)) == 1
+    row = decode_vehicle_report(next(p for k, p in reversed(published) if k == "vehicles")).vehicles[2]
+    assert (row.state, row.mode, row.offboard) == ("lost", "POSCTL", False)
+    events = [messages.decode_world_event(p) for k, p in published if k == "events"]
+    assert [e.drones for e in events if e.kind == "vehicle"] == [(2,)]

@@ -7,7 +7,11 @@ sends, the supervisor's vehicle events and the fakes' own failsafes.
 Target (issue 20): all up, drone 0 >= 1.5 m, the largest gap under PX4's ``COM_OF_LOSS_T`` (1 s). Run it with
 the test suite (or other load) beside it.
 
-usage: PYTHONPATH=. python benchmarks/fly_hold.py [--flights 3] [--duration 30] [--out DIR]
+``--baseline REPO`` interleaves each flight with one flown by another checkout's code (its world, agents and
+fakes; e.g. ``/work/main``), judged by the same reading of its recording (a recording without
+``world/vehicles`` has no setpoint gap to report).
+
+usage: PYTHONPATH=. python benchmarks/fly_hold.py [--flights 3] [--duration 30] [--out DIR] [--baseline REPO]
 """
 
 from __future__ import annotations
@@ -53,15 +57,15 @@ def _status_lines(text: str) -> list[dict]:
     return [s for s in map(parse_status, text.splitlines()) if s is not None]
 
 
-def fly_once(work: Path, duration: float) -> dict:
-    """One flight; the figures of it."""
+def fly_once(work: Path, duration: float, code: Path = REPO) -> dict:
+    """One flight flown by the code of checkout ``code``; the figures of it."""
     from swarm_runtime.bag.recording import Recording
     from swarm_runtime.wire import messages
     from swarm_runtime.wire.vehicle_messages import decode_vehicle_report
 
     work.mkdir(parents=True, exist_ok=True)
     hw = _hardware_file(work / "hw.toml")
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    env = {**os.environ, "PYTHONPATH": str(code)}
     cli = [PY, "-m", "swarm_runtime.cli"]
     fakes = subprocess.Popen(
         [*cli, "hardware", "fake", "paper-validation", "--hardware", str(hw)],
@@ -102,10 +106,10 @@ def fly_once(work: Path, duration: float) -> dict:
         progress = math.dist(p0, GOAL) - math.dist(p1, GOAL)
     else:
         progress = math.nan
-    gap, sent, failed = 0.0, {}, 0
+    gap, sent, failed = None, {}, 0
     for m in rec.messages(kinds=["world_vehicles"]):
         for row in decode_vehicle_report(m.payload).vehicles:
-            gap = max(gap, row.max_gap or 0.0)
+            gap = max(gap or 0.0, row.max_gap or 0.0)
             sent[row.id] = row.sent or 0
             failed = max(failed, row.failed or 0)
     events = [
@@ -118,7 +122,7 @@ def fly_once(work: Path, duration: float) -> dict:
         "all_up_through_run": up,
         "lowest_run_height_m": round(low, 3),
         "drone0_progress_m": round(progress, 3),
-        "largest_setpoint_gap_s": round(gap, 3),
+        "largest_setpoint_gap_s": None if gap is None else round(gap, 3),
         "setpoints_sent": sent,
         "failed_sends": failed,
         "vehicle_events": [f"drone {list(e.drones)}: {e.reason}" for e in events],
@@ -132,27 +136,34 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--flights", type=int, default=3)
     p.add_argument("--duration", type=float, default=30.0)
     p.add_argument("--out", type=Path, default=None)
+    p.add_argument(
+        "--baseline", type=Path, default=None, help="another checkout, flown in turn with this one"
+    )
     args = p.parse_args(argv)
     base = args.out or Path(tempfile.mkdtemp(prefix="fly_hold-"))
     ok = True
     print(
         f"fly_hold: {args.flights} flights of {args.duration:g} s, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
     )
+    codes = [("this", REPO)] + ([("baseline", args.baseline.resolve())] if args.baseline else [])
     for k in range(args.flights):
-        r = fly_once(base / f"flight{k}", args.duration)
-        held = (
-            r["all_up_through_run"]
-            and r["drone0_progress_m"] >= 1.5
-            and r["largest_setpoint_gap_s"] < COM_OF_LOSS_T
-        )
-        ok = ok and held
-        print(
-            f"flight {k}: {'HELD' if held else 'FAILED'}  all up through the run: {r['all_up_through_run']}  "
-            f"drone 0 progress: {r['drone0_progress_m']:.2f} m  largest setpoint gap: "
-            f"{r['largest_setpoint_gap_s']:.3f} s  failed sends: {r['failed_sends']}  (rc {r['rc']}, "
-            f"{r['wall_s']} s)"
-        )
-        print("  " + json.dumps(r))
+        for label, code in codes:
+            r = fly_once(base / f"{label}-flight{k}", args.duration, code)
+            gap = r["largest_setpoint_gap_s"]
+            held = (
+                r["all_up_through_run"]
+                and r["drone0_progress_m"] >= 1.5
+                and (gap is None or gap < COM_OF_LOSS_T)
+            )
+            ok = ok and (held or label != "this")
+            print(
+                f"{label} flight {k}: {'HELD' if held else 'FAILED'}  all up through the run: "
+                f"{r['all_up_through_run']}  drone 0 progress: {r['drone0_progress_m']:.2f} m  largest setpoint gap: "
+                f"{'not recorded' if gap is None else f'{gap:.3f} s'}  failed sends: {r['failed_sends']}  "
+                f"(rc {r['rc']}, {r['wall_s']} s)",
+                flush=True,
+            )
+            print("  " + json.dumps(r), flush=True)
     return 0 if ok else 1
 
 

@@ -18,7 +18,6 @@ from pathlib import Path
 
 import pytest
 from helpers import CLI, PY, ProcessSet, wait_for
-from pymavlink import mavutil
 from test_fly import Flight, assert_down, assert_holders_only_hovered, hardware_file, kinds
 
 from swarm_runtime.bag.recording import Recording
@@ -90,6 +89,11 @@ def assert_state_true_from(states, tick: int, drone: int, state: str) -> None:
 
 def pilot_switch(port: int, system_id: int, main: int, sub: int = 0) -> None:
     """A second ground station (system 200) switching vehicle ``system_id`` to a PX4 mode."""
+    # pymavlink picks its dialect (MAVLink 1 or 2) once, at its first import, from MAVLINK20: imported at
+    # the top of a test module, before the sink's modules set it, it would make the whole pytest process
+    # speak MAVLink 1 (the in-process fakes of later tests then cannot send a COMMAND_ACK)
+    from pymavlink import mavutil
+
     pilot = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=200, source_component=190)
     try:
         pilot.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4)

@@ -24,6 +24,12 @@ os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY (id 331) is MAVLink 2 only
 
 from pymavlink import mavutil  # noqa: E402
 
+if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
+    # pymavlink was imported before MAVLINK20 was set (by a module that did not ask for MAVLink 2): its
+    # dialect is MAVLink 1, which has no ODOMETRY and no COMMAND_ACK target fields. Connections opened from
+    # now on take the dialect current at their opening: make it MAVLink 2.
+    mavutil.set_dialect(mavutil.current_dialect)
+
 from ..base import HardwareError, SendStats  # noqa: E402
 from ..conversions import NedOrigin  # noqa: E402
 

@@ -115,16 +115,20 @@ def test_a_pilot_switching_a_vehicle_takes_it_out_of_the_run(tmp_path: Path, mod
         rc = f.finish()
     assert rc == 0, f.fly.describe()
     events, states = f.recording()
-    (ev,) = kinds(events, "vehicle")
-    assert ev.drones == (1,) and f"OFFBOARD -> {mode}" in ev.reason and ev.phase == "run"
-    seen = first_report_tick(f.out, 1, lambda r: r.mode == mode)
+    (ev,) = kinds(events, "vehicle")  # its mode, or (AUTO.LAND) its landed state, whichever came first
+    assert ev.drones == (1,) and ev.phase == "run"
+    assert f"OFFBOARD -> {mode}" in ev.reason or (mode == "AUTO.LAND" and "landed state landing" in ev.reason)
+    seen = first_report_tick(f.out, 1, lambda r: r.mode == mode or r.landed == "landing")
     dt = states[1].t - states[0].t
     assert 0 <= (ev.tick - seen) * dt <= DETECT_S
     assert_state_true_from(states, ev.tick, 1, "lost")
+    moded = first_report_tick(f.out, 1, lambda r: r.mode == mode)
     for _, report in reports(f.out):  # world/vehicles true to the vehicle from then on
         row = next(r for r in report.vehicles if r.id == 1)
         if report.tick >= ev.tick:
-            assert row.mode == mode and row.offboard is False and row.state == "lost", row
+            assert row.state == "lost", row
+        if report.tick >= moded:
+            assert row.mode == mode and row.offboard is False, row
     (hold,) = kinds(events, "hold")
     assert hold.drones == (0, 2)
     assert_holders_only_hovered(states, hold.tick, (0, 2))

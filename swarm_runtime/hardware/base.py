@@ -14,8 +14,8 @@ lives once, in :mod:`swarm_runtime.hardware.conversions`.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
 import dataclasses
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -106,8 +106,92 @@ class CommandSink(Protocol):
     def estop(self, drone: int) -> None:
         """Stop the motors now."""
 
+    def release(self, drone: int) -> None:
+        """Send this drone nothing more (no setpoint stream, no command): its vehicle decided for itself
+        (a pilot took over, a failsafe of its own) and the supervisor leaves it to that. Idempotent."""
+
+    def vehicle_status(self) -> dict[int, VehicleStatus]:
+        """Per drone: what its vehicle last reported about itself (see :class:`VehicleStatus`). A drone
+        never heard from may be absent."""
+
+    def send_stats(self) -> dict[int, SendStats]:
+        """Per drone: what actually left for its vehicle (see :class:`SendStats`)."""
+
+    def acks(self) -> dict[int, CommandAck]:
+        """Per drone: the newest land or estop sent to it and how its vehicle answered (absent: none
+        sent yet). See :class:`CommandAck`."""
+
     def close(self) -> None:
         """Close every link (idempotent). Does not land: the supervisor does that first."""
+
+
+#: What a :class:`CommandAck` may say: still waiting (being re-sent), accepted, refused by the vehicle,
+#: or never answered after every retry.
+ACK_RESULTS = ("pending", "accepted", "refused", "unanswered")
+
+
+@dataclass(frozen=True)
+class CommandAck:
+    """A vehicle's answer to the newest land / estop the sink sent it (MAVLink ``COMMAND_ACK``; what a
+    Crazyflie link confirms).
+
+    Attributes
+    ----------
+    drone : int
+        The scenario's drone id.
+    command : str
+        ``"land"`` or ``"estop"``.
+    result : str
+        One of :data:`ACK_RESULTS`.
+    tries : int
+        How many times it was sent so far (the first send included).
+    detail : str
+        The vehicle's answer or the reason in words (``"MAV_RESULT_DENIED"``, ``"no COMMAND_ACK after 4
+        sends over 2.0 s"``...).
+    stamp : float or None
+        ``time.monotonic()`` when the result became known (None while pending).
+    """
+
+    drone: int
+    command: str
+    result: str = "pending"
+    tries: int = 0
+    detail: str = ""
+    stamp: float | None = None
+
+    @property
+    def done(self) -> bool:
+        """True once the vehicle answered or the sink gave up."""
+        return self.result != "pending"
+
+
+#: ``[supervisor] on_vehicle_lost``: what the others do when a drone leaves the run.
+ON_VEHICLE_LOST = ("hold", "land-all", "continue")
+
+
+@dataclass(frozen=True)
+class BatteryLimit:
+    """``[supervisor] battery_land``: under either limit a drone lands (None: that limit is off).
+
+    Attributes
+    ----------
+    v_per_cell : float or None
+        Volts per cell (a backend that knows only the pack voltage needs its cell count, e.g.
+        ``[mavlink] battery_cells``). Default 3.3 V: a LiPo cell under load near empty.
+    percent : float or None
+        Remaining charge, percent (0-100), as the vehicle estimates it.
+    """
+
+    v_per_cell: float | None = 3.3
+    percent: float | None = None
+
+    def breached(self, v_per_cell: float | None, percent: float | None) -> str | None:
+        """Why a battery reading is under the limit, in words, or None when it is not (or unknown)."""
+        if self.v_per_cell is not None and v_per_cell is not None and v_per_cell < self.v_per_cell:
+            return f"battery {v_per_cell:.2f} V/cell < battery_land {self.v_per_cell:g} V/cell"
+        if self.percent is not None and percent is not None and percent < self.percent:
+            return f"battery {percent:.0f} % < battery_land {self.percent:g} %"
+        return None
 
 
 @dataclass(frozen=True)
@@ -137,6 +221,23 @@ class SupervisorLimits:
     max_speed : float or None
         Planar speed limit of a command, m/s (None: the scenario's ``cbf.v_max``). A command above it
         (or above ``cbf.omega_max`` in yaw rate) never reaches a sink: the drone hovers instead.
+    on_vehicle_lost : str
+        What the other drones do when one leaves the run (its vehicle did something the supervisor did
+        not command, its battery is low, its sends fail, or any rule above landed it) during the run
+        phase: ``"hold"`` (hover for the rest of the flight, the default: the swarm's guarantees assume
+        every drone follows its controller), ``"land-all"`` (everyone lands) or ``"continue"`` (the
+        others go on with their agents). During takeoff any loss lands everyone.
+    battery_land : BatteryLimit
+        A drone whose battery reports below it lands (``[supervisor] battery_land = { v_per_cell =
+        3.3, percent = 10 }``; either may be left out; ``battery_land = {}`` switches it off).
+    height_band : float
+        In the run phase, a drone whose height is farther than this from ``takeoff_altitude``, m, for
+        longer than ``height_band_time`` s has left its altitude by itself: a vehicle event.
+    height_band_time : float
+        See ``height_band``, s.
+    send_fail_limit : int
+        A run of this many failed setpoint sends in a row to one vehicle is a vehicle event (it is
+        landed, the others follow ``on_vehicle_lost``).
     """
 
     pose_timeout: float = 0.3
@@ -147,6 +248,11 @@ class SupervisorLimits:
     altitude_tolerance: float = 0.15
     link_timeout: float = 1.0
     max_speed: float | None = None
+    on_vehicle_lost: str = "hold"
+    battery_land: BatteryLimit = BatteryLimit()
+    height_band: float = 0.5
+    height_band_time: float = 1.0
+    send_fail_limit: int = 10
 
 
 class DryRunSink:
@@ -195,6 +301,18 @@ class DryRunSink:
     def estop(self, drone: int) -> None:
         self.calls["estop"] += 1
 
+    def release(self, drone: int) -> None:
+        self.calls["release"] += 1
+
+    def vehicle_status(self) -> dict[int, VehicleStatus]:
+        return {}  # no vehicle is flown: nothing to watch
+
+    def send_stats(self) -> dict[int, SendStats]:
+        return {}  # nothing is sent
+
+    def acks(self) -> dict[int, CommandAck]:
+        return {}  # nothing to acknowledge: the supervisor's own decision is the whole of it
+
     def close(self) -> None:
         self.calls["close"] += 1
 
@@ -234,6 +352,11 @@ class VehicleStatus:
         ``time.monotonic()`` when ``failsafe`` arrived.
     link_ok : bool
         The link answers (heartbeat / link quality seen within the backend's timeout).
+    battery_v : float or None
+        Battery (pack) voltage, V.
+    mode_stamp : float or None
+        ``time.monotonic()`` of the newest report of ``mode`` / ``offboard`` / ``armed`` (a HEARTBEAT):
+        the supervisor's 0.5 s to notice a change is counted from it.
     """
 
     drone: int
@@ -247,6 +370,8 @@ class VehicleStatus:
     failsafe: str | None = None
     failsafe_stamp: float | None = None
     link_ok: bool = True
+    battery_v: float | None = None
+    mode_stamp: float | None = None
 
 
 @dataclass(frozen=True)

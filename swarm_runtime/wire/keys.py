@@ -51,6 +51,12 @@ def world_poses(run: str) -> str:
     return f"{PREFIX}/{run}/world/poses"
 
 
+def world_vehicles(run: str) -> str:
+    """``swarm/<run>/world/vehicles``: hardware mode, what each vehicle reports and what left for it
+    (world -> recorder, monitors; only the world may put it)."""
+    return f"{PREFIX}/{run}/world/vehicles"
+
+
 def world_ctl(run: str) -> str:
     """``swarm/<run>/world/ctl``: hardware mode, operator -> world (stop, estop); only the operator may put."""
     return f"{PREFIX}/{run}/world/ctl"
@@ -120,7 +126,7 @@ def drone_alive_all(run: str) -> str:
 # fullmatch, ASCII: no trailing newline, no wildcard or blank run segment, drone ids canonical (0, 1, 17;
 # not -1, 007 or non-ASCII digits).
 _KEY = re.compile(
-    r"swarm/(?P<run>[A-Za-z0-9_\-]+)/(?:(?P<config>config)|world/(?P<world>state|alive|events|poses|ctl)|recorder/(?P<rec>alive)"
+    r"swarm/(?P<run>[A-Za-z0-9_\-]+)/(?:(?P<config>config)|world/(?P<world>state|alive|events|poses|vehicles|ctl)|recorder/(?P<rec>alive)"
     r"|drone/(?P<id>0|[1-9][0-9]*)/(?P<leaf>detections|cmd|alive))",
     re.ASCII,
 )
@@ -130,7 +136,7 @@ def parse(key: str) -> tuple[str, str, int | None]:
     """Split a key into ``(run, kind, drone_id)``.
 
     ``kind`` is one of ``config``, ``world/state``, ``world/alive``, ``world/events``, ``world/poses``,
-    ``world/ctl``, ``recorder/alive``, ``detections``, ``cmd``, ``drone/alive``; ``drone_id`` is None for non-drone keys.
+    ``world/vehicles``, ``world/ctl``, ``recorder/alive``, ``detections``, ``cmd``, ``drone/alive``; ``drone_id`` is None for non-drone keys.
 
     Raises
     ------
@@ -162,7 +168,7 @@ def drone_of(key: str) -> int | None:
 
 def message_kind(key: str) -> str | None:
     """The message kind carried on ``key`` (``config``, ``world_state``, ``detections``, ``cmd``,
-    ``world_events``, ``world_poses``, ``world_ctl``), or None."""
+    ``world_events``, ``world_poses``, ``world_vehicles``, ``world_ctl``), or None."""
     try:
         _, kind, _ = parse(key)
     except ValueError:
@@ -174,5 +180,6 @@ def message_kind(key: str) -> str | None:
         "cmd": "cmd",
         "world/events": "world_events",
         "world/poses": "world_poses",
+        "world/vehicles": "world_vehicles",
         "world/ctl": "world_ctl",
     }.get(kind)

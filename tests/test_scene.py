@@ -153,10 +153,15 @@ def test_the_layout_names_only_exported_topics(export) -> None:
         if not _is_number(p["value"])
     ]
     assert paths
+    flight = json_schemas()["vehicle"]  # a simulation writes no message on the flight's channels
     for path in paths:
         topic, field = path.split(".", 1)
+        if topic.endswith("/vehicle"):
+            assert field in flight["properties"], path
+            continue
         assert topic in schemas, path
         assert field in schemas[topic]["properties"], path
+    assert layout["configById"]["RosOut!log"]["topicToRender"] == "/log"
 
 
 def _is_number(text: str) -> bool:

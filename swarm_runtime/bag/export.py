@@ -1,6 +1,7 @@
 """``swarm export FILE --foxglove OUT``: a recording rewritten as an MCAP file the Foxglove app can show.
 
-Foxglove does not decode msgpack, so the export feeds the recording tick by tick to the scene builder that
+Foxglove does not decode msgpack, so the export feeds the recording tick by tick (and a flight's
+supervisor events and vehicle reports, ``world/events`` and ``world/vehicles``) to the scene builder that
 the live viewer uses too (:mod:`swarm_runtime.bag.scene`: the topics, the scene and the JSON Schemas are
 described there) and writes what it builds with the ``foxglove-sdk`` MCAP writer. ``--layout FILE`` also
 writes the Foxglove layout that goes with it (:func:`swarm_runtime.bag.scene_channels.write_layout`).
@@ -23,11 +24,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from swarm_runtime.bag.plots.run import Run, load_run
+from swarm_runtime.bag.recording import Recording
 from swarm_runtime.bag.scene import FOV_RADIUS, SCENE_TOPIC, SceneBuilder
 from swarm_runtime.bag.scene_channels import FoxgloveChannels, json_schemas, write_layout
-from swarm_runtime.errors import RecordingError
+from swarm_runtime.errors import DecodeError, RecordingError
 from swarm_runtime.progress import LONG_TICKS, recording_bar
-from swarm_runtime.wire.messages import Command, Detections
+from swarm_runtime.wire.messages import Command, Detections, WorldEvent, decode_world_event
+from swarm_runtime.wire.vehicle_messages import KIND as VEHICLES_KIND
+from swarm_runtime.wire.vehicle_messages import VehicleReport, decode_vehicle_report
 
 __all__ = ["FOV_RADIUS", "SCENE_TOPIC", "ExportReport", "cmd_export", "export_foxglove", "json_schemas"]
 
@@ -44,6 +48,24 @@ class ExportReport:
     @property
     def messages(self) -> int:
         return sum(self.counts.values())
+
+
+def _flight(rec: Recording) -> tuple[dict[int, list[WorldEvent]], dict[int, list[VehicleReport]]]:
+    """A flight's supervisor events and vehicle reports by tick (none in a simulation); a payload that
+    does not decode is skipped, as the recording's other kinds are."""
+    events: dict[int, list[WorldEvent]] = {}
+    vehicles: dict[int, list[VehicleReport]] = {}
+    for msg in rec.messages(kinds=["world_events", VEHICLES_KIND]):
+        try:
+            if msg.kind == "world_events":
+                ev = decode_world_event(msg.payload)
+                events.setdefault(ev.tick, []).append(ev)
+            else:
+                report = decode_vehicle_report(msg.payload)
+                vehicles.setdefault(report.tick, []).append(report)
+        except DecodeError:
+            continue
+    return events, vehicles
 
 
 def export_foxglove(run: Run, out: str | os.PathLike[str], *, show_progress: bool = True) -> ExportReport:
@@ -80,7 +102,8 @@ def export_foxglove(run: Run, out: str | os.PathLike[str], *, show_progress: boo
         for tick, det in rows:
             det_at.setdefault(tick, {})[drone] = det
     ws_at = {ws.tick: ws for ws in states}
-    ticks = sorted(set(ws_at) | set(cmd_at) | set(det_at))
+    ev_at, veh_at = _flight(rec)
+    ticks = sorted(set(ws_at) | set(cmd_at) | set(det_at) | set(ev_at) | set(veh_at))
 
     out_path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{out_path.name}.", suffix=".tmp", dir=out_path.parent)
@@ -106,6 +129,11 @@ def export_foxglove(run: Run, out: str | os.PathLike[str], *, show_progress: boo
                     ws = ws_at.get(tick)
                     if ws is not None:
                         sink.log(builder.world_state(ws, stamp_ns(ws.t)), stamp_ns(ws.t))
+                    # a flight's: what the vehicles reported at the tick, what the supervisor decided
+                    for report in veh_at.get(tick, ()):
+                        sink.log(builder.vehicles(report), stamp_ns(report.t))
+                    for ev in ev_at.get(tick, ()):
+                        sink.log(builder.event(ev, stamp_ns(ev.t)), stamp_ns(ev.t))
                     bar.advance()
             if rec.scenario_toml is not None:
                 writer.write_metadata("scenario", {"toml": rec.scenario_toml})

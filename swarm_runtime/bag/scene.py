@@ -19,7 +19,10 @@ Topics (stable: one layout serves every run):
   ``/drone/<id>/h``, ``/drone/<id>/u``, ``/drone/<id>/u_des``, ``/drone/<id>/qp``,
   ``/drone/<id>/detections``; and ``/world/metrics`` (pair distances, edge counts) and ``/world/qp``
   (minima of h over every drone's last command, worst solve time, status counts), with the schemas of
-  :func:`~swarm_runtime.bag.scene_channels.json_schemas`.
+  :func:`~swarm_runtime.bag.scene_channels.json_schemas`;
+* the flight (hardware mode; empty in a simulation): ``/world/events`` (the supervisor's decisions,
+  typed), ``/log`` (the same as ``foxglove.Log`` lines) and ``/drone/<id>/vehicle`` (what each vehicle
+  reports: mode, armed, battery...), built by :mod:`swarm_runtime.bag.scene_flight`.
 
 Their JSON Schemas, the sink that logs the items to a ``foxglove.Context`` and the Foxglove layout are in
 :mod:`swarm_runtime.bag.scene_channels`.
@@ -32,10 +35,12 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
+from swarm_runtime.bag import scene_flight
 from swarm_runtime.bag.plots.style import PALETTE
 from swarm_runtime.control import frames
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.wire.messages import QP_STATUSES, Command, Detections, WorldState
+from swarm_runtime.wire.messages import QP_STATUSES, Command, Detections, WorldEvent, WorldState
+from swarm_runtime.wire.vehicle_messages import VehicleReport
 
 __all__ = [
     "FOV_RADIUS",
@@ -58,7 +63,15 @@ METRICS_TOPIC = "/world/metrics"
 #: Per world state: the swarm's QP at a glance (minima over every drone's last command).
 QP_SUMMARY_TOPIC = "/world/qp"
 #: The per-drone JSON channels: name -> schema kind.
-DRONE_CHANNELS = {"pose": "pose", "h": "h", "u": "u", "u_des": "u", "qp": "qp", "detections": "detections"}
+DRONE_CHANNELS = {
+    "pose": "pose",
+    "h": "h",
+    "u": "u",
+    "u_des": "u",
+    "qp": "qp",
+    "detections": "detections",
+    "vehicle": "vehicle",
+}
 _WEDGE_SEGMENTS = 16
 _Z = 0.0
 
@@ -170,7 +183,13 @@ class SceneBuilder:
         out = [(SCENE_TOPIC, "scene"), (ROOM_TOPIC, "scene")]
         for i in self.ids:
             out += [(f"/drone/{i}/{name}", kind) for name, kind in DRONE_CHANNELS.items()]
-        return [*out, (METRICS_TOPIC, "metrics"), (QP_SUMMARY_TOPIC, "qp_summary")]
+        return [
+            *out,
+            (METRICS_TOPIC, "metrics"),
+            (QP_SUMMARY_TOPIC, "qp_summary"),
+            (scene_flight.EVENTS_TOPIC, "event"),
+            (scene_flight.LOG_TOPIC, "log"),
+        ]
 
     def color(self, drone: int) -> str:
         return self.colors.get(drone, "#555555")
@@ -348,6 +367,27 @@ class SceneBuilder:
             Item(f"{root}/u", "u", _velocity(cmd.tick, cmd.t, cmd.u)),
             Item(f"{root}/u_des", "u", _velocity(cmd.tick, cmd.t, cmd.u_des)),
             Item(f"{root}/qp", "qp", qp_message(cmd)),
+        ]
+
+    # -------------------------------------------------------------------------------------- the flight
+
+    def event(self, ev: WorldEvent, stamp_ns: int) -> list[Item]:
+        """A supervisor event: typed on ``/world/events`` and as a ``foxglove.Log`` line on ``/log``."""
+        fm = _fm()
+        level = getattr(fm.LogLevel, scene_flight.event_level(ev.kind).capitalize())
+        line = fm.Log(
+            timestamp=timestamp(stamp_ns), level=level, message=scene_flight.log_text(ev), name="supervisor"
+        )
+        return [
+            Item(scene_flight.EVENTS_TOPIC, "event", scene_flight.event_message(ev)),
+            Item(scene_flight.LOG_TOPIC, "log", line),
+        ]
+
+    def vehicles(self, report: VehicleReport) -> list[Item]:
+        """A ``world/vehicles`` report: one ``/drone/<id>/vehicle`` message per row."""
+        return [
+            Item(scene_flight.vehicle_topic(row.id), "vehicle", scene_flight.vehicle_message(report, row))
+            for row in report.vehicles
         ]
 
 

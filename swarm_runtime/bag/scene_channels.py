@@ -14,6 +14,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from swarm_runtime.bag.scene_flight import LOG_TOPIC, event_schema, vehicle_schema
 from swarm_runtime.wire.messages import QP_STATUSES
 
 __all__ = ["FoxgloveChannels", "json_schemas", "layout_for", "layout_json", "write_layout"]
@@ -42,7 +43,7 @@ def _array_of(props: dict[str, Any]) -> dict[str, Any]:
 
 def json_schemas() -> dict[str, dict[str, Any]]:
     """The JSON Schema of each JSON channel kind: ``pose``, ``h``, ``u``, ``qp``, ``detections``,
-    ``metrics``, ``qp_summary``."""
+    ``metrics``, ``qp_summary``, ``event``, ``vehicle``."""
     velocity = {"vx": _NUM, "vy": _NUM, "omega": _NUM}
     statuses = f"one of {list(QP_STATUSES)}"
     return {
@@ -127,6 +128,8 @@ def json_schemas() -> dict[str, dict[str, Any]]:
             },
             ["drones", *(f"n_{s}" for s in QP_STATUSES)],
         ),
+        "event": event_schema(),
+        "vehicle": vehicle_schema(),
     }
 
 
@@ -158,10 +161,12 @@ class FoxgloveChannels:
         ch = self.channels.get(topic)
         if ch is None:
             import foxglove
-            from foxglove.channels import SceneUpdateChannel
+            from foxglove.channels import LogChannel, SceneUpdateChannel
 
             if kind == "scene":
                 ch = SceneUpdateChannel(topic, context=self.context)
+            elif kind == "log":
+                ch = LogChannel(topic, context=self.context)
             else:
                 ch = foxglove.Channel(topic, schema=self.schemas[kind], context=self.context)
             self.channels[topic] = ch
@@ -214,7 +219,10 @@ def layout_for(drone_ids: Iterable[int]) -> dict[str, Any]:
     """The shipped layout with its per-drone panels over every drone of a run.
 
     ``Plot!u`` (u vs u_des) and ``Plot!solve`` (QP solve time) get one line per drone (and per component),
-    ``StateTransitions!status`` one row per drone; the panels over the whole swarm are as shipped.
+    ``StateTransitions!status`` one row per drone; so do the flight's panels: ``Plot!battery`` (V per
+    cell), ``Plot!vehicle`` (armed as 0 / 1 and the mode's number), ``StateTransitions!mode`` (the
+    mode by name); ``RosOut!log`` lists the supervisor's events (``/log``). The panels over the whole
+    swarm are as shipped.
 
     Parameters
     ----------
@@ -239,12 +247,27 @@ def layout_for(drone_ids: Iterable[int]) -> dict[str, Any]:
         {"value": f"/drone/{i}/qp.status", "label": f"drone {i}", "timestampMethod": "receiveTime"}
         for i in ids
     ]
+    # the flight (hardware mode): each vehicle's battery, armed state and mode
+    panels["Plot!battery"]["paths"] = [
+        _path(f"/drone/{i}/vehicle.battery_v_cell", f"drone {i}", color[i]) for i in ids
+    ]
+    vehicle = []
+    for i in ids:
+        vehicle.append(_path(f"/drone/{i}/vehicle.armed", f"{i} armed", color[i]))
+        vehicle.append(_path(f"/drone/{i}/vehicle.mode_code", f"{i} mode", _lighter(color[i])))
+    panels["Plot!vehicle"]["paths"] = vehicle
+    panels["StateTransitions!mode"]["paths"] = [
+        {"value": f"/drone/{i}/vehicle.mode", "label": f"drone {i}", "timestampMethod": "receiveTime"}
+        for i in ids
+    ]
+    panels["RosOut!log"]["topicToRender"] = LOG_TOPIC
     return layout
 
 
 def layout_json(drone_ids: Iterable[int] | None = None) -> str:
     """The Foxglove layout: a 3D panel on ``/scene`` and ``/room``, plots of min h, pair distances, u vs
-    u_des, QP solve time and status counts, and a state-transitions panel of each drone's QP status.
+    u_des, QP solve time and status counts, a state-transitions panel of each drone's QP status; and for
+    a flight, the supervisor's events (a Log panel), each vehicle's battery, armed state and mode.
 
     With ``drone_ids``, the per-drone panels cover exactly those drones (:func:`layout_for`); without,
     the layout as shipped (``swarm_runtime/layouts/swarm.json``: drones 0-2). Foxglove's layout format:

@@ -8,7 +8,8 @@ everything of the run and write nothing), subscribes to ``swarm/<run>/**`` and s
 It never slows the run. Its Zenoh callback only appends the sample to a bounded queue (full: the oldest
 is dropped and counted) and returns; a worker thread drains the queue into the newest sample per key and,
 at most ``--rate`` times a second, decodes those newest samples and logs them (a lockstep run ticks
-faster than any screen: older samples of a key are superseded, and counted). The server keeps a bounded
+faster than any screen: older samples of a key are superseded, and counted; a flight's supervisor events,
+``world/events``, are never superseded: each is published). The server keeps a bounded
 backlog per client and drops a slow client's oldest messages itself, so no client can hold the viewer
 up either. It exits when the world's liveliness token goes, or on SIGINT / SIGTERM, and then reports what
 it received, published and dropped (a log line and an ``@swarm`` status line ``closed``).
@@ -39,6 +40,7 @@ from swarm_runtime.process import (
 )
 from swarm_runtime.scenario import scenario_from_map
 from swarm_runtime.wire import discovery, keys, messages
+from swarm_runtime.wire.vehicle_messages import decode_vehicle_report
 
 __all__ = ["DEFAULT_PORT", "DEFAULT_RATE", "LiveView", "ViewCounts", "app_url", "main"]
 
@@ -57,7 +59,9 @@ CLIENT_BACKLOG = 1024
 #: Bound on stopping the server at exit, s.
 STOP_TIMEOUT_S = 2.0
 
-_ORDER = {"detections": 0, "cmd": 1, "world/state": 2}
+_ORDER = {"detections": 0, "cmd": 1, "world/state": 2, "world/vehicles": 3, "world/events": 4}
+#: Keys whose every sample is published (a decision is not superseded by the next one).
+_EVERY_SAMPLE = "/world/events"
 
 
 def app_url(host: str, port: int) -> str:
@@ -109,6 +113,7 @@ class LiveView:
         self.rejects = RejectLog(log)
         self._queue: deque[tuple[str, Any]] = deque(maxlen=queue_size)
         self._latest: dict[str, Any] = {}  # key -> the payload (zenoh.ZBytes) of its newest sample
+        self._every: list[tuple[str, Any]] = []  # samples of keys whose every sample is published
         self._wake = threading.Event()
         self._stopping = False
         self._initial: tuple[tuple[int, int], ...] | None = None  # handed to the builder by the worker
@@ -137,6 +142,9 @@ class LiveView:
                 key, payload = q.popleft()
             except IndexError:  # pragma: no cover - emptied between the test and the pop
                 break
+            if key.endswith(_EVERY_SAMPLE):
+                self._every.append((key, payload))
+                continue
             if key in latest:
                 self.counts.superseded += 1
             latest[key] = payload
@@ -147,18 +155,20 @@ class LiveView:
             self._wake.wait(max(0.0, next_frame - time.monotonic()))  # set only to stop
             self._drain()
             next_frame = time.monotonic() + self.period
-            if self._latest:
+            if self._latest or self._every:
                 self._publish()
 
     def _publish(self) -> None:
         """Decode the newest sample of every key and log what it makes: detections, then commands, then
-        the world state (whose QP summary uses the commands just seen)."""
+        the world state (whose QP summary uses the commands just seen), then a flight's vehicle reports
+        and every supervisor event since the last frame, in order."""
         latest, self._latest = self._latest, {}
+        every, self._every = self._every, []
         if self._initial is not None:
             self.builder.set_initial(self._initial)
             self._initial = None
         parsed = []
-        for key, zbytes in latest.items():
+        for n, (key, zbytes) in enumerate([*latest.items(), *every]):
             try:
                 _, kind, drone = keys.parse(key)
             except ValueError:
@@ -166,15 +176,19 @@ class LiveView:
             if kind not in _ORDER:
                 self.counts.ignored += 1
                 continue
-            parsed.append((_ORDER[kind], drone if drone is not None else -1, kind, key, zbytes.to_bytes()))
+            parsed.append((_ORDER[kind], drone if drone is not None else -1, n, kind, key, zbytes.to_bytes()))
         items: list[Item] = []
         scene = False
-        for _, drone, kind, key, payload in sorted(parsed):
+        for _, drone, _, kind, key, payload in sorted(parsed):
             try:
                 if kind == "detections":
                     items += self.builder.detections(drone, messages.decode_detections(payload))
                 elif kind == "cmd":
                     items += self.builder.command(drone, messages.decode_cmd(payload))
+                elif kind == "world/vehicles":
+                    items += self.builder.vehicles(decode_vehicle_report(payload))
+                elif kind == "world/events":
+                    items += self.builder.event(messages.decode_world_event(payload), time.time_ns())
                 else:
                     ws = messages.decode_world_state(payload)
                     now = time.time_ns()
@@ -194,7 +208,7 @@ class LiveView:
         self._wake.set()
         self._thread.join(timeout=10.0)
         self._drain()
-        if self._latest:
+        if self._latest or self._every:
             self._publish()
         return self.counts
 

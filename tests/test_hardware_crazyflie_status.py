@@ -67,13 +67,20 @@ def test_a_status_from_reports() -> None:
     assert st.status(link_ok=True).landed == "in_air"
     assert st.status(link_ok=True, landing=True).landed == "landing"
     assert st.status(link_ok=False).link_ok is False
-    # the firmware's low-power state is a failsafe text; its stamp is when it first appeared
+    # the firmware's low-power state is the battery limit's to answer (landing), not a failsafe (lost)
     st.report(10.2, {"pm.vbat": 3.1, "pm.state": 3})
-    st.report(10.3, {"pm.vbat": 3.1, "pm.state": 3})
     s = st.status(link_ok=True)
-    assert s.failsafe == "battery low power" and s.failsafe_stamp == 10.2
+    assert s.failsafe is None and st.pm_state == 3
     assert s.mode_stamp == 10.1  # no supervisor.info since
     assert BatteryLimit(v_per_cell=3.3).breached(s.battery_v_per_cell, s.battery_pct) is not None
+
+
+def test_an_auto_arming_crazyflie_counts_as_disarmed_on_the_ground() -> None:
+    auto = 1 << cs.BIT_IS_AUTO_ARMED
+    assert SupervisorBits(READY | ARMED | auto).armed is False  # armed by itself, nothing spins
+    assert SupervisorBits(READY | ARMED | auto | FLYING).armed is True
+    assert SupervisorBits(READY | ARMED | auto | FLYING).takes_setpoints is True
+    assert SupervisorBits(READY | ARMED).armed is True  # armed on request: armed
 
 
 def test_a_tumble_is_a_failsafe_and_no_longer_takes_setpoints() -> None:

@@ -92,6 +92,7 @@ class _Link:
         self.cf: Any = None
         self.last_packet = -math.inf
         self.lost = False
+        self.closing = False  # our own close: its disconnected callback is no loss
         self.landing = False
         self.released = False
         self.takeoff_until = -math.inf
@@ -259,6 +260,7 @@ class CrazyflieSink:
                     log.debug("drone %d: deleting its log block: %s", link.drone, exc)
                 link.log_conf = None
             if link.scf is not None:
+                link.closing = True
                 try:
                     link.scf.close_link()
                 except Exception as exc:
@@ -277,7 +279,10 @@ class CrazyflieSink:
     def _on_lost(self, link: _Link) -> Callable[..., None]:
         def callback(*args: Any) -> None:
             link.lost = True
-            log.warning("drone %d: link %s lost %s", link.drone, link.uri, args[1:] if len(args) > 1 else "")
+            if not link.closing:
+                log.warning(
+                    "drone %d: link %s lost %s", link.drone, link.uri, args[1:] if len(args) > 1 else ""
+                )
 
         return callback
 

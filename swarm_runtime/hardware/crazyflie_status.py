@@ -120,7 +120,16 @@ class SupervisorBits:
         return self.bit(BIT_CAN_FLY)
 
     @property
+    def auto_armed(self) -> bool:
+        return self.bit(BIT_IS_AUTO_ARMED)
+
+    @property
     def armed(self) -> bool:
+        """The firmware's is-armed bit, except on the ground with auto-arming configured: the firmware then
+        arms by itself whenever it can fly, and nothing spins until a setpoint or a takeoff, so on the
+        ground it counts as disarmed (a ground station's "armed before takeoff" is a fault)."""
+        if self.auto_armed and not self.flying:
+            return False
         return self.bit(BIT_IS_ARMED)
 
     @property
@@ -215,12 +224,10 @@ class CrazyflieStatus:
             self.failsafe, self.failsafe_stamp = text, now
 
     def _failsafe_text(self) -> str | None:
-        parts = []
-        if self.bits is not None and self.bits.failsafe:
-            parts.append(self.bits.failsafe)
-        if self.pm_state in (3, 4):
-            parts.append(f"battery {PM_STATES[self.pm_state]}")
-        return "; ".join(parts) if parts else None
+        # The supervisor bits only. A low pm.state is not a failsafe: the firmware does not land on it, and
+        # a drone the supervisor takes for lost is sent nothing more, which for a Crazyflie in the air ends
+        # in its watchdog cutting the motors; a low battery is the supervisor's battery_land to answer.
+        return self.bits.failsafe if self.bits is not None else None
 
     def status(self, *, link_ok: bool, takeoff: bool = False, landing: bool = False) -> VehicleStatus:
         """The :class:`VehicleStatus` of the newest report.

@@ -187,9 +187,18 @@ def test_a_simulations_export_writes_nothing_on_the_flights_channels(tmp_path: P
 
 
 def test_levels_and_unknown_modes() -> None:
-    assert [event_level(k) for k in ("estop", "vehicle", "land", "hold", "reject", "phase", "landed")] == [
-        "ERROR", "ERROR", "WARNING", "WARNING", "WARNING", "INFO", "INFO",
-    ]  # fmt: skip
+    kinds = ("estop", "vehicle", "land", "hold", "reject", "phase", "landed")
+    assert [event_level(k) for k in kinds] == [
+        "ERROR",
+        "ERROR",
+        "WARNING",
+        "WARNING",
+        "WARNING",
+        "INFO",
+        "INFO",
+    ]
+    assert event_level("land", "land") == "INFO"  # the landings that end every flight
+    assert event_level("land", "takeoff") == "WARNING" and event_level("estop", "done") == "ERROR"
     assert event_level("a-newer-kind") == "WARNING"
     report = VehicleReport(3, 0.06, (VehicleRow(5, mode="ACRO_TRAINER"),))
     assert vehicle_message(report, report.vehicles[0]) == {

@@ -374,7 +374,7 @@ class SceneBuilder:
     def event(self, ev: WorldEvent, stamp_ns: int) -> list[Item]:
         """A supervisor event: typed on ``/world/events`` and as a ``foxglove.Log`` line on ``/log``."""
         fm = _fm()
-        level = getattr(fm.LogLevel, scene_flight.event_level(ev.kind).capitalize())
+        level = getattr(fm.LogLevel, scene_flight.event_level(ev.kind, ev.phase).capitalize())
         line = fm.Log(
             timestamp=timestamp(stamp_ns), level=level, message=scene_flight.log_text(ev), name="supervisor"
         )

@@ -8,7 +8,8 @@ one layout serves them all:
   Foxglove log level;
 * ``/log`` (``foxglove.Log``): the same events as log lines (name ``supervisor``), which the layout's Log
   panel lists and filters by level: an ``estop`` or a ``vehicle`` event (a vehicle did what the
-  supervisor did not command) is ERROR, a landing, hold or rejected command WARNING, the rest INFO;
+  supervisor did not command) is ERROR, a landing during the takeoff or the run, a hold or a rejected
+  command WARNING, the rest (phases, the landings that end every flight) INFO;
 * ``/drone/<id>/vehicle`` (JSON, :func:`vehicle_schema`): per drone, each ``world/vehicles`` row (mode,
   armed, landed state, battery, link, the setpoints that left): booleans as 0 / 1 and the mode and landed
   state also as numbered constants (``mode_code``, ``landed_code``), so that a Plot panel draws them.
@@ -136,12 +137,14 @@ def vehicle_schema() -> dict[str, Any]:
     )
 
 
-def event_level(kind: str) -> str:
-    """The Foxglove log level of a supervisor event of ``kind``: ERROR for an estop or a ``vehicle``
-    event, WARNING for a landing, hold or rejected command (and any kind not known here), INFO else."""
+def event_level(kind: str, phase: str = "run") -> str:
+    """The Foxglove log level of a supervisor event of ``kind`` (the flight's ``phase`` after it): ERROR
+    for an estop or a ``vehicle`` event; WARNING for a landing during the takeoff or the run (a drone's
+    flight cut short), a hold, a rejected command, and any kind not known here; INFO for the rest, the
+    landings of the landing phase among them (the end of every flight)."""
     if kind in _ERROR_KINDS:
         return "ERROR"
-    if kind in _INFO_KINDS:
+    if kind in _INFO_KINDS or (kind == "land" and phase in ("land", "done")):
         return "INFO"
     return "WARNING"  # _WARNING_KINDS, and a newer kind: better seen than filtered out
 
@@ -154,7 +157,7 @@ def log_text(ev: WorldEvent) -> str:
 
 def event_message(ev: WorldEvent) -> dict[str, Any]:
     """The ``/world/events`` message of ``ev``."""
-    level = event_level(ev.kind)
+    level = event_level(ev.kind, ev.phase)
     return {
         "tick": ev.tick,
         "t": ev.t,

@@ -33,7 +33,8 @@ closed again.
 Link state: a link is up while it is open, not reported lost (cflib's ``connection_lost`` /
 ``disconnected``, which its radio driver fires on "Too many packets lost"), and a packet has arrived
 within ``link_timeout`` (the radio driver polls the drone continuously, so packets flow even when
-nothing is sent).
+nothing is sent). cflib's link-quality callback is no sign of life: it is computed from every radio
+exchange, answered or not.
 
 What each drone reports (:meth:`CrazyflieSink.vehicle_status`): one log block per drone
 (:data:`~.crazyflie_status.STATUS_VARIABLES`: ``supervisor.info``, ``pm.vbat``, ``pm.state`` at 10 Hz),

@@ -253,3 +253,42 @@ def test_the_live_view_publishes_every_event_and_the_newest_vehicle_report() -> 
     assert len([it for it in sink.items if it.topic == "/log"]) == len(evs)
     vehicles = [it.msg for it in sink.items if it.topic == "/drone/0/vehicle"]
     assert [m["tick"] for m in vehicles] == [11]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_swarm_view_serves_a_replayed_flights_events_and_vehicles(tmp_path: Path) -> None:
+    """The flight recording replayed onto Zenoh (``swarm replay``) and served by ``swarm view``: a Foxglove
+    client gets every event as a log line and each vehicle's reports."""
+    import base64
+
+    from foxglove_ws import FoxgloveClient
+    from helpers import CLI, ProcessSet, free_endpoint
+
+    src = tmp_path / "flight.mcap"
+    _write_flight(src)
+    endpoint = free_endpoint()
+    topics = ["/log", "/world/events", "/drone/1/vehicle"]
+    with ProcessSet(tmp_path / "logs") as ps:
+        replay = ps.spawn(
+            "replay", [*CLI, "replay", str(src), "--listen", endpoint, "--start-delay", "3", "--rate", "0.5"]
+        )
+        viewer = ps.spawn("viewer", [*CLI, "view", "--connect", endpoint, "--port", "0"])
+        ready = viewer.wait_event("ready", 90.0)
+        client = FoxgloveClient(ready["ws"])
+        try:
+            assert client.pump(lambda: all(client.topic(t) for t in topics), 20)
+            client.subscribe(topics)
+            client.pump(None, 90.0)  # until the viewer closes at the end of the replay
+        finally:
+            client.close()
+        codes = ps.wait_all([replay, viewer], 90.0)
+        assert codes == {"replay": 0, "viewer": 0}, "\n".join(p.describe() for p in ps.procs)
+    want = [ev for k in sorted(EVENTS) for ev in EVENTS[k]]
+    events = [json.loads(p) for _, p in client.messages("/world/events")]
+    assert [(m["tick"], m["kind"]) for m in events] == [(ev.tick, ev.kind) for ev in want]
+    log_cls = message_class("foxglove.Log", base64.b64decode(client.topic("/log")["schema"]))
+    lines = [log_cls.FromString(p) for _, p in client.messages("/log")]
+    assert [line.level for line in lines] == [INFO, INFO, ERROR, WARNING, ERROR]
+    vehicle = [json.loads(p) for _, p in client.messages("/drone/1/vehicle")]
+    assert vehicle and vehicle[-1]["mode"] == "AUTO.LAND" and vehicle[-1]["offboard"] == 0

@@ -13,6 +13,8 @@ Per drone, a link (``SyncCrazyflie(uri, cf=...)``, after ``cflib.crtp.init_drive
 - land: ``commander.send_notify_setpoint_stop()`` (hands control back to the high-level commander), then
   ``high_level_commander.land(0, t)``; later setpoints to that drone are dropped;
 - estop: ``supervisor.send_emergency_stop()`` (motors off now; the drone must be restarted);
+- release (the supervisor takes the drone for lost: it locked, crashed or tumbled): nothing more is sent
+  to it but an emergency stop;
 - with a mocap source: each fresh mocap pose goes to the drone's estimator
   (``extpos.send_extpose(x, y, z, qx, qy, qz, qw)`` in the room frame, or ``send_extpos`` without an
   orientation), and at start the Kalman estimator is selected (``stabilizer.estimator = 2``); it is reset
@@ -39,8 +41,8 @@ exchange, answered or not.
 What each drone reports (:meth:`CrazyflieSink.vehicle_status`): one log block per drone
 (:data:`~.crazyflie_status.STATUS_VARIABLES`: ``supervisor.info``, ``pm.vbat``, ``pm.state`` at 10 Hz),
 decoded by :mod:`.crazyflie_status` into a :class:`~.base.VehicleStatus` (mode from the supervisor bits,
-armed, landed from ``is_flying``, the tumbled / crashed / locked bits and a low ``pm.state`` as failsafe
-text, the battery per cell and its percentage on a LiPo curve). Once the block has reported, a drone
+armed, landed from ``is_flying``, the tumbled / crashed / locked bits as failsafe text, the battery per
+cell and its percentage on a LiPo curve). Once the block has reported, a drone
 whose reports stop for ``link_timeout`` while packets still flow counts as link down too.
 
 What left for it (:meth:`CrazyflieSink.send_stats`): every hover setpoint is counted sent, or failed

@@ -1,4 +1,4 @@
-"""A Crazyflie's reports decoded (swarm_runtime.hardware.crazyflie_status): the supervisor bits, the battery
+"""A Crazyflie's reports decoded (swarm_runtime.hardware.crazyflie.status): the supervisor bits, the battery
 curve, the landed state, and what the link confirms of a land or an estop. Pure: no cflib, no radio."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ import math
 import pytest
 from fake_crazyflie import ARMED, CAN_FLY, CRASHED, FLYING, LOCKED, READY, TUMBLED
 
-from swarm_runtime.hardware import crazyflie_status as cs
 from swarm_runtime.hardware.base import BatteryLimit
-from swarm_runtime.hardware.crazyflie_status import AckWatch, CrazyflieStatus, SupervisorBits, battery_percent
+from swarm_runtime.hardware.crazyflie import status as cs
+from swarm_runtime.hardware.crazyflie.status import AckWatch, CrazyflieStatus, SupervisorBits, battery_percent
 
 
 def test_the_bit_positions_are_cflibs() -> None:

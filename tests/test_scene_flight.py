@@ -292,3 +292,10 @@ def test_swarm_view_serves_a_replayed_flights_events_and_vehicles(tmp_path: Path
     assert [line.level for line in lines] == [INFO, INFO, ERROR, WARNING, ERROR]
     vehicle = [json.loads(p) for _, p in client.messages("/drone/1/vehicle")]
     assert vehicle and vehicle[-1]["mode"] == "AUTO.LAND" and vehicle[-1]["offboard"] == 0
+
+
+def test_the_mode_numbers_cover_a_crazyflies_states() -> None:
+    from swarm_runtime.hardware.crazyflie.status import CRAZYFLIE_MODES
+
+    assert MODES[-len(CRAZYFLIE_MODES) :] == CRAZYFLIE_MODES
+    assert len(set(MODES)) == len(MODES)

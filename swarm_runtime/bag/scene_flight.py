@@ -19,7 +19,6 @@ from __future__ import annotations
 
 from typing import Any
 
-from swarm_runtime.hardware.crazyflie_status import CRAZYFLIE_MODES
 from swarm_runtime.wire.messages import WorldEvent
 from swarm_runtime.wire.vehicle_messages import LANDED_STATES, VehicleReport, VehicleRow
 
@@ -56,7 +55,9 @@ MODES: tuple[str, ...] = (
     "GUIDED", "STABILIZE", "ALT_HOLD", "AUTO", "LOITER", "RTL", "CIRCLE", "LAND", "DRIFT", "SPORT",
     "FLIP", "AUTOTUNE", "POSHOLD", "BRAKE", "THROW", "GUIDED_NOGPS", "SMART_RTL", "FLOWHOLD", "FOLLOW",
     "ZIGZAG", "AUTO_RTL",
-    *CRAZYFLIE_MODES,
+    # a Crazyflie's supervisor states (swarm_runtime.hardware.crazyflie.status.CRAZYFLIE_MODES; a test
+    # holds the two equal: the Foxglove view imports no backend)
+    "crashed", "locked", "tumbled", "flying", "armed", "ready", "not ready",
 )  # fmt: skip
 _MODE_CODE = {name: k for k, name in enumerate(MODES)}
 

@@ -1,6 +1,7 @@
 """Crazyflies as a command sink, through ``cflib`` (Bitcraze, GPL-3: an optional extra,
-``pip install 'swarm-runtime[crazyflie]'``). This is the only module that imports cflib, and only when a
-sink is started.
+``pip install 'swarm-runtime[crazyflie]'``). This package is the only one that imports cflib (this module, and only when a
+sink is started); :mod:`.status` (what a drone reports, decoded) and :mod:`.links` (many links opened
+at once) are pure.
 
 Per drone, a link (``SyncCrazyflie(uri, cf=...)``, after ``cflib.crtp.init_drivers()``):
 
@@ -28,7 +29,7 @@ high-level commander never times out, so a drone that was handed back to it (lan
 landing on its own. There is no host-side fallback: the supervisor lands a drone before either happens,
 and the watchdog is what is left if the world itself dies.
 
-Links are opened all at once, one thread per link against one deadline (:mod:`.crazyflie_links`), so
+Links are opened all at once, one thread per link against one deadline (:mod:`.links`), so
 that ten drones connect in the time of the slowest; one that fails names its drone, and the others are
 closed again.
 
@@ -39,8 +40,8 @@ nothing is sent). cflib's link-quality callback is no sign of life: it is comput
 exchange, answered or not.
 
 What each drone reports (:meth:`CrazyflieSink.vehicle_status`): one log block per drone
-(:data:`~.crazyflie_status.STATUS_VARIABLES`: ``supervisor.info``, ``pm.vbat``, ``pm.state`` at 10 Hz),
-decoded by :mod:`.crazyflie_status` into a :class:`~.base.VehicleStatus` (mode from the supervisor bits,
+(:data:`~.status.STATUS_VARIABLES`: ``supervisor.info``, ``pm.vbat``, ``pm.state`` at 10 Hz),
+decoded by :mod:`.status` into a :class:`~swarm_runtime.hardware.base.VehicleStatus` (mode from the supervisor bits,
 armed, landed from ``is_flying``, the tumbled / crashed / locked bits as failsafe text, the battery per
 cell and its percentage on a LiPo curve). Once the block has reported, a drone
 whose reports stop for ``link_timeout`` while packets still flow counts as link down too.
@@ -51,7 +52,7 @@ an exception from cflib). The largest gap is measured within a stretch of stream
 landing hand the drone to the high-level commander, which streams nothing and needs nothing).
 
 What the link confirms of a land or an estop (:meth:`CrazyflieSink.acks`): see
-:class:`~.crazyflie_status.AckWatch`.
+:class:`~.status.AckWatch`.
 
 Tests pass ``cf_factory``, a callable returning a fake of cflib's ``Crazyflie`` object; the drivers are
 then not initialised and no radio is touched.
@@ -68,13 +69,13 @@ from collections import Counter
 from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
-from .base import CommandAck, HardwareError, PoseSample, SendStats, VehicleStatus
-from .conversions import body_to_crazyflie_hover
-from .crazyflie_links import open_in_parallel
-from .crazyflie_status import STATUS_PERIOD_MS, STATUS_VARIABLES, AckWatch, CrazyflieStatus
+from ..base import CommandAck, HardwareError, PoseSample, SendStats, VehicleStatus
+from ..conversions import body_to_crazyflie_hover
+from .links import open_in_parallel
+from .status import STATUS_PERIOD_MS, STATUS_VARIABLES, AckWatch, CrazyflieStatus
 
 if TYPE_CHECKING:
-    from .config import HardwareConfig
+    from ..config import HardwareConfig
 
 log = logging.getLogger("swarm.hardware.crazyflie")
 
@@ -328,7 +329,7 @@ class CrazyflieSink:
         return {d: self._link_ok(link, now) for d, link in self._links.items()}
 
     def vehicle_status(self) -> dict[int, VehicleStatus]:
-        """Per drone with an open link: its newest status (:class:`~.crazyflie_status.CrazyflieStatus`)."""
+        """Per drone with an open link: its newest status (:class:`~.status.CrazyflieStatus`)."""
         now = time.monotonic()
         out = {}
         with self._lock:
@@ -360,7 +361,7 @@ class CrazyflieSink:
 
     def acks(self) -> dict[int, CommandAck]:
         """Per drone sent a land or an estop: what its link confirmed of the newest one
-        (:class:`~.crazyflie_status.AckWatch`)."""
+        (:class:`~.status.AckWatch`)."""
         now = time.monotonic()
         out = {}
         with self._lock:

@@ -2,7 +2,7 @@
 :class:`~swarm_runtime.hardware.base.VehicleStatus`. Pure: no cflib, no clock of its own (the caller
 passes ``now``), so that every rule here is tested without a radio.
 
-The Crazyflie sink (:mod:`.crazyflie`) streams one log block per drone (:data:`STATUS_VARIABLES`, every
+The Crazyflie sink (:mod:`swarm_runtime.hardware.crazyflie`) streams one log block per drone (:data:`STATUS_VARIABLES`, every
 :data:`STATUS_PERIOD_MS`) and feeds each report to that drone's :class:`CrazyflieStatus`.
 
 Sources (read December 2026): the bit positions of ``supervisor.info`` are cflib 0.1.34's
@@ -18,7 +18,7 @@ import bisect
 import math
 from dataclasses import dataclass
 
-from .base import CommandAck, VehicleStatus
+from ..base import CommandAck, VehicleStatus
 
 __all__ = [
     "BIT_CAN_BE_ARMED",

@@ -3,7 +3,7 @@ connect in the time of the slowest one instead of the sum.
 
 cflib's own ``Swarm.open_links`` does the same through ``parallel_safe`` (a thread per URI, joined), but
 its join has no timeout and its error names no drone ("One or more threads raised an exception"); a
-flight needs both. Knows nothing of cflib: the Crazyflie sink (:mod:`.crazyflie`) passes how to open,
+flight needs both. Knows nothing of cflib: the Crazyflie sink (:mod:`swarm_runtime.hardware.crazyflie`) passes how to open,
 close and give up on one link.
 """
 
@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Generic, TypeVar
 
-from .base import HardwareError
+from ..base import HardwareError
 
 __all__ = ["open_in_parallel"]
 

@@ -279,6 +279,19 @@ def test_failsafe_at_and_a_battery_that_runs_down() -> None:
         fake.stop()
 
 
+def test_a_deaf_vehicle_keeps_talking_and_fails_safe() -> None:
+    """``deaf_at``: issue 20 on purpose, without a second process on the port."""
+    fake, gcs, _ = _fake(deaf_at=0.5)
+    try:
+        gcs.climb(fake, 0.5)
+        gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 100925440, 4.0, each=gcs.setpoint)  # AUTO.LAND
+        assert fake.status()["deaf_dropped"] > 10 and fake.failsafes == 1
+        gcs.wait("LOCAL_POSITION_NED")  # it still talks
+    finally:
+        gcs.close()
+        fake.stop()
+
+
 # --------------------------------------------------------------------------------- mocap into EKF2
 
 

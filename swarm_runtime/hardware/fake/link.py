@@ -97,6 +97,7 @@ class UdpLink:
                 self.send_errors[errno.errorcode.get(exc.errno or 0, str(exc.errno))] += 1
 
     def close(self) -> None:
+        """Close the socket (idempotent); the counters stay."""
         self.sock.close()
 
 

@@ -233,8 +233,7 @@ class FakeVehicle:
             self._thread.join(timeout=2.0)
             self._thread = None
         if self._link is not None:
-            self._link.close()
-            self._link = None
+            self._link.close()  # kept: its counters stay in the final status
 
     def demand_failsafe(self, reason: str = "triggered on demand (SIGUSR2)") -> None:
         """Fail safe now (or at lift-off, if still on the ground): it lands, with a failsafe text."""

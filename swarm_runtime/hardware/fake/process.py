@@ -21,6 +21,7 @@ from swarm_runtime.errors import ScenarioError
 from swarm_runtime.hardware.base import HardwareError
 
 from .link import PortInUseError
+from .params import copter_params, px4_params
 from .protocol import FakeVehicle
 
 if TYPE_CHECKING:
@@ -115,6 +116,11 @@ def run_fakes(
         if drone_id not in scenario.drone_ids:
             raise ScenarioError("only", f"drone {drone_id} is not in scenario {scenario.name!r}")
     estimator = options.estimator or ("vision" if hw.source.kind == "mocap" else "gnss")
+    autopilot = hw.mavlink.autopilot
+    known = {p.name for p in (px4_params if autopilot == "px4" else copter_params)(1, estimator)}
+    for name in options.params:
+        if name not in known:
+            raise ScenarioError("--param", f"the {autopilot} fake has no parameter {name!r}")
     stop = stop or threading.Event()
     report = threading.Event()
     failsafe = threading.Event()

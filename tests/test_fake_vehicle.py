@@ -175,6 +175,9 @@ def test_param_protocol_list_read_set_as_px4_answers() -> None:
             seen.add(gcs.wait("PARAM_VALUE").param_id)
         assert {"MIS_TAKEOFF_ALT", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MPC_XY_CRUISE", "RTL_RETURN_ALT",
                 "BAT_LOW_THR", "EKF2_EV_CTRL"} <= seen  # fmt: skip
+        gcs.conn.mav.param_request_read_send(1, 1, b"", 3)  # by index
+        by_index = gcs.wait("PARAM_VALUE", lambda m: m.param_index == 3)
+        assert by_index.param_id == fake.params.names()[3] and by_index.param_count == len(fake.params)
         gcs.conn.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
         error = gcs.wait("PARAM_ERROR")
         assert error.param_id == "NO_SUCH_PARAM" and error.error == 1 and error.target_system == 255

@@ -115,6 +115,15 @@ def run_fakes(
     for drone_id in ids:
         if drone_id not in scenario.drone_ids:
             raise ScenarioError("only", f"drone {drone_id} is not in scenario {scenario.name!r}")
+    shared: dict[str, int] = {}
+    for drone_id in ids:
+        endpoint = hw.drone(drone_id).endpoint
+        if endpoint in shared:  # a router's port: one socket cannot be two fakes
+            raise ScenarioError(
+                "drones", f"drones {shared[endpoint]} and {drone_id} share {endpoint}: a fake vehicle needs an "
+                "endpoint of its own",
+            )  # fmt: skip
+        shared[str(endpoint)] = drone_id
     estimator = options.estimator or ("vision" if hw.source.kind == "mocap" else "gnss")
     autopilot = hw.mavlink.autopilot
     known = {p.name for p in (px4_params if autopilot == "px4" else copter_params)(1, estimator)}

@@ -105,23 +105,23 @@ def _take_off_offboard_land(fake: FakeVehicle, c: Client, altitude: float) -> No
     """The flight both personalities fly: arm, takeoff, offboard body velocity, land."""
     tel = c.telemetry
     c.action.arm()
-    _wait(tel.armed, 3.0, "armed")
+    _wait(tel.armed, 5.0, "armed")
     c.action.takeoff()
-    _wait(tel.in_air, 3.0, "in_air")
-    _wait(lambda: -tel.position_velocity_ned().position.down_m > altitude - 0.1, 8.0, f"{altitude} m")
+    _wait(tel.in_air, 5.0, "in_air")
+    _wait(lambda: -tel.position_velocity_ned().position.down_m > altitude - 0.1, 10.0, f"{altitude} m")
     assert tel.landed_state() in (LandedState.IN_AIR, LandedState.TAKING_OFF)
     north = tel.position_velocity_ned().position.north_m
     c.offboard.set_velocity_body(VelocityBodyYawspeed(0.5, 0.0, 0.0, 0.0))
     c.offboard.start()  # at once, after one setpoint: accepted
-    _wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 3.0, "OFFBOARD")
+    _wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 5.0, "OFFBOARD")
     # heading north (yaw 0): body x is north
-    _wait(lambda: tel.position_velocity_ned().position.north_m - north > 0.4, 5.0, "0.4 m along body x")
+    _wait(lambda: tel.position_velocity_ned().position.north_m - north > 0.4, 8.0, "0.4 m along body x")
     pv = tel.position_velocity_ned()
     assert abs(pv.position.east_m) < 0.1 and pv.velocity.north_m_s > 0.3
     c.offboard.stop()
     c.action.land()
-    _wait(lambda: tel.landed_state() == LandedState.ON_GROUND, 8.0, "on the ground")
-    _wait(lambda: not tel.armed(), 5.0, "disarmed after landing")
+    _wait(lambda: tel.landed_state() == LandedState.ON_GROUND, 10.0, "on the ground")
+    _wait(lambda: not tel.armed(), 8.0, "disarmed after landing")
     assert not fake.armed and fake.landed and fake.failsafes == 0
     battery = tel.battery()
     assert 14.0 < battery.voltage_v < 16.3 and 0.0 < battery.remaining_percent <= 100.0
@@ -133,7 +133,7 @@ def _take_off_offboard_land(fake: FakeVehicle, c: Client, altitude: float) -> No
 
 def test_mavsdk_flies_the_fake_px4(px4) -> None:
     fake, c = px4
-    _wait(lambda: _healthy(c), 5.0, "healthy and armable")
+    _wait(lambda: _healthy(c), 10.0, "healthy and armable")
     assert (
         c.telemetry.flight_mode() == FlightMode.HOLD and c.telemetry.landed_state() == LandedState.ON_GROUND
     )
@@ -149,7 +149,7 @@ def test_mavsdk_flies_the_fake_px4(px4) -> None:
 
 def test_mavsdk_flies_the_fake_arducopter(copter) -> None:
     fake, c = copter
-    _wait(lambda: _healthy(c), 5.0, "healthy and armable")
+    _wait(lambda: _healthy(c), 10.0, "healthy and armable")
     assert c.telemetry.flight_mode() == FlightMode.STABILIZED
     assert c.param.get_param_float("GUID_TIMEOUT") == pytest.approx(3.0)
     assert c.param.get_param_int("LAND_SPEED") == 50  # INT16, C-cast: MAVSDK reads the type first

@@ -79,10 +79,14 @@ class Estimator:
         return self.aiding == "gnss" or now - self.last_fused < self.noaid_timeout
 
     def fuse(
-        self, measured: tuple[float, float, float], true: tuple[float, float, float], now: float
+        self,
+        measured: tuple[float, float, float],
+        true: tuple[float, float, float],
+        now: float,
+        axes: tuple[bool, bool, bool] = (True, True, True),
     ) -> None:
-        """Fuse one vision position (NED): the estimate moves ``gain`` of the way to it."""
-        for i in range(3):
+        """Fuse one vision position (NED) on ``axes``: the estimate moves ``gain`` of the way to it."""
+        for i in (i for i in range(3) if axes[i]):
             estimate = true[i] + self.bias[i]
             self.bias[i] += self.gain * (measured[i] - estimate)
             self.bias_velocity[i] *= 1.0 - self.gain

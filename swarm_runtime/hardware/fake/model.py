@@ -292,13 +292,17 @@ class VehicleModel(FailsafeRules):
 
     def vision(self, measured: tuple[float, float, float], now: float) -> bool:
         """A vision / mocap position (NED) for the estimator; True if fused (its parameter says so)."""
-        if self.px4:
-            fuse = int(self.param("EKF2_EV_CTRL")) & 0b11 != 0
+        if self.px4:  # EKF2_EV_CTRL bit 0 horizontal position, bit 1 vertical
+            bits = int(self.param("EKF2_EV_CTRL"))
+            horizontal, vertical = bool(bits & 1), bool(bits & 2)
         else:
-            fuse = int(self.param("EK3_SRC1_POSXY")) == 6
-        if fuse:
-            self.estimator.fuse(measured, (self.pos[0], self.pos[1], self.pos[2]), now)
-        return fuse
+            horizontal = int(self.param("EK3_SRC1_POSXY")) == 6
+            vertical = int(self.param("EK3_SRC1_POSZ")) == 6
+        if not (horizontal or vertical):
+            return False
+        true = (self.pos[0], self.pos[1], self.pos[2])
+        self.estimator.fuse(measured, true, now, (horizontal, horizontal, vertical))
+        return True
 
     def demand_failsafe(self, now: float, reason: str = "triggered on demand") -> None:
         """Fail safe now (lands, with a text), e.g. on SIGUSR2; only armed, as a real failsafe."""

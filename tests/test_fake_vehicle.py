@@ -359,3 +359,32 @@ def test_velocity_lag_is_first_order_with_an_acceleration_limit() -> None:
     assert lag.step((0.0,), (1.0,), 0.2)[0] == pytest.approx(0.2)  # limited: 1 m/s^2 * 0.2 s
     free = VelocityLag(tau=0.2)
     assert free.step((0.0,), (1.0,), 0.2)[0] == pytest.approx(1.0 - math.exp(-1.0))
+
+
+def test_estimator_drifts_a_few_cm_per_s_unaided_and_holds_when_fused() -> None:
+    from swarm_runtime.hardware.fake.estimator import Estimator
+
+    est = Estimator("vision", seed=3)
+    true = (1.0, 2.0, -1.0)
+    est.fuse(true, true, 0.0)
+    t = 0.0
+    while t < 10.0:  # 10 s in the air without vision
+        t += 0.02
+        est.step(0.02, t, airborne=True)
+    drift = math.hypot(est.bias[0], est.bias[1])
+    assert 0.1 < drift < 1.0 and not est.valid(t)  # ~3 cm/s, invalid after EKF2_NOAID_TOUT
+    for _ in range(20):  # vision again: the estimate comes back to the measurement
+        t += 0.02
+        est.fuse(true, true, t)
+        est.step(0.02, t, airborne=True)
+    assert math.hypot(*est.bias) < 1e-4 and est.valid(t)
+
+
+def test_battery_drains_with_flight_time() -> None:
+    from swarm_runtime.hardware.fake.battery import Battery
+
+    b = Battery(flight_time=20.0)
+    for _ in range(500):  # 10 s of flight
+        b.step(0.02, armed=True, flying=True)
+    assert b.remaining == pytest.approx(0.5, abs=1e-6) and b.consumed_mah == pytest.approx(2500.0)
+    assert 4 * 3.6 < b.voltage < 4 * 4.05

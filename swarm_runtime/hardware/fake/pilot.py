@@ -4,6 +4,9 @@
 MAVLink vehicle; the fakes answer every client), waits for its HEARTBEAT to learn the autopilot, sends
 ``MAV_CMD_DO_SET_MODE`` and returns the COMMAND_ACK's result. A real ground station (QGroundControl as
 system 255, component 190) does the same.
+
+It needs a fake that listens: a world-side ``udpout:`` endpoint (as in ``fake-mavlink``). A fake of a
+``udpin:`` world endpoint (``px4-mocap``) only sends to the world's port and has no port to reach.
 """
 
 from __future__ import annotations

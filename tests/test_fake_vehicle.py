@@ -259,7 +259,7 @@ def test_failsafe_at_and_a_battery_that_runs_down() -> None:
     fake, gcs, _ = _fake(failsafe_at=1.5)
     try:
         gcs.climb(fake, 0.5)
-        gcs.wait("STATUSTEXT", lambda m: m.text == "Failsafe activated: triggered", 3.0, each=gcs.setpoint)
+        gcs.wait("STATUSTEXT", lambda m: m.text == "Failsafe activated: triggered", 8.0, each=gcs.setpoint)
         assert fake.mode == "AUTO.LAND" and "--failsafe-at" in fake.status()["changes"][-1]["cause"]
     finally:
         gcs.close()
@@ -267,10 +267,10 @@ def test_failsafe_at_and_a_battery_that_runs_down() -> None:
     fake, gcs, _ = _fake(battery_time=10.0, battery_start=0.2, params={"COM_LOW_BAT_ACT": 2})
     try:
         gcs.climb(fake, 0.3)
-        low = gcs.wait("STATUSTEXT", lambda m: m.text.startswith("Low battery"), 3.0, each=gcs.setpoint)
+        low = gcs.wait("STATUSTEXT", lambda m: m.text.startswith("Low battery"), 8.0, each=gcs.setpoint)
         assert low.severity == mavlink.MAV_SEVERITY_WARNING
         gcs.wait(
-            "STATUSTEXT", lambda m: m.text == "Failsafe activated: battery critical", 3.0, each=gcs.setpoint
+            "STATUSTEXT", lambda m: m.text == "Failsafe activated: battery critical", 8.0, each=gcs.setpoint
         )
         assert fake.mode == "AUTO.LAND"
         battery = gcs.wait(

@@ -72,25 +72,108 @@ def test_control_imports_only_control_and_the_errors() -> None:
             assert not bad, f"{module} imports {sorted(bad)}"
 
 
-@pytest.mark.parametrize("part", ["swarm_runtime.control", "swarm_runtime.scenario"])
-def test_no_import_cycle_among_the_modules_of_a_part(part: str) -> None:
-    """No two modules of a part import each other, directly or through others (issue 17: control's barrier
-    and cbf did, over CbfParams, which now has its own module; scenario's schema and validate did, over
-    ``with_overrides``, now the validator's function). The package's ``__init__`` (which re-exports its
-    modules) is left out."""
+def _wings() -> list[str]:
+    """Every part that holds modules of its own: each sub-package of swarm_runtime, world_server and
+    drone_agent (the root modules, errors.py, process.py..., are one module each and cannot circle)."""
+    return sorted({_part(m) for m in GRAPH if _part(m) != m or m in ("world_server", "drone_agent")})
+
+
+def _cycle_in(part: str) -> list[str] | None:
+    """One import circle among the modules of ``part`` (at any depth: imports inside functions count), as
+    the list of modules around it, or None. The part's own ``__init__``, which re-exports its modules, is
+    left out, and so is a module's import of a package above it (``from . import style`` in
+    ``bag/plots/barriers.py``): Python has begun that package before the module, so no order is at stake."""
+
+    def above(d: str, m: str) -> bool:
+        return m.startswith(f"{d}.")
+
     modules = {
-        m: {d for d in deps if _part(d) == part and d not in (m, part)}
+        m: sorted(d for d in deps if _part(d) == part and d not in (m, part) and not above(d, m))
         for m, deps in GRAPH.items()
         if _part(m) == part and m != part
     }
-    for start in modules:
-        seen, todo = set(), list(modules[start])
-        while todo:
-            m = todo.pop()
-            assert m != start, f"{start} imports itself through {sorted(seen)}"
-            if m not in seen:
-                seen.add(m)
-                todo.extend(modules.get(m, ()))
+    state: dict[str, int] = {}  # 1 on the current path, 2 done
+    path: list[str] = []
+
+    def visit(m: str) -> list[str] | None:
+        state[m] = 1
+        path.append(m)
+        for d in modules.get(m, ()):
+            if state.get(d) == 1:
+                return [*path[path.index(d) :], d]
+            if d not in state and (found := visit(d)):
+                return found
+        path.pop()
+        state[m] = 2
+        return None
+
+    for start in sorted(modules):
+        if start not in state and (found := visit(start)):
+            return found
+    return None
+
+
+#: Wings with a circle that an engineer is removing now (issue 23: the hardware file as plain data and a
+#: backend registry, branch `vsup`); each is a strict xfail, so the test fails the day the circle is gone
+#: and the entry must then be deleted.
+CIRCLES_BEING_REMOVED = {"swarm_runtime.hardware": "the hardware registry split (issue 23, branch vsup)"}
+
+
+def _wing_param(part: str):
+    reason = CIRCLES_BEING_REMOVED.get(part)
+    return pytest.param(part, marks=pytest.mark.xfail(strict=True, reason=reason)) if reason else part
+
+
+def test_the_wings_are_found() -> None:
+    wings = _wings()
+    for part in ("swarm_runtime.control", "swarm_runtime.hardware", "swarm_runtime.cli", "world_server"):
+        assert part in wings, wings
+
+
+@pytest.mark.parametrize("part", [_wing_param(p) for p in _wings()])
+def test_no_import_cycle_among_the_modules_of_a_wing(part: str) -> None:
+    """No two modules of a wing import each other, directly or through others (issue 17: control's barrier
+    and cbf did; scenario's schema and validate did; issue 23: every wing, hardware's six-file circle)."""
+    cycle = _cycle_in(part)
+    assert cycle is None, f"import circle in {part}: {' -> '.join(cycle)}"
+
+
+def test_the_cycle_finder_finds_a_cycle() -> None:
+    """The finder is not blind: a made-up two-module circle is found."""
+    GRAPH["swarm_runtime.control._probe_a"] = {"swarm_runtime.control._probe_b"}
+    GRAPH["swarm_runtime.control._probe_b"] = {"swarm_runtime.control._probe_a"}
+    try:
+        assert _cycle_in("swarm_runtime.control") is not None
+    finally:
+        del GRAPH["swarm_runtime.control._probe_a"], GRAPH["swarm_runtime.control._probe_b"]
+
+
+#: No module over ~500 lines (issue 23): the "~" is 10 %, so a module of 510 lines passes and one of 582
+#: does not (the issue's offenders were 573 to 882 lines).
+MAX_MODULE_LINES = 550
+
+#: Modules over the limit that another engineer is splitting now (issue 23); the lead empties this at merge.
+#: An entry that is no longer over the limit fails the test, so the list cannot go stale.
+BEING_SPLIT = {
+    "swarm_runtime.wire.messages": "branch plant",
+    "swarm_runtime.control.cbf": "branch rows",
+    "swarm_runtime.hardware.fake_vehicle": "branch fake",
+    "swarm_runtime.hardware.config": "branch vsup",
+    "swarm_runtime.hardware.mavlink": "branch vsup",
+}
+
+
+def _module_lines() -> dict[str, int]:
+    return {m: len(p.read_text(encoding="utf-8").splitlines()) for m, p in _paths().items()}
+
+
+def test_no_module_is_over_about_500_lines() -> None:
+    lines = _module_lines()
+    over = {m: n for m, n in lines.items() if n > MAX_MODULE_LINES and m not in BEING_SPLIT}
+    listed = ", ".join(f"{m} ({n})" for m, n in sorted(over.items(), key=lambda kv: -kv[1]))
+    assert not over, f"modules over {MAX_MODULE_LINES} lines (split them along their concepts): {listed}"
+    done = sorted(m for m in BEING_SPLIT if lines.get(m, 0) <= MAX_MODULE_LINES)
+    assert not done, f"split already: delete {done} from BEING_SPLIT"
 
 
 @pytest.mark.parametrize("part", ["swarm_runtime.control", "swarm_runtime.wire"])

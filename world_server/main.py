@@ -10,7 +10,8 @@ import time
 
 from swarm_runtime.errors import RecordingError, ScenarioError, SwarmError, TransportError
 from swarm_runtime.process import install_signal_handlers, setup_logging
-from swarm_runtime.scenario import load_scenario, with_overrides
+from swarm_runtime.scenario import apply_settings, load_scenario, with_overrides
+from swarm_runtime.scenario.overrides import add_set_argument
 from swarm_runtime.wire import credentials, keys, transport
 
 from .plant import HardwarePlant
@@ -30,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=("lockstep", "realtime"), help="override the clock mode")
     p.add_argument("--no-cbf", action="store_true", help="run the task controllers without the CBF")
     p.add_argument("--seed", type=int, help="override the seed")
+    add_set_argument(p)
     p.add_argument("--credentials", help="run credentials file (from `swarm credentials`); none: open router")
     p.add_argument("--start-timeout", type=float, default=60.0, help="bound on the wait for agents, s")
     p.add_argument(
@@ -89,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     install_signal_handlers()
     try:
         scenario = with_overrides(
-            load_scenario(args.scenario),
+            apply_settings(load_scenario(args.scenario), args.settings),
             duration=args.duration,
             mode=args.mode,
             cbf_enabled=False if args.no_cbf else None,

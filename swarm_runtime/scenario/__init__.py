@@ -2,7 +2,7 @@
 
 The package, one concept a module: :mod:`.schema` (the config dataclasses and their defaults),
 :mod:`.fields` (the check of one field), :mod:`.validate` (the validator), :mod:`.builtin` (the built-in
-scenarios and :func:`load_scenario`), :mod:`.recorded` (a recording's scenario, under the defaults it was
+scenarios and :func:`load_scenario`), :mod:`.overrides` (``--set KEY=VALUE``), :mod:`.recorded` (a recording's scenario, under the defaults it was
 made with) and :mod:`.toml_io` (TOML text in and out).
 
 A scenario fixes everything a run needs: the world step and duration, the clock mode, the room, the CBF
@@ -55,6 +55,7 @@ replaced as a whole.
 """
 
 from .builtin import builtin_names, builtin_path, builtin_summary, load_scenario
+from .overrides import Setting, apply_settings, parse_setting
 from .recorded import RECORDED_DEFAULTS, scenario_as_recorded
 from .schema import (
     DENSITY_KINDS,
@@ -76,12 +77,15 @@ __all__ = [
     "DensityConfig",
     "DroneConfig",
     "Scenario",
+    "Setting",
     "TaskConfig",
     "WorldConfig",
+    "apply_settings",
     "builtin_names",
     "builtin_path",
     "builtin_summary",
     "load_scenario",
+    "parse_setting",
     "scenario_as_recorded",
     "scenario_from_map",
     "scenario_from_toml",

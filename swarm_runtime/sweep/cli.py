@@ -96,12 +96,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     import json
 
     from swarm_runtime.sweep.runner import run_sweep
+    from swarm_runtime.sweep.settings import with_settings
     from swarm_runtime.sweep.spec import load_sweep
 
     try:
         sweep = load_sweep(args.sweep)
     except SwarmError as exc:
         _err(f"bad sweep file: {exc}")
+        return 2
+    try:
+        sweep = with_settings(sweep, getattr(args, "settings", None) or [])
+    except SwarmError as exc:
+        _err(f"bad --set: {exc}")
         return 2
     if args.workers is not None and args.workers < 1:
         _err(f"--workers: must be >= 1, got {args.workers}")
@@ -116,6 +122,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     where = f"Dask at {args.dask}" if args.dask else f"{workers} worker(s)"
     engine = "distributed (swarm run)" if args.distributed else "in-process"
     print(f"swarm sweep: {sweep.name}, {len(plan)} runs, {engine}, {where} -> {out}", file=sys.stderr)
+    if sweep.settings:
+        print(f"overrides  {' '.join(s.text for s in sweep.settings)}", file=sys.stderr)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     bar, on_row = _progress(len(plan))
     try:

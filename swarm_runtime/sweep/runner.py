@@ -251,6 +251,8 @@ def write_summary(sweep: Sweep, result: SweepResult, *, engine: str, workers: in
     )
     if sweep.levels:
         body.update(levels=sweep.levels, cross=list(sweep.cross))
+    if sweep.settings:  # swarm sweep --set: applied to every run
+        body.update(overrides=[s.text for s in sweep.settings])
     path = result.out_dir / "summary.json"
     path.write_text(json.dumps(body, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     return path

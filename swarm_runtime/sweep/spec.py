@@ -60,9 +60,17 @@ from typing import Any
 from swarm_runtime.control.cbf import CbfParams
 from swarm_runtime.errors import ScenarioError, SwarmError
 from swarm_runtime.scenario import Scenario, load_scenario, scenario_from_map
+from swarm_runtime.scenario.overrides import Setting, set_in_map
 from swarm_runtime.sweep.starts import HEADINGS, REQUIREMENTS, StartSpec, random_start
 
-__all__ = ["RunSpec", "Sweep", "SweepError", "builtin_sweeps", "load_sweep", "sweep_from_map"]
+__all__ = [
+    "RunSpec",
+    "Sweep",
+    "SweepError",
+    "builtin_sweeps",
+    "load_sweep",
+    "sweep_from_map",
+]
 
 _TOP_FIELDS = (
     "name",
@@ -90,7 +98,7 @@ _START_FIELDS = (
     "max_tries",
 )
 #: Scenario keys a variant or level may not set: the sweep's own (any other is the scenario validator's).
-_SWEEP_OWNED = ("name", "seed", "drones", "description")
+SWEEP_OWNED = ("name", "seed", "drones", "description")
 #: The axes a sweep crosses, in the order their overrides are merged by default.
 AXES = ("variants", "levels")
 #: Largest number of runs one sweep file may ask for.
@@ -162,6 +170,8 @@ class Sweep:
     variants: dict[str, dict[str, Any]] = field(default_factory=dict)
     levels: dict[str, dict[str, Any]] = field(default_factory=dict)
     cross: tuple[str, ...] = AXES
+    #: ``--set KEY=VALUE`` of ``swarm sweep``, applied to every run after its variant and level.
+    settings: tuple[Setting, ...] = ()
 
     @property
     def size(self) -> int:
@@ -217,6 +227,8 @@ class Sweep:
         overrides = {"variants": self.variants[variant], "levels": self.levels.get(level, {})}
         for axis in self.cross:
             data = _merge(data, overrides[axis])
+        for setting in self.settings:
+            set_in_map(data, setting.key, setting.value)
         return data
 
 
@@ -314,7 +326,7 @@ def _overrides(value: Any, axis: str) -> dict[str, dict[str, Any]]:
             raise SweepError(f"{axis}.{vname}", f"a {axis[:-1]} name is letters, digits, '_' or '-'")
         table = _table(override, f"{axis}.{vname}", None)
         for key in table:
-            if key in _SWEEP_OWNED:
+            if key in SWEEP_OWNED:
                 raise SweepError(f"{axis}.{vname}.{key}", "set by the sweep, not by a variant or level")
         out[vname] = dict(table)
     return out

@@ -13,7 +13,14 @@ from swarm_runtime.errors import ScenarioError
 
 from .common import EXIT_OK, EXIT_USAGE, console, err
 
-__all__ = ["PASSTHROUGH", "add_parsers", "cmd_credentials", "cmd_list", "passthrough_parser", "run_passthrough"]
+__all__ = [
+    "PASSTHROUGH",
+    "add_parsers",
+    "cmd_credentials",
+    "cmd_list",
+    "passthrough_parser",
+    "run_passthrough",
+]
 
 #: verb -> (module whose ``main(argv)`` and ``build_parser()`` it forwards to, one-line help).
 PASSTHROUGH: dict[str, tuple[str, str]] = {

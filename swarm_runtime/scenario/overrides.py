@@ -87,9 +87,7 @@ def parse_setting(text: str) -> Setting:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         if not _BARE_WORD.fullmatch(raw):
-            raise ScenarioError(
-                key, f"not a TOML value: {raw!r} (quote a string: {key}='\"...\"')"
-            ) from None
+            raise ScenarioError(key, f"not a TOML value: {raw!r} (quote a string: {key}='\"...\"')") from None
         value = raw
     return Setting(key=key, value=value, text=f"{key}={raw}")
 

@@ -1,0 +1,128 @@
+site_name: swarm-runtime
+site_description: Distributed FOV-CBF coverage control for drone swarms over Zenoh, recorded to MCAP
+docs_dir: docs
+strict: true
+
+theme:
+  name: material
+  palette:
+    - scheme: default
+      primary: indigo
+      toggle: {icon: material/brightness-7, name: Dark mode}
+    - scheme: slate
+      primary: indigo
+      toggle: {icon: material/brightness-4, name: Light mode}
+  features:
+    - navigation.tabs
+    - navigation.sections
+    - navigation.indexes
+    - navigation.top
+    - search.highlight
+    - content.code.copy
+
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+plugins:
+  - search
+  - gen-files:
+      scripts:
+        - scripts/docs/gen_reference.py
+  - literate-nav:
+      nav_file: SUMMARY.md
+  - section-index
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: numpy
+            docstring_options:
+              warn_unknown_params: false
+              warn_missing_types: false
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_signature_annotations: true
+            separate_signature: true
+            members_order: source
+            show_submodules: false
+            filters: ["!^_"]
+            heading_level: 1
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - md_in_html
+  - tables
+  - footnotes
+  - def_list
+  - toc:
+      permalink: true
+  - pymdownx.details
+  - pymdownx.highlight
+  - pymdownx.inlinehilite
+  - pymdownx.superfences:
+      custom_fences:
+        - name: mermaid
+          class: mermaid
+          format: !!python/name:pymdownx.superfences.fence_code_format
+
+nav:
+  - Home: index.md
+  - Tutorials:
+      - tutorials/index.md
+      - tutorials/paper-figures.md
+      - tutorials/own-scenario.md
+      - tutorials/sweep.md
+      - tutorials/foxglove.md
+      - tutorials/rehearsal-and-flight.md
+  - How-to guides:
+      - how-to/index.md
+      - how-to/multi-host.md
+      - how-to/dask.md
+      - how-to/access-control.md
+      - how-to/recover-recording.md
+      - how-to/hardware-file.md
+      - how-to/hardware-backends.md
+  - Explanation:
+      - explanation/index.md
+      - explanation/method.md
+      - explanation/beyond-detected.md
+      - explanation/range-row.md
+      - explanation/sensing.md
+      - explanation/timing.md
+      - explanation/architecture.md
+      - explanation/hardware-mode.md
+      - explanation/design-departures.md
+  - Reference:
+      - reference/index.md
+      - reference/command-line.md
+      - reference/cli.md
+      - reference/scenario.md
+      - reference/sweep.md
+      - reference/hardware.md
+      - reference/messages.md
+      - reference/recordings.md
+      - reference/library.md
+      - Python API: reference/api/
+      - reference/dependencies.md
+  - Results:
+      - results/index.md
+      - results/paper-coverage-start.md
+      - results/standard-sweep.md
+      - results/range-row-sweep.md
+      - results/sensing-sweep.md
+      - results/tracks-sweeps.md
+      - results/sweep-throughput.md
+      - results/control-core.md
+      - results/sensing-cost.md
+      - results/engine-51492ba.md
+      - results/runtime.md
+      - results/live-view.md
+      - results/robustness.md
+      - results/hardware-tests.md
+  - Limitations: limitations.md

@@ -106,6 +106,7 @@ nav:
       - reference/sweep.md
       - reference/hardware.md
       - reference/messages.md
+      - reference/imports.md
       - reference/recordings.md
       - reference/library.md
       - Python API: reference/api/

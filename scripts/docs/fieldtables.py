@@ -67,12 +67,7 @@ def _delete(data: dict[str, Any], path: list[str | int]) -> dict[str, Any]:
 def _get(data: Any, path: list[str | int]) -> Any:
     node = data
     for part in path:
-        if isinstance(part, int):
-            node = node[part]
-        elif isinstance(node, Mapping):
-            node = node[part]
-        else:
-            node = getattr(node, part)
+        node = node[part] if isinstance(part, int) or isinstance(node, Mapping) else getattr(node, part)
     return node
 
 
@@ -179,7 +174,9 @@ class Prober:
         match = _CHOICES.search(answer[1])
         if not match:
             return []
-        return [re.sub(r"[\"'`]", "", k).strip() for k in re.split(r",\s*|\s+or\s+", match.group(1)) if k.strip()]
+        return [
+            re.sub(r"[\"'`]", "", k).strip() for k in re.split(r",\s*|\s+or\s+", match.group(1)) if k.strip()
+        ]
 
     def complete(self, data: dict[str, Any]) -> dict[str, Any]:
         """``data`` with the fields the validator calls required filled with the first probe it accepts
@@ -222,7 +219,9 @@ class Prober:
                 doc.checks.append(rule)
         return doc
 
-    def walk(self, base: dict[str, Any], path: list[str | int] | None = None, only_with: str = "") -> list[FieldDoc]:
+    def walk(
+        self, base: dict[str, Any], path: list[str | int] | None = None, only_with: str = ""
+    ) -> list[FieldDoc]:
         """Every field under ``path`` of ``base`` (a valid map), in the validator's order."""
         path = path or []
         names = self.fields_of(base, path)

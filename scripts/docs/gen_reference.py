@@ -78,9 +78,13 @@ def _arguments_table(parser: argparse.ArgumentParser) -> str:
         else:
             name = action.metavar or action.dest
         default = action.default
-        if default in (None, False, argparse.SUPPRESS) or action.nargs == 0 and default is False:
-            shown = ""
-        elif isinstance(default, list) and not default:
+        if (
+            default in (None, False, argparse.SUPPRESS)
+            or action.nargs == 0
+            and default is False
+            or isinstance(default, list)
+            and not default
+        ):
             shown = ""
         else:
             shown = f"`{default}`"
@@ -159,7 +163,12 @@ def gen_scenario() -> None:
     base = {"name": "probe", "drones": [{"id": 0, "pose": [1.0, 1.0, 0.0]}]}
     docs = Prober(scenario_from_map, ScenarioError, _scenario_resolved).walk(base)
     paths = {d.path for d in docs}
-    assert {"cbf.range_row", "world.proximity_range", "sensor.camera.latency_ticks", "drones[0].pose"} <= paths
+    assert {
+        "cbf.range_row",
+        "world.proximity_range",
+        "sensor.camera.latency_ticks",
+        "drones[0].pose",
+    } <= paths
     text = (
         "# Scenario fields\n\n" + GENERATED + "A scenario is a TOML file (or a built-in, `swarm list`); "
         "`--set KEY=VALUE` sets any of these fields from the command line, checked the same way "
@@ -200,9 +209,7 @@ def gen_hardware() -> None:
     from swarm_runtime.hardware import config as hardware_config
 
     names = hardware_config.builtin_hardware_names()
-    prober = Prober(
-        lambda m: hardware_config.hardware_from_map(m, default_name="probe"), ScenarioError
-    )
+    prober = Prober(lambda m: hardware_config.hardware_from_map(m, default_name="probe"), ScenarioError)
     merged: dict[str, FieldDoc] = {}
     unused: dict[str, list[str]] = {}
     for name in names:
@@ -214,8 +221,10 @@ def gen_hardware() -> None:
                 merged.setdefault(doc.path, doc)
                 continue
             kept = merged.get(doc.path)
-            if kept is None or any(c.startswith("only used with") for c in kept.checks) or len(doc.checks) > len(
-                kept.checks
+            if (
+                kept is None
+                or any(c.startswith("only used with") for c in kept.checks)
+                or len(doc.checks) > len(kept.checks)
             ):
                 merged[doc.path] = doc
     for path, doc in merged.items():
@@ -227,7 +236,9 @@ def gen_hardware() -> None:
     docs = list(merged.values())
     assert {"supervisor.pose_timeout", "sink.kind", "drones[0].endpoint"} <= {d.path for d in docs}
     text = (
-        "# Hardware fields\n\n" + GENERATED + "A hardware file says where `swarm fly` gets its poses and sends its "
+        "# Hardware fields\n\n"
+        + GENERATED
+        + "A hardware file says where `swarm fly` gets its poses and sends its "
         "commands ([write a hardware file](../how-to/hardware-file.md), where each field's meaning is "
         f"explained). Probed on the built-in files ({', '.join(f'`{n}`' for n in names)}); a field the "
         "chosen backends do not use is refused, which the check says.\n\n"
@@ -305,6 +316,87 @@ def gen_messages() -> None:
     write("reference/messages.md", "\n".join(out) + "\n", "swarm_runtime/wire/messages.py")
 
 
+# ------------------------------------------------------------------------------------------ import map
+
+
+def _imports(path: Path, module: str) -> set[str]:
+    """Every module ``path`` imports, absolute (relative imports resolved), at any depth (as
+    ``tests/test_architecture.py`` reads them)."""
+    import ast
+
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                name = ".".join([*base, node.module] if node.module else base)
+            else:
+                name = node.module or ""
+            found.add(name)
+            found.update(f"{name}.{alias.name}" for alias in node.names)
+    return found
+
+
+def _wing(module: str) -> str:
+    parts = module.split(".")
+    if parts[0] == "swarm_runtime":
+        return ".".join(parts[:2]) if len(parts) > 1 else module
+    return parts[0]
+
+
+def gen_imports() -> None:
+    modules: dict[str, Path] = {}
+    for package in ("swarm_runtime", "world_server", "drone_agent"):
+        for path in (ROOT / package).rglob("*.py"):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            modules[".".join(parts)] = path
+    edges: dict[str, set[str]] = {}
+    sizes: dict[str, int] = {}
+    for module, path in modules.items():
+        wing = _wing(module)
+        sizes[wing] = sizes.get(wing, 0) + 1
+        for dep in _imports(path, module):
+            if dep in modules and _wing(dep) != wing and _wing(dep) != "swarm_runtime":
+                edges.setdefault(wing, set()).add(_wing(dep))
+    assert "swarm_runtime.control" in edges.get("swarm_runtime.wire", set()), edges
+    node = {w: w.replace("swarm_runtime.", "").replace(".", "_") for w in sizes}
+    out = [
+        "# The import map",
+        "",
+        GENERATED.strip(),
+        "",
+        "Which wing imports which, read from every module's import statements (imports inside functions "
+        "count), as `tests/test_architecture.py` reads them; an arrow points from the importer to the "
+        "imported. The test forbids an import circle inside any wing and between `control`, `wire`, `bag`, "
+        "`sweep` and `hardware`; `control` imports only itself and the errors; `world_server` and "
+        "`drone_agent` never import each other. Why the house is laid out so: "
+        "[the architecture](../explanation/architecture.md).",
+        "",
+        "```mermaid",
+        "flowchart TD",
+    ]
+    for wing in sorted(sizes):
+        if wing == "swarm_runtime":
+            continue
+        label = wing.replace("swarm_runtime.", "") + (f" ({sizes[wing]} modules)" if sizes[wing] > 1 else "")
+        out.append(f'  {node[wing]}["{label}"]')
+    for wing in sorted(edges):
+        for dep in sorted(edges[wing]):
+            if wing != "swarm_runtime" and dep != "swarm_runtime.errors":
+                out.append(f"  {node[wing]} --> {node[dep]}")
+    out += ["```", "", "Every wing may import `errors` (left out of the picture).", ""]
+    out += ["| wing | modules | imports |", "|---|---|---|"]
+    for wing in sorted(sizes):
+        deps = ", ".join(f"`{d}`" for d in sorted(edges.get(wing, ()))) or "-"
+        out.append(f"| `{wing}` | {sizes[wing]} | {deps} |")
+    write("reference/imports.md", "\n".join(out) + "\n", "tests/test_architecture.py")
+
+
 # ------------------------------------------------------------------------------------------------ API
 
 
@@ -322,7 +414,11 @@ def gen_api() -> None:
             else:
                 doc_path = module.with_suffix(".md")
             nav[parts] = doc_path.as_posix()
-            write(f"reference/api/{doc_path.as_posix()}", f"::: {'.'.join(parts)}\n", path.relative_to(ROOT).as_posix())
+            write(
+                f"reference/api/{doc_path.as_posix()}",
+                f"::: {'.'.join(parts)}\n",
+                path.relative_to(ROOT).as_posix(),
+            )
     with mkdocs_gen_files.open("reference/api/SUMMARY.md", "w") as fh:
         fh.writelines(nav.build_literate_nav())
 
@@ -332,4 +428,5 @@ gen_scenario()
 gen_sweep()
 gen_hardware()
 gen_messages()
+gen_imports()
 gen_api()

@@ -1,4 +1,4 @@
-"""The range sweep's table (README.range.md) from a sweep's ``results.csv``: per N and variant, the initial
+"""The range sweep's table (docs/results/range-row-sweep.md) from a sweep's ``results.csv``: per N and variant, the initial
 edges kept over the run (median / worst run), runs with a collision, relaxed ticks (median / worst), the
 final coverage cost (median); then, start by start, which variant kept more edges.
 

@@ -1,4 +1,4 @@
-"""Summarise a sweep's results.csv per variant and N: what README.tracks.md reports.
+"""Summarise a sweep's results.csv per variant and N: what docs/results/tracks-sweeps.md reports.
 
 ``python -m benchmarks.tracks_sweep_summary DIR/results.csv``: per (variant, N), over the starts: initial
 edges kept over the run (median and worst, % of the initial edges), the share of relaxed ticks (median),

@@ -5,7 +5,7 @@ One paper-validation run is started by hand with run credentials (``swarm creden
 then try, with the wrong credentials or none, and with drone 2's (a second session of that user: agent 2
 keeps its own), everything DESIGN.md's "Access control" forbids. Every attack is judged by what the real
 processes did (the world's counters and start, the recording, the agents' answers), not by the attacker's
-own view alone. The table of attacks tried and denied is printed (``pytest -s``) for the README.
+own view alone. The table of attacks tried and denied is printed (``pytest -s``) for docs/results/robustness.md.
 
 In-test sessions are closed in ``finally``; processes go through :class:`helpers.ProcessSet`.
 """

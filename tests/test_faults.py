@@ -85,7 +85,7 @@ ARRIVAL_SLACK_NS = 50_000_000
 #: rounding.
 POSE_TOL = 1e-9
 
-#: Figures for the README: (fault, figure, value), printed as a table when the module ends.
+#: Figures for docs/results/robustness.md: (fault, figure, value), printed as a table when the module ends.
 FIGURES: list[tuple[str, str, str]] = []
 
 

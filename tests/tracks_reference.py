@@ -1,6 +1,6 @@
-"""An independent reference for the rows of tracked / estimated neighbours (README.tracks.md "The rows").
+"""An independent reference for the rows of tracked / estimated neighbours (docs/explanation/sensing.md, "The rows, robust over the disc").
 
-Written from the README's formulas, not from ``swarm_runtime/control/robust_rows.py``; it shares no code with
+Written from that page's formulas, not from ``swarm_runtime/control/robust_rows.py``; it shares no code with
 it. Rows are ``G u >= b`` in numpy, per neighbour input ``(id, x, y, r, vx, vy, e)`` (body frame; ``e =
 v_max, vx = vy = 0`` is the worst case, for which the neighbour term is ``v_max |grad h|``). The QP and the
 relaxations are solved by ``cbf_reference`` (the exact enumeration and HiGHS).

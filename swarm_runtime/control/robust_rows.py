@@ -10,8 +10,8 @@ also obeys ``|v_j| <= v_max``.
 Each function below builds one row ``a . u >= b`` (u = (vx, vy, omega)) such that, for *every* position
 p in the disc and every admissible ``v_j``, the row implies the paper's CBF condition at the true state,
 ``h_dot(p, u, v_j) >= -alpha(h(p))``, for every u within the own limits (the speed polygon, inscribed in
-the disc ``|(vx, vy)| <= v_max``, and ``|omega| <= omega_max``). The derivations (README.tracks.md has
-them in full):
+the disc ``|(vx, vy)| <= v_max``, and ``|omega| <= omega_max``). The derivations (docs/explanation/sensing.md,
+"The rows, robust over the disc", has them in full):
 
 - Relative kinematics (eqs. 7-8): ``p_dot = -(vx, vy) + omega (y, -x) + v_j``, so
   ``h_dot = A_c(p) u + grad h(p) . v_j`` with ``A_c`` the rows of eq. (10) (and the range row).

@@ -62,7 +62,12 @@ def _helps(parser: argparse.ArgumentParser) -> dict[str, str]:
 
 
 def _md(text: object) -> str:
-    return str(text).replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")
+    """Text for a table cell: pipes escaped; ``<`` and ``>`` escaped outside code spans (inside one, Markdown
+    shows them as they are)."""
+    parts = str(text).replace("|", "\\|").split("`")
+    for i in range(0, len(parts), 2):
+        parts[i] = parts[i].replace("<", "&lt;").replace(">", "&gt;")
+    return "`".join(parts)
 
 
 def _arguments_table(parser: argparse.ArgumentParser) -> str:
@@ -89,8 +94,9 @@ def _arguments_table(parser: argparse.ArgumentParser) -> str:
         else:
             shown = f"`{default}`"
         extra = " (required)" if action.required and action.option_strings else ""
-        extra += " (repeatable)" if isinstance(action, argparse._AppendAction) else ""
-        rows.append(f"| `{_md(name)}` | {shown} | {_md(action.help or '')}{extra} |")
+        if isinstance(action, argparse._AppendAction) and "repeatable" not in (action.help or ""):
+            extra += " (repeatable)"
+        rows.append(f"| `{name.replace('|', chr(92) + '|')}` | {shown} | {_md(action.help or '')}{extra} |")
     return "\n".join(rows) + "\n"
 
 
@@ -275,15 +281,20 @@ def gen_messages() -> None:
         if not params or params[0] != "run" or any(p not in ("run", "drone_id") for p in params):
             continue
         args = {"run": "RUN", "drone_id": 0}
-        key = func(**{p: args[p] for p in params}).replace("RUN", "<run>").replace("/0/", "/<id>/")
+        raw = func(**{p: args[p] for p in params})
+        if not isinstance(raw, str) or not raw.startswith(f"{keys.PREFIX}/"):
+            continue  # not a key (check_run_id)
+        key = raw.replace("RUN", "<run>").replace("/0/", "/<id>/")
         if key.endswith("/0"):
             key = key[:-2] + "/<id>"
         doc = inspect.getdoc(func) or ""
         first = doc.split("\n\n")[0].replace("\n", " ")
-        carries = first.split(":", 1)[1].strip() if ":" in first else first
+        carries = first.split(":", 1)[1].strip() if first.startswith("``") and ":" in first else first
+        if carries.rstrip(".").strip("`") in (raw, key) or carries.startswith(f"``{keys.PREFIX}/"):
+            carries = ""
         kind = keys.message_kind(func(**{p: ("r" if p == "run" else 0) for p in params}))
-        carries = _md(carries) + (f" (message `{kind}`)" if kind else "")
-        out.append(f"| `keys.{name}` | `{_md(key)}` | {carries} |")
+        carries = _md(carries.replace("``", "`")) + (f" (message `{kind}`)" if kind else "")
+        out.append(f"| `keys.{name}` | `{key.replace('|', chr(92) + '|')}` | {carries} |")
     out += ["", "## Message kinds", ""]
     for kind, schema in schemas.items():
         title = schema.get("title", kind)

@@ -143,6 +143,8 @@ def test_swarm_run_without_set_has_no_overrides_row() -> None:
         (["sweep", "standard"], "cbf.gamma_f=-1.0", "cbf.gamma_f"),
         (["sweep", "standard"], "drones[0].pose=[1, 1, 0]", "drones[0].pose"),
         (["fly", "paper-coverage", "--hardware", "fake-mavlink", "--dry-run"], "cbf.nope=1", "cbf.nope"),
+        (["hardware", "check", "fake-mavlink", "--timeout", "0.1"], "cbf.range_row=true", "--set"),
+        (["hardware", "fake", "paper-validation", "--hardware", "fake-mavlink"], "cbf.nope=1", "cbf.nope"),
     ],
 )
 def test_a_bad_set_exits_2_naming_the_key(verb: list[str], setting: str, named: str, tmp_path: Path) -> None:

@@ -78,6 +78,8 @@ def cmd_hardware(args: argparse.Namespace) -> int:
 
     try:
         if args.hardware_verb == "check":
+            if args.settings and not args.scenario:
+                raise ScenarioError("--set", "sets a field of the --scenario: give one")
             scenario = load_scenario_args(args) if args.scenario else None
             return hardware_check(args.hw, scenario, timeout=args.timeout)
         return hardware_fake(load_scenario_args(args), args.hardware, args.only)

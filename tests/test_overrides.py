@@ -118,6 +118,8 @@ def test_swarm_run_with_set_records_and_shows_the_override(tmp_path: Path) -> No
     sc = scenario_from_toml(rec.scenario_toml, source=str(out))
     assert sc.cbf.range_row is True and sc.duration == 2.0
     assert "range_row = true" in rec.scenario_toml
+    attached = scenario_from_toml(rec.attachments["scenario.toml"].decode("utf-8"), source=str(out))
+    assert attached == sc
 
 
 def test_swarm_run_without_set_has_no_overrides_row() -> None:

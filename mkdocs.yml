@@ -96,8 +96,8 @@ nav:
       - explanation/sensing.md
       - explanation/timing.md
       - explanation/architecture.md
-      - explanation/hardware-mode.md
-      - explanation/design-departures.md
+      - Hardware mode: explanation/hardware-mode.md
+      - Departures from DESIGN.md: explanation/design-departures.md
   - Reference:
       - reference/index.md
       - reference/command-line.md
@@ -113,17 +113,17 @@ nav:
       - reference/dependencies.md
   - Results:
       - results/index.md
-      - results/paper-coverage-start.md
-      - results/standard-sweep.md
-      - results/range-row-sweep.md
-      - results/sensing-sweep.md
-      - results/tracks-sweeps.md
-      - results/sweep-throughput.md
-      - results/control-core.md
-      - results/sensing-cost.md
-      - results/engine-51492ba.md
-      - results/runtime.md
-      - results/live-view.md
-      - results/robustness.md
-      - results/hardware-tests.md
+      - "Figs. 9-10: the paper-coverage start": results/paper-coverage-start.md
+      - The standard sweep: results/standard-sweep.md
+      - The range row sweep: results/range-row-sweep.md
+      - The sensing sweep: results/sensing-sweep.md
+      - Tracks and the estimated model: results/tracks-sweeps.md
+      - Sweep throughput: results/sweep-throughput.md
+      - Control core: results/control-core.md
+      - "Sensing: what it costs": results/sensing-cost.md
+      - Engine and ring-12 against 51492ba: results/engine-51492ba.md
+      - Runtime: results/runtime.md
+      - Live view: results/live-view.md
+      - Faults, hostile input, access, multi-host: results/robustness.md
+      - Hardware tests: results/hardware-tests.md
   - Limitations: limitations.md

@@ -105,6 +105,11 @@ def _strip(reason: str) -> str:
     return reason.strip().rstrip(",;:")
 
 
+def _unused(doc: FieldDoc) -> bool:
+    """Whether the validator refused the field only as unused here (``only used with ...``)."""
+    return bool(doc.checks) and all(c.startswith("only used with") for c in doc.checks)
+
+
 def _show(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -117,7 +122,7 @@ def _show(value: Any) -> str:
     if value is None:
         return "none"
     if hasattr(value, "__dataclass_fields__"):
-        return "(table)"
+        return _show({name: getattr(value, name) for name in value.__dataclass_fields__})
     return str(value)
 
 
@@ -239,12 +244,17 @@ class Prober:
                     )
                     for name in self.fields_of(variant, path) or []:
                         for doc in self.walk(variant, [*path, name], only_with):
-                            if doc.path in found:
-                                found[doc.path][1].append(kind)
-                            else:
-                                found[doc.path] = (doc, [kind])
+                            usable = not _unused(doc)
+                            if doc.path not in found:
+                                found[doc.path] = (doc, [kind] if usable else [])
+                                continue
+                            kept, with_kinds = found[doc.path]
+                            if usable:
+                                with_kinds.append(kind)
+                                if _unused(kept):  # the kind that uses the field says its check
+                                    found[doc.path] = (doc, with_kinds)
                 for doc, with_kinds in found.values():
-                    if len(with_kinds) < len(kinds) and not doc.path.endswith(".kind"):
+                    if with_kinds and len(with_kinds) < len(kinds) and not doc.path.endswith(".kind"):
                         shown = " or ".join(f'"{k}"' for k in with_kinds)
                         doc.only_with = doc.only_with or f"{dotted([*path, 'kind'])} = {shown}"
                     out.append(doc)

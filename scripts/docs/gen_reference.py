@@ -239,7 +239,19 @@ def gen_hardware() -> None:
             doc.checks = [f"only used with {unused[path][0]}"]
         elif path in unused:
             doc.only_with = unused[path][0] if len(set(unused[path])) == 1 else ""
-    docs = list(merged.values())
+    # a table's own row only where none of its fields has one (the table is unused by every built-in file)
+    docs = [d for d in merged.values() if not any(other.startswith(d.path + ".") for other in merged)]
+    first = tomllib.loads(
+        resources.files("swarm_runtime.hardware").joinpath("files", f"{names[0]}.toml").read_text("utf-8")
+    )
+    order = prober.fields_of(first, []) or []  # the validator's own order of the tables
+    docs.sort(
+        key=lambda d: (
+            order.index(d.path.split(".")[0].split("[")[0])
+            if d.path.split(".")[0].split("[")[0] in order
+            else len(order)
+        )
+    )
     assert {"supervisor.pose_timeout", "sink.kind", "drones[0].endpoint"} <= {d.path for d in docs}
     text = (
         "# Hardware fields\n\n"

@@ -81,3 +81,25 @@ def test_every_readme_link_into_the_docs_exists() -> None:
     assert links, "the README links no docs page"
     missing = [link for link in links if not (REPO / link).is_file()]
     assert not missing, missing
+
+
+def test_the_field_probe_finds_every_field_the_validator_knows() -> None:
+    """The scenario reference's fields are found by probing the validator; they must be exactly the fields its
+    own tables name (so that a field added to the validator appears in the reference by itself)."""
+    sys.path.insert(0, str(REPO / "scripts" / "docs"))
+    try:
+        from fieldtables import Prober
+    finally:
+        sys.path.remove(str(REPO / "scripts" / "docs"))
+    from swarm_runtime.errors import ScenarioError
+    from swarm_runtime.scenario import scenario_from_map, validate
+
+    base = {"name": "probe", "drones": [{"id": 0, "pose": [1.0, 1.0, 0.0]}]}
+    docs = {d.path: d for d in Prober(scenario_from_map, ScenarioError).walk(base)}
+    expected = {f"world.{f}" for f in validate._WORLD_FIELDS} | {f"cbf.{f}" for f in validate._CBF_FIELDS}
+    expected |= {f"tracking.{f}" for f in validate._TRACKING_FIELDS}
+    expected |= {f"drones[0].{f}" for f in ("id", "pose")} | {"task.kind", "task.goal", "task.density.sigma"}
+    assert expected <= set(docs), sorted(expected - set(docs))
+    assert docs["cbf.safe_distance"].checks == ["expected a number", "must be > 0"]
+    assert docs["drones[0].pose"].default == "required"
+    assert docs["task.density.sigma"].only_with == 'task.density.kind = "gaussian"'

@@ -20,7 +20,7 @@ from .config import HardwareConfig, build_sink, build_source, load_hardware
 if TYPE_CHECKING:
     from swarm_runtime.scenario import Scenario
 
-    from .fake.process import FakeOptions
+    from .fake_options import FakeOptions
 
 __all__ = ["CheckRow", "hardware_check", "hardware_fake"]
 

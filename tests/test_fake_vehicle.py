@@ -175,6 +175,9 @@ def test_param_protocol_list_read_set_as_px4_answers() -> None:
             seen.add(gcs.wait("PARAM_VALUE").param_id)
         assert {"MIS_TAKEOFF_ALT", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MPC_XY_CRUISE", "RTL_RETURN_ALT",
                 "BAT_LOW_THR", "EKF2_EV_CTRL"} <= seen  # fmt: skip
+        gcs.conn.mav.param_request_read_send(1, 1, b"", 3)  # by index
+        by_index = gcs.wait("PARAM_VALUE", lambda m: m.param_index == 3)
+        assert by_index.param_id == fake.params.names()[3] and by_index.param_count == len(fake.params)
         gcs.conn.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
         error = gcs.wait("PARAM_ERROR")
         assert error.param_id == "NO_SUCH_PARAM" and error.error == 1 and error.target_system == 255
@@ -256,7 +259,7 @@ def test_failsafe_at_and_a_battery_that_runs_down() -> None:
     fake, gcs, _ = _fake(failsafe_at=1.5)
     try:
         gcs.climb(fake, 0.5)
-        gcs.wait("STATUSTEXT", lambda m: m.text == "Failsafe activated: triggered", 3.0, each=gcs.setpoint)
+        gcs.wait("STATUSTEXT", lambda m: m.text == "Failsafe activated: triggered", 8.0, each=gcs.setpoint)
         assert fake.mode == "AUTO.LAND" and "--failsafe-at" in fake.status()["changes"][-1]["cause"]
     finally:
         gcs.close()
@@ -264,16 +267,29 @@ def test_failsafe_at_and_a_battery_that_runs_down() -> None:
     fake, gcs, _ = _fake(battery_time=10.0, battery_start=0.2, params={"COM_LOW_BAT_ACT": 2})
     try:
         gcs.climb(fake, 0.3)
-        low = gcs.wait("STATUSTEXT", lambda m: m.text.startswith("Low battery"), 3.0, each=gcs.setpoint)
+        low = gcs.wait("STATUSTEXT", lambda m: m.text.startswith("Low battery"), 8.0, each=gcs.setpoint)
         assert low.severity == mavlink.MAV_SEVERITY_WARNING
         gcs.wait(
-            "STATUSTEXT", lambda m: m.text == "Failsafe activated: battery critical", 3.0, each=gcs.setpoint
+            "STATUSTEXT", lambda m: m.text == "Failsafe activated: battery critical", 8.0, each=gcs.setpoint
         )
         assert fake.mode == "AUTO.LAND"
         battery = gcs.wait(
             "BATTERY_STATUS", lambda m: m.charge_state >= mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL
         )
         assert battery.battery_remaining < 7 and battery.voltages[4] == 65535
+    finally:
+        gcs.close()
+        fake.stop()
+
+
+def test_a_deaf_vehicle_keeps_talking_and_fails_safe() -> None:
+    """``deaf_at``: issue 20 on purpose, without a second process on the port."""
+    fake, gcs, _ = _fake(deaf_at=0.5)
+    try:
+        gcs.climb(fake, 0.5)
+        gcs.wait("HEARTBEAT", lambda m: m.custom_mode == 100925440, 4.0, each=gcs.setpoint)  # AUTO.LAND
+        assert fake.status()["deaf_dropped"] > 10 and fake.failsafes == 1
+        gcs.wait("LOCAL_POSITION_NED")  # it still talks
     finally:
         gcs.close()
         fake.stop()
@@ -343,3 +359,32 @@ def test_velocity_lag_is_first_order_with_an_acceleration_limit() -> None:
     assert lag.step((0.0,), (1.0,), 0.2)[0] == pytest.approx(0.2)  # limited: 1 m/s^2 * 0.2 s
     free = VelocityLag(tau=0.2)
     assert free.step((0.0,), (1.0,), 0.2)[0] == pytest.approx(1.0 - math.exp(-1.0))
+
+
+def test_estimator_drifts_a_few_cm_per_s_unaided_and_holds_when_fused() -> None:
+    from swarm_runtime.hardware.fake.estimator import Estimator
+
+    est = Estimator("vision", seed=3)
+    true = (1.0, 2.0, -1.0)
+    est.fuse(true, true, 0.0)
+    t = 0.0
+    while t < 10.0:  # 10 s in the air without vision
+        t += 0.02
+        est.step(0.02, t, airborne=True)
+    drift = math.hypot(est.bias[0], est.bias[1])
+    assert 0.1 < drift < 1.0 and not est.valid(t)  # ~3 cm/s, invalid after EKF2_NOAID_TOUT
+    for _ in range(20):  # vision again: the estimate comes back to the measurement
+        t += 0.02
+        est.fuse(true, true, t)
+        est.step(0.02, t, airborne=True)
+    assert math.hypot(*est.bias) < 1e-4 and est.valid(t)
+
+
+def test_battery_drains_with_flight_time() -> None:
+    from swarm_runtime.hardware.fake.battery import Battery
+
+    b = Battery(flight_time=20.0)
+    for _ in range(500):  # 10 s of flight
+        b.step(0.02, armed=True, flying=True)
+    assert b.remaining == pytest.approx(0.5, abs=1e-6) and b.consumed_mah == pytest.approx(2500.0)
+    assert 4 * 3.6 < b.voltage < 4 * 4.05

@@ -21,7 +21,7 @@ from .registry import build_sink, build_source
 if TYPE_CHECKING:
     from swarm_runtime.scenario import Scenario
 
-    from .fake.process import FakeOptions
+    from .fake_options import FakeOptions
 
 __all__ = ["CheckRow", "hardware_check", "hardware_fake"]
 

@@ -14,13 +14,14 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from swarm_runtime.errors import ScenarioError
 from swarm_runtime.hardware.base import HardwareError
+from swarm_runtime.hardware.fake_options import FakeOptions, add_fake_arguments, options_from_args
 
 from .link import PortInUseError
+from .params import copter_params, px4_params
 from .protocol import FakeVehicle
 
 if TYPE_CHECKING:
@@ -30,22 +31,6 @@ if TYPE_CHECKING:
 __all__ = ["FakeOptions", "add_fake_arguments", "fake_endpoint", "main", "options_from_args", "run_fakes"]
 
 _LOOPBACK = ("127.0.0.1", "localhost", "::1")
-
-
-@dataclass(frozen=True)
-class FakeOptions:
-    """The knobs of ``swarm hardware fake`` (see :class:`~.protocol.FakeVehicle` for each).
-
-    ``estimator`` None: ``"vision"`` when the hardware file's pose source is mocap (the vehicle is meant to
-    fly on forwarded mocap), else ``"gnss"``.
-    """
-
-    estimator: str | None = None
-    battery_time: float = 600.0
-    battery_start: float = 1.0
-    failsafe_at: float | None = None
-    deaf_at: float | None = None
-    params: dict[str, float] = field(default_factory=dict)
 
 
 def fake_endpoint(world_endpoint: str) -> str:
@@ -114,7 +99,21 @@ def run_fakes(
     for drone_id in ids:
         if drone_id not in scenario.drone_ids:
             raise ScenarioError("only", f"drone {drone_id} is not in scenario {scenario.name!r}")
+    shared: dict[str, int] = {}
+    for drone_id in ids:
+        endpoint = hw.drone(drone_id).endpoint
+        if endpoint in shared:  # a router's port: one socket cannot be two fakes
+            raise ScenarioError(
+                "drones", f"drones {shared[endpoint]} and {drone_id} share {endpoint}: a fake vehicle needs an "
+                "endpoint of its own",
+            )  # fmt: skip
+        shared[str(endpoint)] = drone_id
     estimator = options.estimator or ("vision" if hw.source.kind == "mocap" else "gnss")
+    autopilot = hw.mavlink.autopilot
+    known = {p.name for p in (px4_params if autopilot == "px4" else copter_params)(1, estimator)}
+    for name in options.params:
+        if name not in known:
+            raise ScenarioError("--param", f"the {autopilot} fake has no parameter {name!r}")
     stop = stop or threading.Event()
     report = threading.Event()
     failsafe = threading.Event()
@@ -165,46 +164,6 @@ def run_fakes(
             _emit("fake_status", vehicles=[v.status() for v in vehicles], final=True)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-
-
-def _param(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
-    try:
-        if not sep or not name:
-            raise ValueError
-        return name.strip(), float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--param wants NAME=NUMBER, got {text!r}") from None
-
-
-def add_fake_arguments(parser: argparse.ArgumentParser) -> None:
-    """The fake's own options (for ``swarm hardware fake`` and ``python -m swarm_runtime.hardware.fake``)."""
-    parser.add_argument("--estimator", choices=("gnss", "vision"),
-                        help="gnss: GPS-aided; vision: valid only with fused mocap / vision poses, drifting "
-                             "without (default: vision when the hardware file's source is mocap)")  # fmt: skip
-    parser.add_argument("--battery-time", type=float, default=600.0, metavar="S",
-                        help="s of flight on a full battery (default 600)")  # fmt: skip
-    parser.add_argument("--battery-start", type=float, default=1.0, metavar="FRACTION",
-                        help="initial charge, 0-1 (default 1)")  # fmt: skip
-    parser.add_argument("--failsafe-at", type=float, metavar="S",
-                        help="fail safe (land, with a failsafe text) S s after lift-off; SIGUSR2 does it at once")  # fmt: skip
-    parser.add_argument("--deaf-at", type=float, metavar="S",
-                        help="hear nothing from S s after lift-off while still sending (the lost setpoints of "
-                             "issue 20, on purpose)")  # fmt: skip
-    parser.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
-                        help="set an autopilot parameter at start (repeatable), e.g. COM_LOW_BAT_ACT=2")  # fmt: skip
-
-
-def options_from_args(args: argparse.Namespace) -> FakeOptions:
-    """:class:`FakeOptions` from parsed :func:`add_fake_arguments` options."""
-    return FakeOptions(
-        estimator=args.estimator,
-        battery_time=args.battery_time,
-        battery_start=args.battery_start,
-        failsafe_at=args.failsafe_at,
-        deaf_at=args.deaf_at,
-        params=dict(args.param),
-    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

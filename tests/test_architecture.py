@@ -116,7 +116,7 @@ def _cycle_in(part: str) -> list[str] | None:
 #: Wings with a circle that an engineer is removing now (issue 23: the hardware file as plain data and a
 #: backend registry, branch `vsup`); each is a strict xfail, so the test fails the day the circle is gone
 #: and the entry must then be deleted.
-CIRCLES_BEING_REMOVED = {"swarm_runtime.hardware": "the hardware registry split (issue 23, branch vsup)"}
+CIRCLES_BEING_REMOVED: dict[str, str] = {}
 
 
 def _wing_param(part: str):
@@ -157,8 +157,6 @@ MAX_MODULE_LINES = 550
 BEING_SPLIT = {
     "swarm_runtime.wire.messages": "branch plant",
     "swarm_runtime.control.cbf": "branch rows",
-    "swarm_runtime.hardware.config": "branch vsup",
-    "swarm_runtime.hardware.mavlink": "branch vsup",
 }
 
 

@@ -100,6 +100,7 @@ nav:
       - explanation/timing.md
       - explanation/architecture.md
       - Hardware mode: explanation/hardware-mode.md
+      - explanation/vehicle-watch.md
       - Departures from DESIGN.md: explanation/design-departures.md
   - Reference:
       - reference/index.md
@@ -108,6 +109,7 @@ nav:
       - reference/scenario.md
       - reference/sweep.md
       - reference/hardware.md
+      - reference/hardware-file.md
       - reference/messages.md
       - reference/imports.md
       - reference/recordings.md
@@ -129,4 +131,5 @@ nav:
       - Live view: results/live-view.md
       - Faults, hostile input, access, multi-host: results/robustness.md
       - Hardware tests: results/hardware-tests.md
+      - Fake flights that hold: results/fly-hold.md
   - Limitations: limitations.md

@@ -60,7 +60,11 @@ def cmd_fly(args: argparse.Namespace) -> int:
         return EXIT_FAIL
     extra = {"recording": str(out), "completed": outcome.ok, "dry_run": args.dry_run}
     extra.update(
-        {"final_phase": outcome.world_done.get("phase"), "drone_states": outcome.world_done.get("states")}
+        {
+            "final_phase": outcome.world_done.get("phase"),
+            "drone_states": outcome.world_done.get("states"),
+            "vehicles": outcome.world_done.get("vehicles"),
+        }
     )
     if outcome.agents_lost:
         extra["agents_lost"] = outcome.agents_lost
@@ -92,22 +96,17 @@ def cmd_hardware(args: argparse.Namespace) -> int:
 
 
 def cmd_ctl(args: argparse.Namespace) -> int:
-    """``swarm stop`` / ``swarm estop``: send the request, wait for the supervisor's acknowledgement."""
-    from swarm_runtime.fly import send_ctl
+    """``swarm stop`` / ``swarm estop``: send the request; exit 0 only if every vehicle acknowledged
+    (:func:`swarm_runtime.fly.run_ctl` names the ones that did not)."""
+    from swarm_runtime.fly import run_ctl
 
-    cmd = args.verb
     try:
-        ack = send_ctl(
-            cmd, connect=args.connect, credentials_file=args.credentials, run=args.run, timeout=args.timeout
+        return run_ctl(
+            args.verb, connect=args.connect, credentials_file=args.credentials, run=args.run, timeout=args.timeout
         )
     except (SwarmError, ValueError) as exc:
-        err(f"{cmd}: {exc}")
+        err(f"{args.verb}: {exc}")
         return EXIT_FAIL
-    if ack is None:
-        err(f"{cmd} sent, but the world did not acknowledge it within {args.timeout:g} s")
-        return EXIT_FAIL
-    print(f"swarm {cmd}: the world's supervisor acknowledged at t = {ack.t:.2f} s (phase {ack.phase})")
-    return EXIT_OK
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:

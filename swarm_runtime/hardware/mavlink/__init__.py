@@ -70,7 +70,7 @@ When setpoints stop (the world died, or hangs):
 
 Link state: a vehicle's link is up while its last HEARTBEAT is younger than ``link_timeout``. One reader
 thread per connection parses everything and also sends our ground-station HEARTBEAT at 1 Hz (a vehicle on
-a ``udpin`` endpoint, such as :mod:`~swarm_runtime.hardware.fake_vehicle`, learns our address from it).
+a ``udpin`` endpoint, such as :mod:`~swarm_runtime.hardware.fake`, learns our address from it).
 """
 
 from __future__ import annotations

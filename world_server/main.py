@@ -8,6 +8,7 @@ import logging
 import signal
 import time
 
+from swarm_runtime.dynamics import PlantError
 from swarm_runtime.errors import RecordingError, ScenarioError, SwarmError, TransportError
 from swarm_runtime.process import install_signal_handlers, setup_logging
 from swarm_runtime.scenario import load_scenario, with_overrides
@@ -144,6 +145,9 @@ def main(argv: list[str] | None = None) -> int:
         return server.serve()
     except RecordingError as exc:
         log.error("%s", exc)
+        return EXIT_USAGE
+    except PlantError as exc:  # the scenario's [plant] cannot be built here (e.g. its extra is missing)
+        log.error("plant.kind: %s", exc)
         return EXIT_USAGE
     except TransportError as exc:
         log.error("%s", exc)

@@ -1,4 +1,5 @@
-"""The world's ground truth: poses, mocap-derived detections, exact integration. Pure: no Zenoh here."""
+"""The world's ground truth: poses, mocap-derived detections, integration through the scenario's plant.
+Pure: no Zenoh here."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from swarm_runtime.control import frames
+from swarm_runtime.dynamics import DronePlant, build_plant
 from swarm_runtime.scenario import Scenario
 
 Command3 = tuple[float, float, float]
@@ -27,7 +29,8 @@ class WorldModel:
     Parameters
     ----------
     scenario : Scenario
-        Drone ids and initial poses, FOV angle, detection range, proximity range, dt.
+        Drone ids and initial poses, FOV angle, detection range, proximity range, dt, and the ``[plant]``
+        the drones fly through (:mod:`swarm_runtime.dynamics`; absent or kinematic: eq. 2, exactly).
     """
 
     def __init__(self, scenario: Scenario) -> None:
@@ -37,6 +40,8 @@ class WorldModel:
         self.detection_range = scenario.world.detection_range
         self.proximity_range = scenario.world.proximity_range
         self.dt = scenario.dt
+        #: The drones' dynamics; None for the kinematic plant (eq. 2: the step is the one it always was).
+        self.dynamics: DronePlant | None = build_plant(scenario.plant, self.poses, self.dt, scenario.seed)
 
     def detections(self, drone_id: int) -> list[tuple[int, float, float]]:
         """Neighbours drone ``drone_id`` detects: ``(j, x, y)`` in its body frame, sorted by id.
@@ -198,12 +203,23 @@ class WorldModel:
         return [(i, j) for i, seen in sorted(detections.items()) for j, _, _ in seen]
 
     def step(self, commands: Mapping[int, Command3]) -> None:
-        """Advance every drone by dt with its body command held constant (eq. 2, exact); missing -> hover."""
+        """Advance every drone by dt with its body command held constant (eq. 2, exact), or through the
+        scenario's plant; missing -> hover."""
+        if self.dynamics is not None:
+            self.dynamics.step(self.poses, commands)
+            return
         for i in self.ids:
             u = commands.get(i, HOVER)
             pose = frames.integrate_body_velocity(self.poses[i], u, self.dt)
             if all(math.isfinite(v) for v in pose):  # ground truth never becomes NaN/inf
                 self.poses[i] = pose
+
+    def twist(self, drone_id: int) -> Command3 | None:
+        """Drone ``drone_id``'s measured body-frame velocity ``(vx, vy, omega)`` (what its odometry gives),
+        or None with the kinematic plant (the flown velocity is the command)."""
+        if self.dynamics is None:
+            return None
+        return self.dynamics.twist(drone_id, self.poses[drone_id][2])
 
     def pose_rows(self) -> list[tuple[int, float, float, float]]:
         """``[id, x, y, theta]`` rows for world/state."""

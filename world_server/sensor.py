@@ -198,16 +198,18 @@ def tick_detections(
     seen : dict of int to list
         The true camera detections (world/state's edges are made from these).
     messages : dict of int to Detections
-        What each drone is sent.
+        What each drone is sent (with its measured ``twist`` when the plant is not kinematic).
     """
     seen, near = model.all_sensed()
     out: dict[int, Detections] = {}
+    dynamic = model.dynamics is not None  # a plant with dynamics: each drone's odometry also gives its twist
     for i in model.ids:
         pose = model.poses[i]
+        twist = model.twist(i) if dynamic else None
         if sensor is None:
-            out[i] = Detections(tick, t, pose, tuple(seen[i]), tuple(near[i]))
+            out[i] = Detections(tick, t, pose, tuple(seen[i]), tuple(near[i]), None, None, twist)
             continue
         captured, neighbors = sensor.camera.measure(i, tick, tuple(seen[i]))
         near_captured, proximity = sensor.proximity.measure(i, tick, tuple(near[i]))
-        out[i] = Detections(tick, t, pose, neighbors, proximity, captured, near_captured)
+        out[i] = Detections(tick, t, pose, neighbors, proximity, captured, near_captured, twist)
     return seen, out

@@ -101,6 +101,8 @@ class WorldServer:
     ) -> None:
         if hardware is not None and scenario.mode != "realtime":
             raise ValueError("a hardware flight is realtime only (real drones do not wait for a lockstep)")
+        if hardware is not None and scenario.plant is not None and not scenario.plant.kinematic:
+            raise ValueError("a hardware flight's plant is the real drones: leave [plant] out (or kinematic)")
         self.scenario = scenario
         self.run = run
         self.session = session

@@ -19,6 +19,9 @@ class Detections:
     ``captured`` / ``proximity_captured``: the tick at which the camera's / the proximity sensor's frame was
     taken, when the world's sensor model delays frames or takes them less often than every tick (None:
     this tick's); the frame's positions are relative to the drone's pose at that tick.
+    ``twist``: the drone's own measured velocity ``(vx, vy, omega)`` in its body frame (odometry), with a
+    world plant other than kinematic; None otherwise (the flown velocity is the command) and in older
+    messages.
     """
 
     tick: int
@@ -28,6 +31,7 @@ class Detections:
     proximity: tuple[tuple[int, float, float], ...] = ()
     captured: int | None = None
     proximity_captured: int | None = None
+    twist: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)

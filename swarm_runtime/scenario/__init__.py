@@ -45,6 +45,9 @@ File format (every field but ``drones`` and, for a string, ``name`` is optional)
     [sensor.camera]               # optional (absent = perfect sensing); also [sensor.proximity]
     bearing_std_deg = 0.5         # noise, dropouts, latency, frame period: see scenario/sensing.py
 
+    [plant]                       # optional (absent = kinematic, eq. 2); "lag" or "crazyflow": scenario/plant.py
+    kind = "lag"
+
     [[drones]]
     id = 0
     pose = [2.0, 3.0, 0.0]        # x, y (m), theta (rad, normalised to (-pi, pi])
@@ -55,6 +58,7 @@ replaced as a whole.
 """
 
 from .builtin import builtin_names, builtin_path, builtin_summary, load_scenario
+from .plant import PLANT_KINDS, PlantConfig
 from .recorded import RECORDED_DEFAULTS, scenario_as_recorded
 from .schema import (
     DENSITY_KINDS,
@@ -71,10 +75,12 @@ from .validate import scenario_from_map, scenario_from_toml, with_overrides
 __all__ = [
     "DENSITY_KINDS",
     "MODES",
+    "PLANT_KINDS",
     "RECORDED_DEFAULTS",
     "TASK_KINDS",
     "DensityConfig",
     "DroneConfig",
+    "PlantConfig",
     "Scenario",
     "TaskConfig",
     "WorldConfig",

@@ -13,6 +13,7 @@ from swarm_runtime.control.cbf import CbfParams
 from swarm_runtime.control.controller import DroneController
 from swarm_runtime.control.tracking import TrackingParams
 
+from .plant import PlantConfig
 from .sensing import SensorConfig
 from .toml_io import dumps_toml, plain
 
@@ -214,6 +215,9 @@ class Scenario:
         The ``[tracking]`` table; None (absent) is off, and :meth:`to_map` then has no ``tracking``.
     sensor : SensorConfig or None
         The ``[sensor]`` table; None (absent) is perfect sensing, and :meth:`to_map` then has no ``sensor``.
+    plant : PlantConfig or None
+        The ``[plant]`` table; None (absent) is the kinematic plant (eq. 2), and :meth:`to_map` then has no
+        ``plant``.
     """
 
     name: str
@@ -229,6 +233,7 @@ class Scenario:
     description: str = ""
     tracking: TrackingParams | None = None
     sensor: SensorConfig | None = None
+    plant: PlantConfig | None = None
 
     @property
     def ticks(self) -> int:
@@ -333,6 +338,8 @@ class Scenario:
             }
         if self.sensor is not None:
             out["sensor"] = self.sensor.to_map()
+        if self.plant is not None:
+            out["plant"] = self.plant.to_map()
         return out
 
     def to_toml(self) -> str:

@@ -16,6 +16,7 @@ from swarm_runtime.control.tracking import TrackingParams
 from swarm_runtime.errors import ParameterError, ScenarioError
 
 from . import fields
+from .plant import parse_plant
 from .schema import (
     DEFAULT_DT,
     DEFAULT_DURATION,
@@ -39,6 +40,7 @@ _TOP_FIELDS = ("name", "description", "dt", "duration", "seed", "mode", "world",
 _TOP_FIELDS += ("tracking",)  # the [tracking] table (control/tracking.py)
 _TRACKING_FIELDS = tuple(f.name for f in dataclasses.fields(TrackingParams))
 _TOP_FIELDS += ("sensor",)  # the [sensor] table (scenario/sensing.py)
+_TOP_FIELDS += ("plant",)  # the [plant] table (scenario/plant.py)
 _WORLD_FIELDS = ("bounds", "detection_range", "stale_after", "agent_timeout", "proximity_range")
 _TASK_FIELDS = ("kind", "k_prop", "sensing_radius", "density", "goal")
 _DRONE_FIELDS = ("id", "pose", "task")
@@ -315,6 +317,7 @@ def _parse_scenario(data: Mapping[str, Any], default_name: str | None) -> Scenar
         description=description,
         tracking=_parse_tracking(data["tracking"]) if "tracking" in data else None,
         sensor=parse_sensor(data["sensor"]) if "sensor" in data else None,
+        plant=parse_plant(data["plant"], dt) if "plant" in data else None,
     )
 
 

@@ -11,7 +11,7 @@ from swarm_runtime.wire.messages.fast import _fast_detections
 
 
 def encode_detections(msg: Detections) -> bytes:
-    """Encode a detections message (``captured`` / ``proximity_captured`` only when set)."""
+    """Encode a detections message (``captured`` / ``proximity_captured`` / ``twist`` only when set)."""
     obj = {
         "tick": int(msg.tick),
         "t": _f(msg.t),
@@ -23,6 +23,8 @@ def encode_detections(msg: Detections) -> bytes:
         obj["captured"] = int(msg.captured)
     if msg.proximity_captured is not None:
         obj["proximity_captured"] = int(msg.proximity_captured)
+    if msg.twist is not None:
+        obj["twist"] = [_f(v) for v in msg.twist]
     return _pack(obj)
 
 
@@ -46,7 +48,9 @@ def _checked_detections_from_map(obj: dict[str, Any]) -> Detections:
     for key, value in zip(("captured", "proximity_captured"), captured, strict=True):
         if value is not None and value > tick:
             raise DecodeError(kind, f"frame captured at tick {value}, after the message's tick {tick}", key)
-    return Detections(tick, t, pose, neighbors, proximity, *captured)
+    # The drone's measured twist: absent with the kinematic plant and in older recordings.
+    twist = _vec(kind, obj["twist"], "twist", 3) if "twist" in obj else None
+    return Detections(tick, t, pose, neighbors, proximity, *captured, twist)  # type: ignore[arg-type]
 
 
 def _body_points(kind: str, value: Any, name: str) -> tuple[tuple[int, float, float], ...]:

@@ -63,6 +63,11 @@ def _fast_detections(obj: dict[str, Any]) -> Detections | None:
         return None
     if "captured" in obj or "proximity_captured" in obj:  # a sensor model's frame ticks: the checked path
         return None
+    if "twist" in obj:  # a plant with dynamics: the drone's measured twist
+        twist = _fast_vec3(obj["twist"])
+        if twist is None:
+            return None
+        return Detections(tick, t, pose, neighbors, proximity, None, None, twist)
     return Detections(tick, t, pose, neighbors, proximity)
 
 

@@ -76,6 +76,7 @@ def lossless_detections(msg: Detections) -> Detections | None:
         and _plain_points(msg.proximity, 3)
         and _plain_captured(msg.captured, msg.tick)
         and _plain_captured(msg.proximity_captured, msg.tick)
+        and (msg.twist is None or _plain_floats(msg.twist, 3))
     ):
         return msg
     return None

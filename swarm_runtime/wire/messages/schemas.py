@@ -43,6 +43,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                 "positions are relative to the drone's pose then",
             },
             "proximity_captured": {"type": "integer", "minimum": 0, "description": "the same, proximity"},
+            "twist": {
+                **_vec_schema(3),
+                "description": "the drone's own measured velocity [vx, vy, omega], body frame (odometry); "
+                "only with a plant other than kinematic",
+            },
         },
     },
     "cmd": {

@@ -6,6 +6,7 @@ Raw msgpack is used here only to craft payloads the encoders would never produce
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 import time
@@ -232,6 +233,24 @@ def test_new_fields_on_the_wire():
     assert qp["proximity"] == [4] and qp["slack"] == {"fov": 0.25, "distance": 0.01}
 
 
+def test_the_twist_crosses_the_wire_only_when_set():
+    """A plant with dynamics adds the drone's measured twist; the kinematic plant's messages lack it."""
+    assert "twist" not in unpack(encode_detections(DET))
+    assert decode_detections(encode_detections(DET)).twist is None
+    moving = dataclasses.replace(DET, twist=(0.12, -0.03, 0.4))
+    assert unpack(encode_detections(moving))["twist"] == [0.12, -0.03, 0.4]
+    for decoder in (messages._fast_detections, messages._checked_detections_from_map):
+        got = decoder(unpack(encode_detections(moving)))
+        assert got == moving and type(got.twist) is tuple and all(type(v) is float for v in got.twist)
+    assert messages.lossless_detections(moving) is moving
+    assert messages.lossless_detections(dataclasses.replace(DET, twist=[0.1, 0.0, 0.0])) is None
+    assert messages.lossless_detections(dataclasses.replace(DET, twist=(0.1, math.inf, 0.0))) is None
+    assert satisfies(SCHEMAS["detections"], unpack(encode_detections(moving))) == []
+    with pytest.raises(DecodeError) as info:
+        decode_detections(pack({**unpack(encode_detections(DET)), "twist": [math.nan, 0.0, 0.0]}))
+    assert info.value.field == "twist[0]"
+
+
 def test_decoded_types_are_canonical():
     out = decode_detections(
         encode_detections(Detections(1, 1, (1, 2, 3), ((4, 5, 6),)))
@@ -264,6 +283,9 @@ detections_st = st.builds(
     st.tuples(finite, finite, finite),
     st.lists(st.tuples(ids, finite, finite), max_size=20).map(tuple),
     st.lists(st.tuples(ids, finite, finite), max_size=20).map(tuple),
+    st.none(),
+    st.none(),
+    st.none() | st.tuples(finite, finite, finite),  # the measured twist (a plant with dynamics)
 )
 slack = st.floats(min_value=0.0, allow_nan=False, allow_infinity=False)
 qp_st = st.builds(
@@ -343,6 +365,11 @@ DEFECTS = [
     ("detections", ("t",), -0.5, "t"),
     ("detections", ("t",), False, "t"),
     ("detections", ("t",), "0.2", "t"),
+    ("detections", ("twist",), [0.1, 0.0], "twist"),
+    ("detections", ("twist",), "0.1,0,0", "twist"),
+    ("detections", ("twist",), None, "twist"),
+    ("detections", ("twist",), [0.0, 0.0, True], "twist[2]"),
+    ("detections", ("twist",), [0.0, "0.2", 0.0], "twist[1]"),
     ("detections", ("pose",), "1,2,3", "pose"),
     ("detections", ("pose",), [1.0, 2.0], "pose"),
     ("detections", ("pose",), [1.0, 2.0, 3.0, 4.0], "pose"),
@@ -980,11 +1007,12 @@ def _assert_lossless_or_refused(msg, lossless, encode, decode) -> None:
     proximity=_points(3),
     captured=st.none() | _stamp_tick(),
     proximity_captured=st.none() | _stamp_tick(),
+    twist=st.none() | _seq(_number(), 3, 3) | _seq(_number(), 2, 4),
 )
 def test_lossless_detections_is_the_round_trip(
-    tick, t, pose, neighbors, proximity, captured, proximity_captured
+    tick, t, pose, neighbors, proximity, captured, proximity_captured, twist
 ):
-    msg = Detections(tick, t, pose, neighbors, proximity, captured, proximity_captured)
+    msg = Detections(tick, t, pose, neighbors, proximity, captured, proximity_captured, twist)
     # A frame captured after the message's tick, say, is refused by the real round trip: so by the shortcut.
     _assert_lossless_or_refused(
         msg, messages.lossless_detections, messages.encode_detections, messages.decode_detections

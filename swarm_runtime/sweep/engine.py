@@ -51,7 +51,8 @@ class InMemoryRun:
     cmds : dict of int to list of (tick, Command)
         Every drone's decoded commands, sorted by tick.
     dets : dict of int to list of (tick, Detections)
-        Every drone's decoded detections, with a sensor model only (the sensing error metrics read them).
+        Every drone's decoded detections, with a sensor model (the sensing error metrics read them) or a
+        plant with dynamics (they carry the drones' measured twist) only.
     stamps : list of StateStamp
         Wall-clock time of each state.
     wall_time : float
@@ -88,7 +89,8 @@ class InMemoryRun:
 
     def detections(self) -> dict[int, list[tuple[int, Detections]]]:
         """Detections per drone id as ``(tick, Detections)``, as sent; kept only for a run with a sensor
-        model (with perfect sensing they are the truth of the world states, and empty lists here)."""
+        model or a plant with dynamics (with perfect sensing and the kinematic plant they are the truth of
+        the world states, and empty lists here)."""
         return self.dets
 
     def messages(self, topics: Iterable[str] | None = None, kinds: Iterable[str] | None = None) -> Iterator:
@@ -142,8 +144,9 @@ def run_lockstep(
     InMemoryRun
     """
     world_side, agent_side = _wire_scenarios(scenario)
-    model = WorldModel(world_side)
+    model = WorldModel(world_side)  # its plant before the controllers: crazyflow must load before scipy
     sensor = SensorModel.of(world_side)
+    keep_dets = sensor is not None or model.dynamics is not None
     ids = model.ids
     controllers = {i: agent_side.drone_controller(i) for i in ids}
     # The world rejects a command faster than the limits (server.WorldServer._on_cmd), with its tolerance.
@@ -161,7 +164,7 @@ def run_lockstep(
         sent = time.perf_counter()
         for i in ids:
             received = _over_the_wire(sensed[i])
-            if sensor is not None:
+            if keep_dets:
                 out.dets[i].append((tick, received))
             wire = _over_the_wire(controllers[i].step(received))
             out.cmds[i].append((wire.tick, wire))

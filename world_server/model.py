@@ -214,6 +214,13 @@ class WorldModel:
             if all(math.isfinite(v) for v in pose):  # ground truth never becomes NaN/inf
                 self.poses[i] = pose
 
+    def prepare(self) -> None:
+        """Ready the plant before the first tick (crazyflow loads and compiles its simulator: seconds);
+        nothing for the kinematic and lag plants."""
+        prepare = getattr(self.dynamics, "prepare", None)
+        if prepare is not None:
+            prepare()
+
     def twist(self, drone_id: int) -> Command3 | None:
         """Drone ``drone_id``'s measured body-frame velocity ``(vx, vy, omega)`` (what its odometry gives),
         or None with the kinematic plant (the flown velocity is the command)."""

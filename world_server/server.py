@@ -257,6 +257,7 @@ class WorldServer:
             emit_status("listening", run=run, drones=list(self.ids), ticks=self.scenario.ticks)
             reason = None
             try:
+                self.model.prepare()  # a simulated plant's set-up (crazyflow: seconds) while the agents start
                 if isinstance(self.plant, HardwarePlant):
                     try:
                         self.plant.start()

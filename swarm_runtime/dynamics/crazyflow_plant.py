@@ -12,8 +12,10 @@ yaw; the twist is the simulated world velocity in the body frame, and the body y
 
 crazyflow switches scipy's array API on (``SCIPY_ARRAY_API=1``) and refuses to load once scipy was imported
 without it: :func:`load_crazyflow` imports it first when it can, and otherwise says what to do. The world
-process imports no scipy, so it always can; an in-process run builds its plant before its controllers;
-a process that runs controllers before its first crazyflow plant calls :func:`prepare_process` at start.
+process imports no scipy, so it always can; an in-process run prepares its plant before it builds its
+controllers; a process that runs controllers before its first crazyflow plant calls :func:`prepare_process`
+at start. Building the simulator and compiling its step take 10-20 s: :meth:`CrazyflowPlant.prepare` does it
+(the world calls it once it listens, while its agents start), else the first step.
 """
 
 from __future__ import annotations
@@ -114,7 +116,27 @@ class CrazyflowPlant:
     """
 
     def __init__(self, drone: str, altitude: float, poses: Mapping[int, Pose], dt: float, seed: int) -> None:
-        state_freq = state_freq_of(dt)
+        self._state_freq = state_freq_of(dt)
+        if "crazyflow" not in sys.modules and importlib.util.find_spec("crazyflow") is None:
+            raise PlantError(f"the crazyflow plant needs the optional extra `physics`: {_INSTALL}")
+        self.ids = tuple(poses)
+        self.dt = dt
+        self.altitude = altitude
+        self._drone, self._seed = drone, int(seed) % 2**32
+        start = np.array([poses[i] for i in self.ids], dtype=float).reshape(len(self.ids), 3)
+        # The state before the simulator exists (drones at rest at their poses): tick 0's twist.
+        self._pos = np.column_stack([start[:, :2], np.full(len(self.ids), altitude)])
+        self._vel = np.zeros((len(self.ids), 3))
+        self._yaw = start[:, 2].copy()
+        self._wz = np.zeros(len(self.ids))
+        self._yaw_ref = start[:, 2].copy()
+        self.sim: Any = None
+
+    def prepare(self) -> None:
+        """Load crazyflow, build the simulator and compile its step (10-20 s on a laptop CPU; the world
+        calls it while its agents start, the first :meth:`step` otherwise). The drones stay where they are."""
+        if self.sim is not None:
+            return
         load_crazyflow()
         import jax.numpy as jnp  # noqa: PLC0415 - crazyflow's dependency
         from crazyflow.control import Control  # noqa: PLC0415
@@ -124,39 +146,34 @@ class CrazyflowPlant:
         from crazyflow.sim import Sim  # noqa: PLC0415
 
         self._jnp = jnp
-        self.ids = tuple(poses)
-        self.dt = dt
-        self.altitude = altitude
         n = len(self.ids)
-        model = Drone[drone]
-        self.sim = Sim(
+        model = Drone[self._drone]
+        sim = Sim(
             n_drones=n,
             drone=model,
             control=Control.state,
             freq=PHYSICS_FREQ,
-            state_freq=state_freq,
-            rng_key=int(seed) % 2**32,
+            state_freq=self._state_freq,
+            rng_key=self._seed,
         )
-        self._steps = PHYSICS_FREQ // state_freq
+        self._steps = PHYSICS_FREQ // self._state_freq
         params = load_params(Dynamics.first_principles, model)
         mass = float(np.asarray(params["mass"]))
         gravity = float(np.linalg.norm(np.asarray(params["gravity_vec"])))
         hover_rpm = motor_force2rotor_vel(jnp.full((4,), mass * gravity / 4.0), params["rpm2thrust"])
-        start = np.array([poses[i] for i in self.ids], dtype=float).reshape(n, 3)
-        pos = np.zeros((1, n, 3))
-        pos[0, :, :2] = start[:, :2]
-        pos[0, :, 2] = altitude
-        self._yaw_ref = start[:, 2].copy()
-        states = self.sim.data.states.replace(
-            pos=jnp.asarray(pos, dtype=jnp.float32),
-            quat=jnp.asarray(self._quat(self._yaw_ref)[None], dtype=jnp.float32),
+        states = sim.data.states.replace(
+            pos=jnp.asarray(self._pos[None], dtype=jnp.float32),
+            quat=jnp.asarray(self._quat(self._yaw)[None], dtype=jnp.float32),
             rotor_vel=jnp.broadcast_to(hover_rpm, (1, n, 4)).astype(jnp.float32),
         )
-        self.sim.data = self.sim.data.replace(states=states)
-        self.sim.build_default_data()
-        self.sim.reset()
+        sim.data = sim.data.replace(states=states)
+        sim.build_default_data()
         self._cmd = np.zeros((1, n, 16))
-        self._read()
+        self.sim = sim
+        # Compile the step now (a hover tick), then go back to the start: the run's first tick is not slow.
+        self._stage({})
+        sim.step(self._steps)
+        sim.reset()
 
     @staticmethod
     def _quat(yaw: np.ndarray) -> np.ndarray:
@@ -172,9 +189,8 @@ class CrazyflowPlant:
         self._yaw = _yaw_of(np.asarray(s.quat, dtype=float)[0])
         self._wz = np.asarray(s.ang_vel, dtype=float)[0, :, 2]
 
-    def step(self, poses: MutableMapping[int, Pose], commands: Mapping[int, Command3]) -> None:
-        """Fly one tick: each drone's body command (missing: hover) as a state setpoint, then
-        ``freq / state_freq`` physics steps; ``poses`` gets the simulated ``(x, y, yaw)``."""
+    def _stage(self, commands: Mapping[int, Command3]) -> None:
+        """Each drone's state setpoint for the next tick (see the module docstring)."""
         cmd, dt = self._cmd, self.dt
         for k, i in enumerate(self.ids):
             bx, by, w = commands.get(i, (0.0, 0.0, 0.0))
@@ -185,6 +201,12 @@ class CrazyflowPlant:
         cmd[0, :, 2] = self.altitude
         cmd[0, :, 9:13] = self._quat(self._yaw_ref)
         self.sim.state_control(self._jnp.asarray(cmd, dtype=self._jnp.float32))
+
+    def step(self, poses: MutableMapping[int, Pose], commands: Mapping[int, Command3]) -> None:
+        """Fly one tick: each drone's body command (missing: hover) as a state setpoint, then
+        ``freq / state_freq`` physics steps; ``poses`` gets the simulated ``(x, y, yaw)``."""
+        self.prepare()
+        self._stage(commands)
         self.sim.step(self._steps)
         self._read()
         for k, i in enumerate(self.ids):
@@ -203,7 +225,3 @@ class CrazyflowPlant:
     def heights(self) -> dict[int, float]:
         """Each drone's simulated height, m (the flight is held at ``altitude``)."""
         return {i: float(self._pos[k, 2]) for k, i in enumerate(self.ids)}
-
-    def describe(self) -> dict[str, Any]:
-        """What the simulator runs (for logs)."""
-        return {"drones": len(self.ids), "physics_hz": PHYSICS_FREQ, "steps_per_tick": self._steps}

@@ -144,7 +144,8 @@ def run_lockstep(
     InMemoryRun
     """
     world_side, agent_side = _wire_scenarios(scenario)
-    model = WorldModel(world_side)  # its plant before the controllers: crazyflow must load before scipy
+    model = WorldModel(world_side)
+    model.prepare()  # the plant before the controllers: crazyflow must load before scipy
     sensor = SensorModel.of(world_side)
     keep_dets = sensor is not None or model.dynamics is not None
     ids = model.ids

@@ -170,10 +170,13 @@ class CrazyflowPlant:
         sim.build_default_data()
         self._cmd = np.zeros((1, n, 16))
         self.sim = sim
-        # Compile the step now (a hover tick), then go back to the start: the run's first tick is not slow.
-        self._stage({})
-        sim.step(self._steps)
-        sim.reset()
+        # Compile the step now (hover ticks), then go back to the start, so that the run's first tick is not
+        # slow: twice, since a step from the reset's output compiles again (measured: 3-7 s at tick 0).
+        for _ in range(2):
+            self._stage({})
+            sim.step(self._steps)
+            sim.reset()
+        self._yaw_ref = self._yaw.copy()
 
     @staticmethod
     def _quat(yaw: np.ndarray) -> np.ndarray:

@@ -137,6 +137,7 @@ def test_no_cycle_between_the_parts() -> None:
 HARDWARE_MAY_IMPORT = (
     "swarm_runtime.hardware",
     "swarm_runtime.control",
+    "swarm_runtime.dynamics",  # the fake vehicles fly the world's lag model
     "swarm_runtime.errors",
     "swarm_runtime.scenario",
     "swarm_runtime.process",
@@ -150,6 +151,20 @@ def test_the_hardware_wing_imports_only_control_errors_scenario_and_process() ->
             bad = {d for d in deps if _part(d) not in HARDWARE_MAY_IMPORT}
             bad.discard("swarm_runtime")
             assert not bad, f"{module} imports {sorted(bad)}"
+
+
+def test_the_plants_are_pure() -> None:
+    """swarm_runtime.dynamics (the world's, the engine's and the fakes' plants) imports nothing of the
+    package but the errors (and the scenario's plant table, for type hints only): no Zenoh, no files."""
+    assert "swarm_runtime.dynamics.lag" in GRAPH
+    for module, path in _paths().items():
+        if _part(module) != "swarm_runtime.dynamics":
+            continue
+        bad = {d for d in GRAPH[module] if _part(d) not in ("swarm_runtime.dynamics", "swarm_runtime.errors")}
+        bad -= {"swarm_runtime", "swarm_runtime.scenario.plant", "swarm_runtime.scenario"}
+        assert not bad, f"{module} imports {sorted(bad)}"
+        third_party = {i.split(".")[0] for i in _imports(path)}
+        assert not third_party & {"zenoh", "mcap", "msgpack"}, module
 
 
 def test_cflib_is_imported_only_by_the_crazyflie_backend() -> None:

@@ -97,6 +97,7 @@ nav:
       - explanation/beyond-detected.md
       - explanation/range-row.md
       - explanation/sensing.md
+      - explanation/plants.md
       - explanation/timing.md
       - explanation/architecture.md
       - Hardware mode: explanation/hardware-mode.md
@@ -130,6 +131,7 @@ nav:
       - Runtime: results/runtime.md
       - Live view: results/live-view.md
       - Faults, hostile input, access, multi-host: results/robustness.md
+      - Plants with dynamics: results/plants.md
       - Hardware tests: results/hardware-tests.md
       - Fake flights that hold: results/fly-hold.md
   - Limitations: limitations.md

@@ -63,8 +63,19 @@ class Gcs:
         return msg
 
     def wait(
-        self, kind: str, pred: Callable[[Any], bool] = lambda m: True, timeout: float = 3.0, each=None
+        self,
+        kind: str,
+        pred: Callable[[Any], bool] = lambda m: True,
+        timeout: float = 3.0,
+        each=None,
+        seen: bool = False,
     ) -> Any:
+        """The first ``kind`` message matching ``pred`` within ``timeout`` s; with ``seen``, one that already
+        arrived counts too (a text that came while an earlier wait was polling)."""
+        if seen:
+            for msg in self.history:
+                if msg.get_type() == kind and pred(msg):
+                    return msg
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if each is not None:
@@ -259,7 +270,9 @@ def test_failsafe_at_and_a_battery_that_runs_down() -> None:
     fake, gcs, _ = _fake(failsafe_at=1.5)
     try:
         gcs.climb(fake, 0.5)
-        gcs.wait("STATUSTEXT", lambda m: m.text == "Failsafe activated: triggered", 8.0, each=gcs.setpoint)
+        gcs.wait(
+            "STATUSTEXT", lambda m: m.text == "Failsafe activated: triggered", 8.0, gcs.setpoint, seen=True
+        )
         assert fake.mode == "AUTO.LAND" and "--failsafe-at" in fake.status()["changes"][-1]["cause"]
     finally:
         gcs.close()
@@ -267,10 +280,14 @@ def test_failsafe_at_and_a_battery_that_runs_down() -> None:
     fake, gcs, _ = _fake(battery_time=10.0, battery_start=0.2, params={"COM_LOW_BAT_ACT": 2})
     try:
         gcs.climb(fake, 0.3)
-        low = gcs.wait("STATUSTEXT", lambda m: m.text.startswith("Low battery"), 8.0, each=gcs.setpoint)
+        low = gcs.wait("STATUSTEXT", lambda m: m.text.startswith("Low battery"), 8.0, gcs.setpoint, seen=True)
         assert low.severity == mavlink.MAV_SEVERITY_WARNING
         gcs.wait(
-            "STATUSTEXT", lambda m: m.text == "Failsafe activated: battery critical", 8.0, each=gcs.setpoint
+            "STATUSTEXT",
+            lambda m: m.text == "Failsafe activated: battery critical",
+            8.0,
+            gcs.setpoint,
+            seen=True,
         )
         assert fake.mode == "AUTO.LAND"
         battery = gcs.wait(

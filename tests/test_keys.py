@@ -150,7 +150,7 @@ def test_message_kinds_are_the_schema_kinds():
     kinds = {
         keys.message_kind(k)
         for k in (keys.config("r"), keys.world_state("r"), keys.detections("r", 0), keys.cmd("r", 0))
-        + (keys.world_events("r"), keys.world_poses("r"), keys.world_ctl("r"))
+        + (keys.world_events("r"), keys.world_poses("r"), keys.world_ctl("r"), keys.world_vehicles("r"))
     }
     assert kinds == set(messages.SCHEMAS) == set(messages.DECODERS)
 

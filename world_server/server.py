@@ -104,6 +104,8 @@ class WorldServer:
     ) -> None:
         if hardware is not None and scenario.mode != "realtime":
             raise ValueError("a hardware flight is realtime only (real drones do not wait for a lockstep)")
+        if hardware is not None and scenario.plant is not None and not scenario.plant.kinematic:
+            raise ValueError("a hardware flight's plant is the real drones: leave [plant] out (or kinematic)")
         self.scenario = scenario
         self.run = run
         self.session = session
@@ -257,6 +259,7 @@ class WorldServer:
             emit_status("listening", run=run, drones=list(self.ids), ticks=self.scenario.ticks)
             reason = None
             try:
+                self.model.prepare()  # a simulated plant's set-up (crazyflow: seconds) while the agents start
                 if isinstance(self.plant, HardwarePlant):
                     try:
                         self.plant.start()

@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from swarm_runtime.control import kernels
+from swarm_runtime.control.kernels.cell import uniform_cell_moments
 from swarm_runtime.errors import ParameterError
 
 Point = tuple[float, float]
@@ -141,18 +143,29 @@ def ccw(polygon: Sequence[Sequence[float]]) -> list[Point]:
 def _ccw_of_bounds(bounds: Sequence[Sequence[float]]) -> list[Point]:
     """:func:`ccw` of Q, a fresh list. A scenario's bounds are one tuple of tuples, the same object every
     tick: its answer is kept, by identity (not by ==, which would take -0.0 for 0.0 or 1 for 1.0)."""
+    return list(_ccw_entry(bounds)[1])
+
+
+def _ccw_array_of_bounds(bounds: Sequence[Sequence[float]]) -> np.ndarray:
+    """:func:`ccw` of Q as an (m, 2) array, for the compiled cell (kept as above; the kernel only reads it)."""
+    return _ccw_entry(bounds)[2]
+
+
+def _ccw_entry(bounds: Sequence[Sequence[float]]) -> tuple[Any, tuple[Point, ...], np.ndarray]:
     hit = _CCW_BY_ID.get(id(bounds))
     if hit is not None and hit[0] is bounds:
-        return list(hit[1])
-    polygon = ccw(bounds)
+        return hit
+    polygon = tuple(ccw(bounds))
+    # Writeable (a read-only array is another numba type: a second compiled copy of the kernel).
+    entry = (bounds, polygon, np.array(polygon, dtype=float).reshape(-1, 2))
     if type(bounds) is tuple and all(type(v) is tuple for v in bounds):  # immutable all through: keep it
         if len(_CCW_BY_ID) >= 64:
             _CCW_BY_ID.clear()
-        _CCW_BY_ID[id(bounds)] = (bounds, tuple(polygon))  # holding bounds keeps its id from being reused
-    return polygon
+        _CCW_BY_ID[id(bounds)] = entry  # holding bounds keeps its id from being reused
+    return entry
 
 
-_CCW_BY_ID: dict[int, tuple[tuple, tuple[Point, ...]]] = {}
+_CCW_BY_ID: dict[int, tuple[Any, tuple[Point, ...], np.ndarray]] = {}
 
 
 def voronoi_polygon(
@@ -459,6 +472,15 @@ def cell_moments(
         phi; uniform when omitted.
     """
     dens = Density.of(density)
+    if dens.kind == "uniform" and kernels.COMPILED:  # the same arithmetic, compiled (kernels.cell)
+        ox, oy, r = float(p[0]), float(p[1]), float(sensing_radius)
+        nbrs = np.array(neighbors, dtype=float).reshape(-1, 2)
+        found, mass, mx, my, second = uniform_cell_moments(
+            ox, oy, nbrs, _ccw_array_of_bounds(bounds), r, (2.0 / 3.0) * r**3, 0.5 * r * r, r**4
+        )
+        if not found:
+            return CellMoments(0.0, (ox, oy), 0.0)
+        return CellMoments(mass, (mx + ox * mass, my + oy * mass), second)
     polygon = voronoi_polygon(p, neighbors, bounds)
     if not polygon:
         return CellMoments(0.0, (float(p[0]), float(p[1])), 0.0)

@@ -1,0 +1,98 @@
+"""The compiled kernels against the Python they replace, bit for bit (``swarm_runtime.control.kernels``)."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from swarm_runtime.control import coverage, kernels
+from swarm_runtime.control.kernels.cell import uniform_cell_moments
+
+pytestmark = pytest.mark.skipif(not kernels.COMPILED, reason="numba not importable or SWARM_NO_JIT set")
+
+ROOM = ((0.0, 0.0), (10.0, 0.0), (10.0, 6.0), (0.0, 6.0))
+
+
+def _python_moments(p, neighbors, bounds, r):
+    """The uniform cell by the Python functions (the reference the kernel must equal bit for bit)."""
+    polygon = coverage.voronoi_polygon(p, neighbors, bounds)
+    if not polygon:
+        return (False, 0.0, 0.0, 0.0, 0.0)
+    triangles, sectors = coverage._fan(float(p[0]), float(p[1]), polygon, r)
+    return (True, *coverage._uniform_sums(triangles, sectors, r))
+
+
+def _kernel_moments(p, neighbors, bounds, r):
+    nbrs = np.array(neighbors, dtype=float).reshape(-1, 2)
+    q = np.array(coverage.ccw(bounds), dtype=float)
+    return uniform_cell_moments(float(p[0]), float(p[1]), nbrs, q, r, (2.0 / 3.0) * r**3, 0.5 * r * r, r**4)
+
+
+def _bits(values) -> tuple:
+    return tuple(v if isinstance(v, bool) else float(v).hex() for v in values)
+
+
+def _random_case(rng: random.Random):
+    kind = rng.random()
+    if kind < 0.1:  # a convex random polygon as Q (a hexagon-ish), not the room
+        cx, cy, rad = rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(0.5, 8)
+        angles = sorted(rng.uniform(0, 2 * math.pi) for _ in range(rng.randint(3, 9)))
+        bounds = tuple((cx + rad * math.cos(a), cy + rad * math.sin(a)) for a in angles)
+        if rng.random() < 0.5:
+            bounds = bounds[::-1]  # clockwise: ccw() must turn it
+    else:
+        bounds = ROOM
+    p = (rng.uniform(-1, 11), rng.uniform(-1, 7))
+    n = rng.randint(0, 14)
+    nbrs = [(rng.uniform(-1, 11), rng.uniform(-1, 7)) for _ in range(n)]
+    if n and rng.random() < 0.1:
+        nbrs.append(p)  # a neighbour on top of the drone: no bisector
+    if n and rng.random() < 0.1:
+        nbrs.append(nbrs[0])  # the same neighbour twice
+    if rng.random() < 0.1:  # neighbours very near: a tiny cell
+        nbrs += [(p[0] + rng.uniform(-1e-3, 1e-3), p[1] + rng.uniform(-1e-3, 1e-3)) for _ in range(3)]
+    r = rng.choice([rng.uniform(0.05, 1.0), rng.uniform(1.0, 4.0), rng.uniform(4.0, 20.0), 2.0, 3.0])
+    return p, nbrs, bounds, r
+
+
+def test_uniform_cell_kernel_equals_python_bit_for_bit():
+    rng = random.Random(20261222)
+    with_sectors = empty = 0
+    for _ in range(6000):
+        p, nbrs, bounds, r = _random_case(rng)
+        want = _python_moments(p, nbrs, bounds, r)
+        got = _kernel_moments(p, nbrs, bounds, r)
+        assert _bits(got) == _bits(want), (p, nbrs, bounds, r)
+        empty += not want[0]
+        polygon = coverage.voronoi_polygon(p, nbrs, bounds)
+        if polygon and coverage._fan(float(p[0]), float(p[1]), polygon, r)[1]:
+            with_sectors += 1
+    assert with_sectors > 1000 and empty > 50  # both kinds of piece, and empty cells, were exercised
+
+
+@pytest.mark.parametrize(
+    ("p", "r"),
+    [((5.0, 3.0), 3.0), ((5.0, 3.0), 100.0), ((0.0, 0.0), 1.0), ((5.0, 3.0), 0.5), ((12.0, 3.0), 1.0)],
+)
+def test_uniform_cell_kernel_special_cells(p, r):
+    """Tangent edges (p = (5, 3), r = 3 in the 10 x 6 room), the whole room, a corner, the whole disc,
+    a drone outside Q."""
+    for nbrs in ([], [(6.0, 3.0)], [(5.0, 3.0)]):
+        assert _bits(_kernel_moments(p, nbrs, ROOM, r)) == _bits(_python_moments(p, nbrs, ROOM, r))
+
+
+def test_cell_moments_takes_the_kernel_and_agrees_with_python():
+    """``coverage.cell_moments`` (the kernel when compiled) against the Python path, through the public API."""
+    rng = random.Random(7)
+    for _ in range(500):
+        p, nbrs, bounds, r = _random_case(rng)
+        m = coverage.cell_moments(p, nbrs, bounds, r)
+        found, mass, mx, my, second = _python_moments(p, nbrs, bounds, r)
+        if not found:
+            assert (m.mass, m.second, m.first) == (0.0, 0.0, (float(p[0]), float(p[1])))
+            continue
+        want = (mass, mx + p[0] * mass, my + p[1] * mass, second)
+        assert _bits((m.mass, *m.first, m.second)) == _bits(want)

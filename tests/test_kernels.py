@@ -96,3 +96,55 @@ def test_cell_moments_takes_the_kernel_and_agrees_with_python():
             continue
         want = (mass, mx + p[0] * mass, my + p[1] * mass, second)
         assert _bits((m.mass, *m.first, m.second)) == _bits(want)
+
+
+# ------------------------------------------------------------------- the fewest-edges vertex enumeration
+
+
+def _random_l1_problem(rng: np.random.Generator):
+    v_max, omega_max = rng.uniform(0.3, 1.5), rng.uniform(0.5, 2.0)
+    hard = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)]
+    hard_g = [-v_max, -v_max, -v_max, -v_max, -omega_max, -omega_max]
+    for _ in range(int(rng.integers(0, 6))):  # distance rows on (vx, vy)
+        a = rng.normal(size=2)
+        hard.append((a[0], a[1], 0.0))
+        hard_g.append(float(rng.normal() * 0.3 - 0.5))
+    m = int(rng.integers(1, 14))
+    soft = [tuple(rng.normal(size=3)) for _ in range(m)]
+    if m > 1 and rng.random() < 0.3:
+        soft[1] = soft[0]  # a duplicated row: dependent triples, a degenerate vertex
+    if rng.random() < 0.2:
+        soft.append((soft[0][0] * 2.0, soft[0][1] * 2.0, soft[0][2] * 2.0))  # a parallel row
+    soft_g = list(rng.normal(size=len(soft)) * 2)
+    w = list(rng.uniform(0.5, 2.0, len(soft)))
+    u_star = tuple(rng.normal(size=3))
+    H = tuple(rng.uniform(0.5, 2.0, 3))
+    v_fixed = (
+        (float(rng.uniform(-v_max, v_max)), float(rng.uniform(-v_max, v_max))) if rng.random() < 0.2 else None
+    )
+    if v_fixed is not None:
+        hard, hard_g = [(0.0, 0.0, 1.0), (0.0, 0.0, -1.0)], [-omega_max, -omega_max]
+    return hard, hard_g, soft, soft_g, w, u_star, H, v_fixed
+
+
+def test_fewest_edges_kernel_within_1e12_of_numpy():
+    """The compiled enumeration (scalar elimination) against numpy's (LAPACK / BLAS): the same vertex up
+    to round-off: slacks, u and the weighted sum within 1e-12 (the values are O(1))."""
+    from swarm_runtime.control import relaxation
+
+    rng = np.random.default_rng(20261222)
+    exact = 0
+    for _ in range(1500):
+        problem = _random_l1_problem(rng)
+        want = relaxation.least_l1_slacks_numpy(*problem)
+        got = relaxation.least_l1_slacks(*problem)
+        assert (got is None) == (want is None), problem
+        if want is None:
+            continue
+        assert len(got[0]) == len(want[0])
+        assert np.max(np.abs(np.subtract(got[0], want[0])), initial=0.0) <= 1e-12, problem
+        assert np.max(np.abs(np.subtract(got[1], want[1]))) <= 1e-12, problem
+        w = problem[4]
+        assert abs(float(np.dot(w, got[0])) - float(np.dot(w, want[0]))) <= 1e-12
+        exact += got == want
+    assert exact > 0  # most agree to the bit; the test bounds the rest

@@ -15,8 +15,9 @@ from itertools import combinations
 
 import numpy as np
 
-from swarm_runtime.control import active_set
+from swarm_runtime.control import active_set, kernels
 from swarm_runtime.control.cbf_qp import HardQp, row_names, rows_of
+from swarm_runtime.control.kernels.vertices import least_l1_vertex
 
 #: Extra loosening of every CBF row in the relaxed QP, beyond the least feasible amount: a micrometre per
 #: second, physically nothing, so the relaxed feasible set is a sliver, never a single point on which
@@ -316,6 +317,46 @@ def _triples(m: int) -> np.ndarray:
 
 
 def least_l1_slacks(
+    hard_rows,
+    hard_g,
+    soft_rows,
+    soft_g,
+    weights,
+    u_star,
+    H,
+    v_fixed: tuple[float, float] | None = None,
+) -> tuple[list[float], tuple[float, float, float]] | None:
+    """The least weighted sum of per-row slacks (:func:`least_l1_slacks_numpy`'s problem and answer),
+    by the compiled enumeration :func:`~swarm_runtime.control.kernels.vertices.least_l1_vertex` when the
+    kernels are compiled: the same vertices in the same order, each solved by scalar elimination instead
+    of LAPACK, so within 1e-12 of numpy's, not bit for bit (that module's docstring; tests/test_kernels.py).
+    """
+    if not kernels.COMPILED:
+        return least_l1_slacks_numpy(hard_rows, hard_g, soft_rows, soft_g, weights, u_star, H, v_fixed)
+    S = np.array(soft_rows, dtype=float).reshape(-1, 3)
+    slacks, u = np.empty(S.shape[0]), np.empty(3)
+    fixed = v_fixed is not None
+    vx, vy = (float(v_fixed[0]), float(v_fixed[1])) if fixed else (0.0, 0.0)
+    found = least_l1_vertex(
+        np.array(hard_rows, dtype=float).reshape(-1, 3),
+        np.array(hard_g, dtype=float).reshape(-1),
+        S,
+        np.array(soft_g, dtype=float).reshape(-1),
+        np.array(weights, dtype=float).reshape(-1),
+        np.array(u_star, dtype=float).reshape(3),
+        np.array(H, dtype=float).reshape(3),
+        fixed,
+        vx,
+        vy,
+        slacks,
+        u,
+    )
+    if not found:
+        return None
+    return slacks.tolist(), (float(u[0]), float(u[1]), float(u[2]))
+
+
+def least_l1_slacks_numpy(
     hard_rows,
     hard_g,
     soft_rows,

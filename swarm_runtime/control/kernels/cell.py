@@ -178,7 +178,9 @@ def _segment_circle(ax: float, ay: float, bx: float, by: float, r: float, params
 
 
 @njit
-def _fan(px: float, py: float, polygon: np.ndarray, count: int, r: float, segs: np.ndarray, sectors: np.ndarray):
+def _fan(
+    px: float, py: float, polygon: np.ndarray, count: int, r: float, segs: np.ndarray, sectors: np.ndarray
+):
     """``coverage._fan``: the inside pieces ``(ax, ay, bx, by)`` into ``segs`` and the sectors
     ``(theta0, sweep)`` into ``sectors``; returns their counts."""
     rel = np.empty((count, 2))

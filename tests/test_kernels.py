@@ -148,3 +148,26 @@ def test_fewest_edges_kernel_within_1e12_of_numpy():
         assert abs(float(np.dot(w, got[0])) - float(np.dot(w, want[0]))) <= 1e-12
         exact += got == want
     assert exact > 0  # most agree to the bit; the test bounds the rest
+
+
+def test_coverage_command_kernel_equals_the_python_chain_bit_for_bit():
+    """``tasks.desired_input``'s coverage command (one kernel for the uniform density) against the Python
+    chain it replaces: ``neighbors_to_world``, ``voronoi_centroid``, ``coverage_law_body``."""
+    from swarm_runtime.control import tasks
+
+    rng = random.Random(3)
+    for _ in range(3000):
+        p, nbrs, bounds, r = _random_case(rng)
+        pose = (p[0], p[1], rng.uniform(-math.pi, math.pi))
+        detections = tuple((j, rng.uniform(-4, 4), rng.uniform(-4, 4)) for j in range(len(nbrs)))
+        if rng.random() < 0.05:
+            detections += ((99, 0.0, 0.0),)  # a detection on top of the drone
+        k_prop = rng.choice([0.5, 1.0, rng.uniform(0.1, 2.0)])
+        world = tasks.neighbors_to_world(pose, detections)
+        found, mass, mx, my, _ = _python_moments(pose[:2], world, bounds, r)  # the cell in Python
+        centroid = (pose[0], pose[1])  # voronoi_centroid's rule for a cell of no mass
+        if found and not mass <= 1e-12:
+            centroid = coverage.CellMoments(mass, (mx + pose[0] * mass, my + pose[1] * mass), 0.0).centroid
+        want = coverage.coverage_law_body(pose, centroid, k_prop)
+        got = coverage.coverage_command_body(pose, detections, bounds, r, None, k_prop)
+        assert _bits(got) == _bits(want), (pose, detections, bounds, r, k_prop)

@@ -19,8 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from swarm_runtime.control import kernels
-from swarm_runtime.control.kernels.cell import uniform_cell_moments
+from swarm_runtime.control import frames, kernels
+from swarm_runtime.control.kernels.cell import uniform_cell_moments, uniform_coverage_command
+from swarm_runtime.control.voronoi import (  # noqa: F401  (re-exported: the cell polygon's API)
+    _ccw_array_of_bounds,
+    _ccw_of_bounds,
+    ccw,
+    clip_half_plane,
+    voronoi_polygon,
+)
 from swarm_runtime.errors import ParameterError
 
 Point = tuple[float, float]
@@ -107,86 +114,6 @@ class Density:
                 raise ParameterError("gaussian density needs mean [x, y] and sigma > 0")
             return cls("gaussian", (float(mean[0]), float(mean[1])), float(sigma))
         raise ParameterError(f"unknown density kind {kind!r}")
-
-
-# ------------------------------------------------------------------------------------- the cell polygon
-
-
-def clip_half_plane(polygon: list[Point], normal: Point, offset: float) -> list[Point]:
-    """Keep the part of a convex polygon with ``normal . q <= offset`` (Sutherland-Hodgman)."""
-    nx, ny = normal
-    out: list[Point] = []
-    if not polygon:
-        return out
-    # Each vertex's signed distance once (the edge loop needs it at both ends).
-    dist = [nx * x + ny * y - offset for x, y in polygon]
-    if all(d <= 0.0 for d in dist):  # wholly inside (a far neighbour): every vertex kept, none crossed
-        return [(x, y) for x, y in polygon]
-    (ax, ay), da = polygon[0], dist[0]
-    for (bx, by), db in zip(polygon[1:] + polygon[:1], dist[1:] + dist[:1], strict=True):  # edge (a, b)
-        if da <= 0.0:
-            out.append((ax, ay))
-        if (da < 0.0 < db) or (db < 0.0 < da):
-            s = da / (da - db)
-            out.append((ax + s * (bx - ax), ay + s * (by - ay)))
-        ax, ay, da = bx, by, db
-    return out
-
-
-def ccw(polygon: Sequence[Sequence[float]]) -> list[Point]:
-    """The polygon's vertices as float tuples in counter-clockwise order."""
-    pts = [(float(x), float(y)) for x, y in polygon]
-    area2 = sum(pts[k][0] * pts[k - 1][1] - pts[k - 1][0] * pts[k][1] for k in range(len(pts)))
-    return pts if area2 <= 0.0 else pts[::-1]
-
-
-def _ccw_of_bounds(bounds: Sequence[Sequence[float]]) -> list[Point]:
-    """:func:`ccw` of Q, a fresh list. A scenario's bounds are one tuple of tuples, the same object every
-    tick: its answer is kept, by identity (not by ==, which would take -0.0 for 0.0 or 1 for 1.0)."""
-    return list(_ccw_entry(bounds)[1])
-
-
-def _ccw_array_of_bounds(bounds: Sequence[Sequence[float]]) -> np.ndarray:
-    """:func:`ccw` of Q as an (m, 2) array, for the compiled cell (kept as above; the kernel only reads it)."""
-    return _ccw_entry(bounds)[2]
-
-
-def _ccw_entry(bounds: Sequence[Sequence[float]]) -> tuple[Any, tuple[Point, ...], np.ndarray]:
-    hit = _CCW_BY_ID.get(id(bounds))
-    if hit is not None and hit[0] is bounds:
-        return hit
-    polygon = tuple(ccw(bounds))
-    # Writeable (a read-only array is another numba type: a second compiled copy of the kernel).
-    entry = (bounds, polygon, np.array(polygon, dtype=float).reshape(-1, 2))
-    if type(bounds) is tuple and all(type(v) is tuple for v in bounds):  # immutable all through: keep it
-        if len(_CCW_BY_ID) >= 64:
-            _CCW_BY_ID.clear()
-        _CCW_BY_ID[id(bounds)] = entry  # holding bounds keeps its id from being reused
-    return entry
-
-
-_CCW_BY_ID: dict[int, tuple[Any, tuple[Point, ...], np.ndarray]] = {}
-
-
-def voronoi_polygon(
-    p: Sequence[float], neighbors: Sequence[Sequence[float]], bounds: Sequence[Sequence[float]]
-) -> list[Point]:
-    """Q cut by the bisector half-planes ``||q - p|| <= ||q - p_j||`` of each neighbour (eq. 12 without the disc).
-
-    Returns the convex cell polygon, counter-clockwise, in world coordinates (empty if nothing is left).
-    """
-    px, py = float(p[0]), float(p[1])
-    polygon = _ccw_of_bounds(bounds)
-    for nb in neighbors:
-        jx, jy = float(nb[0]), float(nb[1])
-        nx, ny = jx - px, jy - py
-        if nx == 0.0 and ny == 0.0:
-            continue  # a neighbour on top of us defines no bisector
-        offset = nx * (px + jx) / 2.0 + ny * (py + jy) / 2.0
-        polygon = clip_half_plane(polygon, (nx, ny), offset)
-        if len(polygon) < 3:
-            return []
-    return polygon
 
 
 # --------------------------------------------------------------- fan decomposition of cell = polygon ∩ disc
@@ -493,6 +420,40 @@ def cell_moments(
         mass, mx, my, second = _gaussian_moments(pieces, dens)
         ox, oy = pieces.origin
     return CellMoments(mass, (mx + ox * mass, my + oy * mass), second)
+
+
+def coverage_command_body(
+    pose: Sequence[float],
+    detections: Sequence[Sequence[float]],
+    bounds: Sequence[Sequence[float]],
+    sensing_radius: float,
+    density: Any,
+    k_prop: float,
+) -> Point:
+    """Eqs. (12)-(14) from the drone's detections: ``coverage_law_body(pose, voronoi_centroid(...))`` with
+    the neighbours placed in the world from the body-frame detections ``(id, x, y)`` seen from ``pose``.
+
+    For the uniform density with the kernels compiled this is one call of
+    :func:`~swarm_runtime.control.kernels.cell.uniform_coverage_command` (the same operations, bit for bit);
+    otherwise the Python functions, one after the other.
+    """
+    dens = density if type(density) is Density else Density.of(density)
+    if dens.kind == "uniform" and kernels.COMPILED:
+        r = float(sensing_radius)
+        return uniform_coverage_command(
+            float(pose[0]),
+            float(pose[1]),
+            float(pose[2]),
+            np.array(detections, dtype=float).reshape(-1, 3),
+            _ccw_array_of_bounds(bounds),
+            r,
+            (2.0 / 3.0) * r**3,
+            0.5 * r * r,
+            r**4,
+            float(k_prop),
+        )
+    world = [frames.body_to_world(pose, (float(n[1]), float(n[2]))) for n in detections]
+    return coverage_law_body(pose, voronoi_centroid(pose[:2], world, bounds, sensing_radius, dens), k_prop)
 
 
 def voronoi_centroid(

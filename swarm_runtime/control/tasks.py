@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from swarm_runtime.control import frames
-from swarm_runtime.control.coverage import coverage_law_body, voronoi_centroid
+from swarm_runtime.control.coverage import coverage_command_body
 from swarm_runtime.errors import ParameterError
 
 TASK_KINDS = ("coverage", "waypoint", "hold")
@@ -55,8 +55,9 @@ def desired_input(
         )
         return (vx, vy, 0.0)
     if kind == "coverage":
-        world_neighbors = neighbors_to_world(pose, neighbors)
-        centroid = voronoi_centroid(pose[:2], world_neighbors, bounds, task.sensing_radius, task.density)
-        vx, vy = coverage_law_body(pose, centroid, task.k_prop)
+        # neighbors_to_world, voronoi_centroid and coverage_law_body in one (compiled for the uniform density)
+        vx, vy = coverage_command_body(
+            pose, neighbors, bounds, task.sensing_radius, task.density, task.k_prop
+        )
         return (vx, vy, 0.0)
     raise ParameterError(f"unknown task kind {kind!r}; expected one of {TASK_KINDS}")

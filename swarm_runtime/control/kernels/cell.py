@@ -319,3 +319,35 @@ def uniform_cell_moments(
         my += _pairwise(fy, 0, n_sec)
         second += _pairwise(polar, 0, n_sec)
     return True, mass, mx, my, second
+
+
+@njit
+def uniform_coverage_command(
+    x: float,
+    y: float,
+    theta: float,
+    detections: np.ndarray,
+    bounds: np.ndarray,
+    r: float,
+    scale: float,
+    half_rr: float,
+    r4: float,
+    k_prop: float,
+) -> tuple[float, float]:
+    """Eq. (14) in the body frame for the uniform density, from the pose and the body-frame detections
+    ``(id, x, y)``: ``tasks.neighbors_to_world``, ``coverage.voronoi_centroid`` and
+    ``coverage.coverage_law_body`` in one kernel, each operation as there (``frames.body_to_world``'s
+    ``x + c bx - s by``, the centroid ``first / mass`` unless the mass is <= 1e-12, ``-k (p - C)``)."""
+    c, s = math.cos(theta), math.sin(theta)
+    n = detections.shape[0]
+    world = np.empty((n, 2))
+    for j in range(n):
+        bx, by = detections[j, 1], detections[j, 2]
+        world[j, 0] = x + c * bx - s * by
+        world[j, 1] = y + s * bx + c * by
+    found, mass, mx, my, _ = uniform_cell_moments(x, y, world, bounds, r, scale, half_rr, r4)
+    cx, cy = x, y
+    if found and not mass <= 1e-12:
+        cx, cy = (mx + x * mass) / mass, (my + y * mass) / mass
+    vx, vy = -k_prop * (x - cx), -k_prop * (y - cy)
+    return c * vx + s * vy, -s * vx + c * vy

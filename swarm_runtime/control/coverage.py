@@ -400,6 +400,8 @@ def cell_moments(
     """
     dens = Density.of(density)
     if dens.kind == "uniform" and kernels.COMPILED:  # the same arithmetic, compiled (kernels.cell)
+        if not kernels.READY:
+            kernels.warm_up()
         ox, oy, r = float(p[0]), float(p[1]), float(sensing_radius)
         nbrs = np.array(neighbors, dtype=float).reshape(-1, 2)
         found, mass, mx, my, second = uniform_cell_moments(
@@ -439,6 +441,8 @@ def coverage_command_body(
     """
     dens = density if type(density) is Density else Density.of(density)
     if dens.kind == "uniform" and kernels.COMPILED:
+        if not kernels.READY:
+            kernels.warm_up()
         r = float(sensing_radius)
         return uniform_coverage_command(
             float(pose[0]),

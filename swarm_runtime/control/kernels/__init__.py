@@ -10,18 +10,27 @@ costs (install size, import and start-up) and where the cache lives: ``docs/expl
 then run as plain Python (the same arithmetic, slowly), so nothing but speed depends on numba.
 ``SWARM_NO_JIT=1`` in the environment forces the plain-Python path (for a profile of the Python code,
 or a check that both give the same bits).
+
+:func:`warm_up` loads every kernel from the cache, or compiles them once under a file lock: the first
+run of a fresh clone starts a dozen processes at once, and without the lock each would compile the same
+kernels (half a minute of CPU each) side by side.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Callable
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 #: True when the kernels are compiled (numba imported and ``SWARM_NO_JIT`` unset).
 COMPILED = False
+#: True once :func:`warm_up` has run in this process.
+READY = False
 
 if os.environ.get("SWARM_NO_JIT", "") in ("", "0"):
     try:
@@ -39,3 +48,73 @@ def njit(func: F) -> F:
     if _numba is None:
         return func
     return _numba.njit(cache=True, nogil=True)(func)
+
+
+def cache_dir() -> Path:
+    """Where numba keeps the compiled kernels: ``NUMBA_CACHE_DIR`` when set, else this package's
+    ``__pycache__`` when writable (numba's in-tree cache), else numba's user-wide cache directory."""
+    if _numba is not None and _numba.config.CACHE_DIR:
+        return Path(_numba.config.CACHE_DIR)
+    here = Path(__file__).resolve().parent / "__pycache__"
+    with contextlib.suppress(OSError):
+        here.mkdir(exist_ok=True)
+    if os.access(here, os.W_OK):
+        return here
+    try:
+        from numba.misc.appdirs import AppDirs
+
+        return Path(AppDirs(appname="numba", appauthor=False).user_cache_dir)
+    except Exception:  # pragma: no cover - only where the lock file goes
+        return Path(tempfile.gettempdir())
+
+
+@contextlib.contextmanager
+def _compile_lock() -> Iterator[None]:
+    """An exclusive lock (``flock``) on a file beside the cache, held while the kernels load or compile:
+    the first process compiles and writes the cache, the others wait and then load it."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows: no lock, each process may compile
+        yield
+        return
+    path = cache_dir()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fh = open(path / "swarm-kernels.lock", "a+b")  # noqa: SIM115 - held across the yield
+    except OSError:  # pragma: no cover - nowhere to lock: compile unlocked
+        yield
+        return
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        yield
+    finally:
+        fcntl.flock(fh, fcntl.LOCK_UN)
+        fh.close()
+
+
+def warm_up() -> None:
+    """Load every kernel (compiling and caching them first if no process has yet), by calling each once
+    on a small problem. Idempotent; a no-op without numba. A process that runs the controller calls it
+    before it says it is ready (the first call of a kernel otherwise pays its loading, 0.3-0.5 s)."""
+    global READY
+    if READY or not COMPILED:
+        READY = True
+        return
+    import numpy as np
+
+    from swarm_runtime.control.kernels import cell, vertices
+
+    with _compile_lock():
+        room = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]])
+        cell.uniform_coverage_command(
+            2.0, 2.0, 0.1, np.array([[1.0, 1.0, 0.5]]), room, 3.0, 18.0, 4.5, 81.0, 0.5
+        )
+        cell.uniform_cell_moments(2.0, 2.0, np.array([[3.0, 2.5]]), room, 3.0, 18.0, 4.5, 81.0)
+        box = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+        one = np.ones(1)
+        for fixed in (False, True):
+            vertices.least_l1_vertex(
+                box, -np.ones(6), np.array([[1.0, 0.2, 0.1]]), 2 * one, one, np.zeros(3), np.ones(3),
+                fixed, 0.0, 0.0, np.empty(1), np.empty(3),
+            )  # fmt: skip
+    READY = True

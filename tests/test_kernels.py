@@ -171,3 +171,29 @@ def test_coverage_command_kernel_equals_the_python_chain_bit_for_bit():
         want = coverage.coverage_law_body(pose, centroid, k_prop)
         got = coverage.coverage_command_body(pose, detections, bounds, r, None, k_prop)
         assert _bits(got) == _bits(want), (pose, detections, bounds, r, k_prop)
+
+
+def test_gaussian_cell_kernel_equals_numpy_bit_for_bit():
+    """The compiled Gaussian cell against ``cell_pieces`` + ``_gaussian_moments`` (numpy), bit for bit,
+    over sigmas from a tenth of the cell to several cells (panel counts from 1 to the cap)."""
+    from swarm_runtime.control.kernels.gaussian import gaussian_cell_moments
+
+    rng = random.Random(11)
+    for _ in range(1500):
+        p, nbrs, bounds, r = _random_case(rng)
+        dens = coverage.Density("gaussian", (rng.uniform(-2, 12), rng.uniform(-2, 8)), rng.choice(
+            [rng.uniform(0.05, 0.5), rng.uniform(0.5, 3.0), 1.0, rng.uniform(3.0, 30.0)]
+        ))  # fmt: skip
+        polygon = coverage.voronoi_polygon(p, nbrs, bounds)
+        if polygon:
+            pieces = coverage.cell_pieces(p, polygon, r)
+            want = (True, *coverage._gaussian_moments(pieces, dens))
+        else:
+            want = (False, 0.0, 0.0, 0.0, 0.0)
+        got = gaussian_cell_moments(
+            float(p[0]), float(p[1]), np.array(nbrs, dtype=float).reshape(-1, 2),
+            np.array(coverage.ccw(bounds), dtype=float), r, dens.mean[0], dens.mean[1], dens.sigma,
+            1.0 / (2.0 * dens.sigma**2), coverage._U, coverage._W, coverage.PANEL_SIGMAS,
+            coverage.PANEL_ANGLE, coverage.MAX_PANELS,
+        )  # fmt: skip
+        assert _bits(got) == _bits(want), (p, nbrs, bounds, r, dens)

@@ -21,6 +21,7 @@ import numpy as np
 
 from swarm_runtime.control import frames, kernels
 from swarm_runtime.control.kernels.cell import uniform_cell_moments, uniform_coverage_command
+from swarm_runtime.control.kernels.gaussian import gaussian_cell_moments
 from swarm_runtime.control.voronoi import (  # noqa: F401  (re-exported: the cell polygon's API)
     _ccw_array_of_bounds,
     _ccw_of_bounds,
@@ -406,6 +407,30 @@ def cell_moments(
         nbrs = np.array(neighbors, dtype=float).reshape(-1, 2)
         found, mass, mx, my, second = uniform_cell_moments(
             ox, oy, nbrs, _ccw_array_of_bounds(bounds), r, (2.0 / 3.0) * r**3, 0.5 * r * r, r**4
+        )
+        if not found:
+            return CellMoments(0.0, (ox, oy), 0.0)
+        return CellMoments(mass, (mx + ox * mass, my + oy * mass), second)
+    if dens.kind == "gaussian" and kernels.COMPILED:  # numpy's arithmetic and order, compiled
+        if not kernels.READY:
+            kernels.warm_up()
+        ox, oy, r = float(p[0]), float(p[1]), float(sensing_radius)
+        sigma = dens.sigma
+        found, mass, mx, my, second = gaussian_cell_moments(
+            ox,
+            oy,
+            np.array(neighbors, dtype=float).reshape(-1, 2),
+            _ccw_array_of_bounds(bounds),
+            r,
+            dens.mean[0],
+            dens.mean[1],
+            sigma,
+            1.0 / (2.0 * sigma**2),
+            _U,
+            _W,
+            PANEL_SIGMAS,
+            PANEL_ANGLE,
+            MAX_PANELS,
         )
         if not found:
             return CellMoments(0.0, (ox, oy), 0.0)

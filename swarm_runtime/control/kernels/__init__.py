@@ -102,7 +102,7 @@ def warm_up() -> None:
         return
     import numpy as np
 
-    from swarm_runtime.control.kernels import cell, vertices
+    from swarm_runtime.control.kernels import cell, gaussian, vertices
 
     with _compile_lock():
         room = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]])
@@ -110,6 +110,10 @@ def warm_up() -> None:
             2.0, 2.0, 0.1, np.array([[1.0, 1.0, 0.5]]), room, 3.0, 18.0, 4.5, 81.0, 0.5
         )
         cell.uniform_cell_moments(2.0, 2.0, np.array([[3.0, 2.5]]), room, 3.0, 18.0, 4.5, 81.0)
+        gl = np.array([0.1, 0.5, 0.9]), np.array([0.3, 0.4, 0.3])
+        gaussian.gaussian_cell_moments(
+            2.0, 2.0, np.array([[3.0, 2.5]]), room, 3.0, 7.0, 3.0, 1.0, 0.5, *gl, 3.0, 0.785, 64
+        )  # fmt: skip
         box = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
         one = np.ones(1)
         for fixed in (False, True):

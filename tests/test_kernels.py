@@ -197,3 +197,51 @@ def test_gaussian_cell_kernel_equals_numpy_bit_for_bit():
             coverage.PANEL_ANGLE, coverage.MAX_PANELS,
         )  # fmt: skip
         assert _bits(got) == _bits(want), (p, nbrs, bounds, r, dens)
+
+
+# ------------------------------------------------------------- what "the same operations" rests on
+
+
+def test_compiled_libm_is_the_interpreters_and_no_fma():
+    """The facts the kernels' bit-identity rests on, on this machine: numba's ``sin`` / ``cos`` / ``atan2``
+    / ``sqrt`` / ``exp`` are CPython's ``math`` ones (the same libm) and numpy's float64 ufuncs; its
+    ``hypot`` is numpy's (CPython's ``math.hypot`` has its own algorithm: the kernels never mix them); and
+    LLVM does not contract ``a * b + c`` into an FMA (no ``fastmath``)."""
+    import numba
+
+    @numba.njit
+    def unary(x, out):
+        for i in range(x.size):
+            v = x[i]
+            out[0, i] = math.sin(v)
+            out[1, i] = math.cos(v)
+            out[2, i] = math.sqrt(abs(v))
+            out[3, i] = math.exp(-abs(v))
+
+    @numba.njit
+    def binary(x, y, out):
+        for i in range(x.size):
+            out[0, i] = math.atan2(x[i], y[i])
+            out[1, i] = math.hypot(x[i], y[i])
+            out[2, i] = x[i] * y[i] + out[0, i]
+
+    rng = np.random.default_rng(5)
+    x = np.concatenate([rng.uniform(-10, 10, 20000), rng.normal(0, 1e-3, 5000), rng.uniform(-1e3, 1e3, 5000)])
+    y = rng.permutation(x)
+    u, b = np.empty((4, x.size)), np.empty((3, x.size))
+    unary(x, u)
+    binary(x, y, b)
+    xs, ys = x.tolist(), y.tolist()
+    for row, ref in ((0, math.sin), (1, math.cos)):
+        assert u[row].tolist() == [ref(v) for v in xs]
+    assert u[2].tolist() == [math.sqrt(abs(v)) for v in xs]
+    assert u[3].tolist() == [math.exp(-abs(v)) for v in xs]
+    assert b[0].tolist() == [math.atan2(p, q) for p, q in zip(xs, ys, strict=True)]
+    assert np.array_equal(b[1], np.hypot(x, y))
+    assert b[2].tolist() == [p * q + a for p, q, a in zip(xs, ys, b[0].tolist(), strict=True)]
+    for name, ufunc in (("sin", np.sin), ("cos", np.cos)):
+        assert np.array_equal(u[0 if name == "sin" else 1], ufunc(x)), f"numpy's {name} is not libm's here"
+    assert np.array_equal(u[3], np.exp(-np.abs(x)))
+    assert np.array_equal(b[0], np.arctan2(x, y))
+    asm = next(iter(binary.inspect_asm().values()))
+    assert "vfmadd" not in asm and "vfmsub" not in asm

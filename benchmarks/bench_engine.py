@@ -174,7 +174,8 @@ def main() -> None:
     ap.add_argument(
         "--skip",
         default="",
-        help="comma-separated parts to skip: engine, tracked, ring, grid, paper-coverage",
+        help="comma-separated parts to skip (a part whose name contains one is skipped): engine, tracked, "
+        "tracked-poor, ring, grid, paper-coverage",
     )
     ap.add_argument("--json", type=Path, help="also write every measurement here")
     args = ap.parse_args()
@@ -196,7 +197,7 @@ def main() -> None:
         grid.write_text(scenario_toml(12, args.grid_ticks), encoding="utf-8")
         parts = []
         for name, workload in ENGINE_WORKLOADS.items():
-            if "engine" in skip or ("tracked" in skip and "tracked" in name):
+            if any(token in name for token in skip):
                 continue
             parts.append((name, lambda t, w=workload: engine_once(t, w, args.seed, args.duration)))
         if "ring" not in skip:

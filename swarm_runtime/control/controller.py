@@ -11,8 +11,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from swarm_runtime.control import kernels
 from swarm_runtime.control.cbf import CbfParams, FovCbf
+from swarm_runtime.control.kernels.warm import warm_up
 from swarm_runtime.control.neighbor_inputs import NeighborInputs
 from swarm_runtime.control.tasks import desired_input
 from swarm_runtime.control.tracking import TrackingParams
@@ -58,7 +58,7 @@ class DroneController:
     ) -> None:
         # The compiled kernels loaded now (or compiled once, under a lock): an agent builds its controller
         # before it says it is ready, so the first tick does not pay the loading (0.3-1.3 s).
-        kernels.warm_up()
+        warm_up()
         self.task = task
         self.bounds = bounds
         self.cbf_enabled = cbf_enabled

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from swarm_runtime.control import frames, kernels
+from swarm_runtime.control.kernels import warm
 from swarm_runtime.control.kernels.cell import uniform_cell_moments, uniform_coverage_command
 from swarm_runtime.control.kernels.gaussian import gaussian_cell_moments
 from swarm_runtime.control.voronoi import (  # noqa: F401  (re-exported: the cell polygon's API)
@@ -401,8 +402,8 @@ def cell_moments(
     """
     dens = Density.of(density)
     if dens.kind == "uniform" and kernels.COMPILED:  # the same arithmetic, compiled (kernels.cell)
-        if not kernels.READY:
-            kernels.warm_up()
+        if not warm.READY:
+            warm.warm_up()
         ox, oy, r = float(p[0]), float(p[1]), float(sensing_radius)
         nbrs = np.array(neighbors, dtype=float).reshape(-1, 2)
         found, mass, mx, my, second = uniform_cell_moments(
@@ -412,8 +413,8 @@ def cell_moments(
             return CellMoments(0.0, (ox, oy), 0.0)
         return CellMoments(mass, (mx + ox * mass, my + oy * mass), second)
     if dens.kind == "gaussian" and kernels.COMPILED:  # numpy's arithmetic and order, compiled
-        if not kernels.READY:
-            kernels.warm_up()
+        if not warm.READY:
+            warm.warm_up()
         ox, oy, r = float(p[0]), float(p[1]), float(sensing_radius)
         sigma = dens.sigma
         found, mass, mx, my, second = gaussian_cell_moments(
@@ -466,8 +467,8 @@ def coverage_command_body(
     """
     dens = density if type(density) is Density else Density.of(density)
     if dens.kind == "uniform" and kernels.COMPILED:
-        if not kernels.READY:
-            kernels.warm_up()
+        if not warm.READY:
+            warm.warm_up()
         r = float(sensing_radius)
         return uniform_coverage_command(
             float(pose[0]),

@@ -17,6 +17,7 @@ import numpy as np
 
 from swarm_runtime.control import active_set, kernels
 from swarm_runtime.control.cbf_qp import HardQp, row_names, rows_of
+from swarm_runtime.control.kernels import warm
 from swarm_runtime.control.kernels.vertices import least_l1_vertex
 
 #: Extra loosening of every CBF row in the relaxed QP, beyond the least feasible amount: a micrometre per
@@ -333,8 +334,8 @@ def least_l1_slacks(
     """
     if not kernels.COMPILED:
         return least_l1_slacks_numpy(hard_rows, hard_g, soft_rows, soft_g, weights, u_star, H, v_fixed)
-    if not kernels.READY:
-        kernels.warm_up()
+    if not warm.READY:
+        warm.warm_up()
     S = np.array(soft_rows, dtype=float).reshape(-1, 3)
     slacks, u = np.empty(S.shape[0]), np.empty(3)
     fixed = v_fixed is not None

@@ -11,9 +11,9 @@ then run as plain Python (the same arithmetic, slowly), so nothing but speed dep
 ``SWARM_NO_JIT=1`` in the environment forces the plain-Python path (for a profile of the Python code,
 or a check that both give the same bits).
 
-:func:`warm_up` loads every kernel from the cache, or compiles them once under a file lock: the first
-run of a fresh clone starts a dozen processes at once, and without the lock each would compile the same
-kernels (half a minute of CPU each) side by side.
+:func:`swarm_runtime.control.kernels.warm.warm_up` loads every kernel from the cache, or compiles them once
+under the file lock of :func:`compile_lock`: the first run of a fresh clone starts a dozen processes at once,
+and without the lock each would compile the same kernels (a quarter of a minute of CPU each) side by side.
 """
 
 from __future__ import annotations
@@ -29,9 +29,6 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 #: True when the kernels are compiled (numba imported and ``SWARM_NO_JIT`` unset).
 COMPILED = False
-#: True once :func:`warm_up` has run in this process.
-READY = False
-
 if os.environ.get("SWARM_NO_JIT", "") in ("", "0"):
     try:
         import numba as _numba
@@ -69,7 +66,7 @@ def cache_dir() -> Path:
 
 
 @contextlib.contextmanager
-def _compile_lock() -> Iterator[None]:
+def compile_lock() -> Iterator[None]:
     """An exclusive lock (``flock``) on a file beside the cache, held while the kernels load or compile:
     the first process compiles and writes the cache, the others wait and then load it."""
     try:
@@ -90,35 +87,3 @@ def _compile_lock() -> Iterator[None]:
     finally:
         fcntl.flock(fh, fcntl.LOCK_UN)
         fh.close()
-
-
-def warm_up() -> None:
-    """Load every kernel (compiling and caching them first if no process has yet), by calling each once
-    on a small problem. Idempotent; a no-op without numba. A process that runs the controller calls it
-    before it says it is ready (the first call of a kernel otherwise pays its loading, 0.3-0.5 s)."""
-    global READY
-    if READY or not COMPILED:
-        READY = True
-        return
-    import numpy as np
-
-    from swarm_runtime.control.kernels import cell, gaussian, vertices
-
-    with _compile_lock():
-        room = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]])
-        cell.uniform_coverage_command(
-            2.0, 2.0, 0.1, np.array([[1.0, 1.0, 0.5]]), room, 3.0, 18.0, 4.5, 81.0, 0.5
-        )
-        cell.uniform_cell_moments(2.0, 2.0, np.array([[3.0, 2.5]]), room, 3.0, 18.0, 4.5, 81.0)
-        gl = np.array([0.1, 0.5, 0.9]), np.array([0.3, 0.4, 0.3])
-        gaussian.gaussian_cell_moments(
-            2.0, 2.0, np.array([[3.0, 2.5]]), room, 3.0, 7.0, 3.0, 1.0, 0.5, *gl, 3.0, 0.785, 64
-        )  # fmt: skip
-        box = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
-        one = np.ones(1)
-        for fixed in (False, True):
-            vertices.least_l1_vertex(
-                box, -np.ones(6), np.array([[1.0, 0.2, 0.1]]), 2 * one, one, np.zeros(3), np.ones(3),
-                fixed, 0.0, 0.0, np.empty(1), np.empty(3),
-            )  # fmt: skip
-    READY = True

@@ -245,3 +245,34 @@ def test_compiled_libm_is_the_interpreters_and_no_fma():
     assert np.array_equal(b[0], np.arctan2(x, y))
     asm = next(iter(binary.inspect_asm().values()))
     assert "vfmadd" not in asm and "vfmsub" not in asm
+
+
+def test_fewest_edges_commands_within_1e12_of_the_numpy_enumeration(monkeypatch):
+    """The commands of ``FovCbf`` with ``fewest-edges`` on random infeasible problems, answered once with
+    the compiled enumeration and once with numpy's (fresh solvers, the same problems in the same order):
+    within 1e-12, the same status, every relaxed one included."""
+    import dataclasses
+
+    from swarm_runtime.control import relaxation
+    from swarm_runtime.control.cbf import CbfParams, FovCbf
+
+    rng = np.random.default_rng(8)
+    params = dataclasses.replace(CbfParams(range_row=True, detection_range=3.0), relaxation="fewest-edges")
+    problems = []
+    for _ in range(700):
+        nb = []
+        for j in range(int(rng.integers(2, 7))):
+            b, d = math.radians(rng.uniform(-50, 50)), rng.uniform(0.6, 2.9)
+            nb.append((j, d * math.cos(b), d * math.sin(b)))
+        problems.append((nb, rng.normal(size=3) * np.array([0.3, 0.3, 2.0])))
+    compiled = FovCbf(params)
+    got = [compiled.solve(nb, u_des) for nb, u_des in problems]
+    monkeypatch.setattr(relaxation, "least_l1_slacks", relaxation.least_l1_slacks_numpy)
+    reference = FovCbf(params)
+    want = [reference.solve(nb, u_des) for nb, u_des in problems]
+    relaxed = 0
+    for a, b in zip(got, want, strict=True):
+        assert a.status == b.status
+        assert max(abs(x - y) for x, y in zip(a.u, b.u, strict=True)) <= 1e-12
+        relaxed += a.status == "relaxed"
+    assert relaxed > 30

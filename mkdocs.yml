@@ -99,6 +99,7 @@ nav:
       - explanation/sensing.md
       - explanation/plants.md
       - explanation/timing.md
+      - explanation/compiled-kernels.md
       - explanation/architecture.md
       - Hardware mode: explanation/hardware-mode.md
       - explanation/vehicle-watch.md
@@ -128,6 +129,7 @@ nav:
       - Control core: results/control-core.md
       - "Sensing: what it costs": results/sensing-cost.md
       - Engine and ring-12 against 51492ba: results/engine-51492ba.md
+      - The compiled engine: results/engine.md
       - Runtime: results/runtime.md
       - Live view: results/live-view.md
       - Faults, hostile input, access, multi-host: results/robustness.md

@@ -40,6 +40,7 @@ from swarm_runtime.control.barrier import (
 )
 from swarm_runtime.control.cbf_qp import OSQP_SETTINGS, _PersistentQp
 from swarm_runtime.control.cbf_result import CbfResult
+from swarm_runtime.control.dynamics_rows import OwnTwist
 from swarm_runtime.control.params import NEIGHBOR_MODELS, RELAXATIONS, CbfParams
 from swarm_runtime.control.qp_steps import ExactSteps
 from swarm_runtime.control.relaxation import RELAX_MARGIN, RelaxationSteps
@@ -254,9 +255,10 @@ class FovCbf(ExactSteps, RelaxationSteps):
         inputs: Sequence[NeighborInput],
         u_des: Sequence[float],
         proximity: Sequence[tuple[int, float, float, float]] = (),
+        twist: Sequence[float] | None = None,
     ) -> CbfResult:
         """The QP with each FOV neighbour's rows robust over its disc, worst-case or estimated
-        (:mod:`~swarm_runtime.control.robust_rows`): what tracks and the estimated model feed.
+        (:mod:`~swarm_runtime.control.robust_rows`): what tracks, the estimated model and the lag model feed.
 
         Parameters
         ----------
@@ -268,6 +270,9 @@ class FovCbf(ExactSteps, RelaxationSteps):
         proximity : sequence of (id, x, y, r), optional
             Sensed drones with their discs: those not among the used FOV neighbours get the robust distance
             row, lowest h3 over the disc first.
+        twist : (vx, vy, omega), optional
+            The drone's measured body-frame velocity and yaw rate: required with ``dynamics = "lag"``, whose
+            rows are the second-order rows of :mod:`~swarm_runtime.control.dynamics_rows`; ignored otherwise.
 
         Returns
         -------
@@ -288,8 +293,18 @@ class FovCbf(ExactSteps, RelaxationSteps):
             return self._hold(start)
         if len(u_star) != 3 or not all(math.isfinite(v) for v in u_star):
             return self._hold(start)
+        own = None
+        if p.lag:
+            if twist is None:
+                raise ParameterError("dynamics = 'lag' needs the drone's measured twist (vx, vy, omega)")
+            try:
+                own = OwnTwist(float(twist[0]), float(twist[1]), float(twist[2]))
+            except (ValueError, TypeError, IndexError):
+                return self._hold(start)
+            if len(twist) != 3 or not all(math.isfinite(v) for v in (own.vx, own.vy, own.omega)):
+                return self._hold(start)
         c = self._row_constants
-        rows = qp_build.robust_fov_rows(chosen, c, p, self._range_of_rows())
+        rows = qp_build.robust_fov_rows(chosen, c, p, self._range_of_rows(), own)
         if proximity and p.max_proximity:
             try:
                 ranked = selection.rank_robust_proximity(
@@ -297,7 +312,7 @@ class FovCbf(ExactSteps, RelaxationSteps):
                 )
             except (ValueError, TypeError, IndexError):
                 return self._hold(start)
-            qp_build.robust_proximity_rows(rows, ranked, c)
+            qp_build.robust_proximity_rows(rows, ranked, c, own)
         res = self._solve_rows(
             start,
             u_star,

@@ -13,6 +13,7 @@ from typing import Any
 
 from swarm_runtime.control.cbf import CbfParams, FovCbf
 from swarm_runtime.control.neighbor_inputs import NeighborInputs
+from swarm_runtime.control.robust_rows import NeighborInput
 from swarm_runtime.control.tasks import desired_input
 from swarm_runtime.control.tracking import TrackingParams
 from swarm_runtime.control.types import Command, Detections, QpReport
@@ -27,6 +28,12 @@ class DroneController:
     :class:`~swarm_runtime.control.neighbor_inputs.NeighborInputs` (tracks and velocity estimates, fed by
     the detections alone, deterministic) and solves :meth:`~swarm_runtime.control.cbf.FovCbf.solve_robust`;
     each command's report then carries the rows' ``inputs``.
+
+    With ``cbf.dynamics = "lag"`` every neighbour enters through ``solve_robust`` (from a track, or as
+    detected with r = 0) and the rows are the second-order rows on the drone's own velocity: the
+    detections' measured ``twist`` when they carry one (a plant other than kinematic), else the last
+    command this controller gave (what a kinematic drone flies: its body-frame velocity over a tick is the
+    command; zero before the first). The report's ``twist`` says which velocity was used.
 
     Parameters
     ----------
@@ -60,11 +67,16 @@ class DroneController:
         self.cbf_enabled = cbf_enabled
         estimated = cbf.neighbor_model == "estimated"
         tracked = tracking is not None and tracking.enabled
-        self.cbf = FovCbf(cbf, robust=tracked or estimated)
+        self.lag = cbf.lag
+        self.cbf = FovCbf(cbf, robust=tracked or estimated or self.lag)
         self.inputs: NeighborInputs | None = None
+        # The last command's body-frame velocity: the own twist when the detections carry none.
+        self.last_u: tuple[float, float, float] = (0.0, 0.0, 0.0)
         if tracked or estimated:
+            if tracking is None:  # the estimator's acceleration bound is the rows' (cbf.accel_max) under lag
+                tracking = TrackingParams(accel_max=cbf.accel_max) if self.lag else TrackingParams()
             self.inputs = NeighborInputs(
-                tracking if tracking is not None else TrackingParams(),
+                tracking,
                 cbf.v_max,
                 cbf.omega_max,
                 dt,
@@ -77,17 +89,24 @@ class DroneController:
     def step(self, det: Detections) -> Command:
         """Compute the command for one detections message (always finite)."""
         u_des = desired_input(self.task, det.pose, det.neighbors, self.bounds)
-        inputs = None
+        inputs = twist = None
         # Without the CBF the drone still obeys its own speed limits: the QP with no neighbour rows.
         if not self.cbf_enabled:
             res = self.cbf.solve((), u_des)
-        elif self.inputs is not None:
-            # Only the neighbours that enter the QP need a velocity estimate (the selection uses positions).
-            neighbors, proximity = self.inputs.step(det, self._choose)
-            res = self.cbf.solve_robust(neighbors, u_des, proximity)
+        elif self.inputs is not None or self.lag:
+            if self.lag:
+                twist = self.own_twist(det)
+            if self.inputs is not None:
+                # Only the neighbours that enter the QP need a velocity estimate (the selection uses positions).
+                neighbors, proximity = self.inputs.step(det, self._choose)
+            else:
+                neighbors = [NeighborInput(int(j), float(x), float(y)) for j, x, y in det.neighbors]
+                proximity = [(int(j), float(x), float(y), 0.0) for j, x, y in det.proximity]
+            res = self.cbf.solve_robust(neighbors, u_des, proximity, twist)
             inputs = res.inputs
         else:
             res = self.cbf.solve(det.neighbors, u_des, det.proximity)
+        self.last_u = res.u
         report = QpReport(
             res.status,
             res.solve_us,
@@ -97,5 +116,14 @@ class DroneController:
             res.slack_fov,
             res.slack_distance,
             inputs,
+            twist,
         )
         return Command(det.tick, det.t, res.u, u_des, report)
+
+    def own_twist(self, det: Detections) -> tuple[float, float, float]:
+        """The drone's own body-frame velocity for the lag rows: the detections' measured ``twist``, else
+        the last command (class text)."""
+        measured = getattr(det, "twist", None)
+        if measured is not None:
+            return (float(measured[0]), float(measured[1]), float(measured[2]))
+        return self.last_u

@@ -8,12 +8,14 @@ from dataclasses import dataclass
 
 from swarm_runtime.errors import ParameterError
 
-__all__ = ["NEIGHBOR_MODELS", "RELAXATIONS", "CbfParams"]
+__all__ = ["DYNAMICS", "NEIGHBOR_MODELS", "RELAXATIONS", "CbfParams"]
 
 #: The relaxations of an infeasible hard QP (:class:`CbfParams` ``relaxation``; DESIGN.md).
 RELAXATIONS = ("safety-first", "uniform", "fewest-edges")
 #: The neighbour models of the FOV and range rows (:class:`CbfParams` ``neighbor_model``; DESIGN.md).
 NEIGHBOR_MODELS = ("worst-case", "estimated")
+#: The controller's models of its own plant (:class:`CbfParams` ``dynamics``; docs/explanation/dynamics-rows.md).
+DYNAMICS = ("kinematic", "lag")
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,16 @@ class CbfParams:
         ``"worst-case"`` (the paper: every neighbour moves towards the nearest border at ``v_max``) or
         ``"estimated"``: the FOV and range rows use each tracked neighbour's estimated velocity and its
         error bound (:mod:`~swarm_runtime.control.estimator`); the distance rows keep the worst case.
+    dynamics : str
+        ``"kinematic"`` (the paper: the drone flies its command at once) or ``"lag"``: the controller's model
+        of its plant is ``v' = (u - v) / tau_v`` for the planar velocity and the yaw rate, and every CBF
+        row is the second-order (HOCBF) row of :mod:`~swarm_runtime.control.dynamics_rows`, on the drone's
+        measured twist; neighbours accelerate at most ``accel_max``.
+    tau_v : float
+        The model's time constant, s (read with ``dynamics = "lag"``).
+    accel_max : float
+        The neighbours' acceleration bound, m/s^2 (read with ``dynamics = "lag"``; the estimator's bound
+        uses it too, ``tracking.accel_max`` defaulting to it).
     """
 
     beta_deg: float = 100.0
@@ -76,6 +88,9 @@ class CbfParams:
     gamma_r: float = 2.0
     detection_range: float = 6.0
     neighbor_model: str = "worst-case"
+    dynamics: str = "kinematic"
+    tau_v: float = 0.3
+    accel_max: float = 1.0
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -93,6 +108,8 @@ class CbfParams:
             "gamma_s",
             "gamma_r",
             "detection_range",
+            "tau_v",
+            "accel_max",
         ):
             positive(name)
         if not isinstance(self.range_row, bool):
@@ -123,6 +140,8 @@ class CbfParams:
             raise ParameterError(
                 f"neighbor_model must be one of {', '.join(NEIGHBOR_MODELS)}, got {self.neighbor_model!r}"
             )
+        if self.dynamics not in DYNAMICS:
+            raise ParameterError(f"dynamics must be one of {', '.join(DYNAMICS)}, got {self.dynamics!r}")
         H = tuple(self.H)
         if len(H) != 3 or not all(isinstance(v, int | float) and math.isfinite(v) and v > 0 for v in H):
             raise ParameterError(f"H must be 3 finite numbers > 0, got {self.H!r}")
@@ -132,6 +151,11 @@ class CbfParams:
     def half_fov_tan(self) -> float:
         """t = tan(beta / 2)."""
         return math.tan(math.radians(self.beta_deg) / 2.0)
+
+    @property
+    def lag(self) -> bool:
+        """Whether the rows are the second-order rows of the lag model (``dynamics = "lag"``)."""
+        return self.dynamics == "lag"
 
     @property
     def rows_per_neighbor(self) -> int:

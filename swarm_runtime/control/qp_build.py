@@ -9,7 +9,7 @@ proximity drone.
 
 from __future__ import annotations
 
-from swarm_runtime.control import robust_rows
+from swarm_runtime.control import dynamics_rows, robust_rows
 from swarm_runtime.control.barrier import (
     constraint_matrix,
     constraint_rhs,
@@ -83,10 +83,16 @@ def proximity_rows(out: CbfRows, sensed, params: CbfParams) -> None:
         out.prox.append(j)
 
 
-def robust_fov_rows(chosen, c: robust_rows.RowConstants, params: CbfParams, detection_range) -> CbfRows:
+def robust_fov_rows(
+    chosen, c: robust_rows.RowConstants, params: CbfParams, detection_range, own=None
+) -> CbfRows:
     """The robust rows of each chosen input (:func:`~swarm_runtime.control.selection.rank_robust`'s entries):
     h1, h2 (omega coefficient's lower end), h3, [h4], then h1, h2 at its upper end: the paper's layout first,
-    so that row 2 is the distance row and row names carry over."""
+    so that row 2 is the distance row and row names carry over.
+
+    ``own``: the drone's measured twist (:class:`~swarm_runtime.control.dynamics_rows.OwnTwist`) with
+    ``cbf.dynamics = "lag"``: each right-hand side becomes the second-order row's
+    (:func:`~swarm_runtime.control.dynamics_rows.second_order_rhs`); None: the first-order rows."""
     out = CbfRows()
     t, D, R = c.t, params.safe_distance, detection_range
     cbf_rows, cbf_g, used, h_report, report = out.rows, out.g, out.used, out.h_report, out.inputs
@@ -95,11 +101,24 @@ def robust_fov_rows(chosen, c: robust_rows.RowConstants, params: CbfParams, dete
         row1, row1_hi, g1 = robust_rows.fov_side_rows(x, y, r, 1, c, vx, vy, e)
         row2, row2_hi, g2 = robust_rows.fov_side_rows(x, y, r, -1, c, vx, vy, e)
         row3, g3 = robust_rows.distance_row(x, y, r, c)
+        if own is not None:
+            tau = c.tau_v
+            g1 = dynamics_rows.second_order_rhs(
+                g1, tau, dynamics_rows.fov_drift_bound(x, y, r, 1, c, own, vx, vy, e)
+            )
+            g2 = dynamics_rows.second_order_rhs(
+                g2, tau, dynamics_rows.fov_drift_bound(x, y, r, -1, c, own, vx, vy, e)
+            )
+            g3 = dynamics_rows.second_order_rhs(g3, tau, dynamics_rows.distance_drift_bound(x, y, r, c, own))
         cbf_rows += (row1, row2, row3)
         cbf_g += (g1, g2, g3)
         h = fov_barrier(x, y, t, D)
         if R is not None:
             row4, g4 = robust_rows.range_row(x, y, r, c, vx, vy, e)
+            if own is not None:
+                g4 = dynamics_rows.second_order_rhs(
+                    g4, c.tau_v, dynamics_rows.range_drift_bound(x, y, r, c, own, vx, vy, e)
+                )
             cbf_rows.append(row4)
             cbf_g.append(g4)
             h = (*h, R * R - (x * x + y * y))
@@ -114,11 +133,16 @@ def robust_fov_rows(chosen, c: robust_rows.RowConstants, params: CbfParams, dete
     return out
 
 
-def robust_proximity_rows(out: CbfRows, ranked, c: robust_rows.RowConstants) -> None:
+def robust_proximity_rows(out: CbfRows, ranked, c: robust_rows.RowConstants, own=None) -> None:
     """Append the robust distance row of each ranked sensed drone
-    (:func:`~swarm_runtime.control.selection.rank_robust_proximity`'s entries) to ``out``."""
+    (:func:`~swarm_runtime.control.selection.rank_robust_proximity`'s entries) to ``out``; with ``own`` (the
+    measured twist, ``cbf.dynamics = "lag"``) the second-order row."""
     for _, j, x, y, r in ranked:
         row, rhs = robust_rows.distance_row(x, y, r, c)
+        if own is not None:
+            rhs = dynamics_rows.second_order_rhs(
+                rhs, c.tau_v, dynamics_rows.distance_drift_bound(x, y, r, c, own)
+            )
         out.rows.append(row)
         out.g.append(rhs)
         out.prox.append(j)

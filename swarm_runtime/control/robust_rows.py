@@ -93,6 +93,8 @@ class RowConstants:
     omega_max: float
     gamma_r: float = 2.0
     detection_range: float = 6.0
+    tau_v: float = 0.3
+    accel_max: float = 1.0
 
     @classmethod
     def of(cls, params) -> RowConstants:
@@ -108,6 +110,8 @@ class RowConstants:
             omega_max=params.omega_max,
             gamma_r=getattr(params, "gamma_r", 2.0),
             detection_range=getattr(params, "detection_range", 6.0),
+            tau_v=getattr(params, "tau_v", 0.3),
+            accel_max=getattr(params, "accel_max", 1.0),
         )
 
 

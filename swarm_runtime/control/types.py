@@ -40,7 +40,9 @@ class QpReport:
     ``slack_distance``: how much the FOV and the distance rows were loosened (``qp.slack``; 0 unless
     relaxed, and when an older message lacks the fields). ``inputs``: with tracks or the estimated
     neighbour model, ``[id, x, y, r, vx, vy, e]`` per used neighbour, what its rows were built from
-    (``qp.inputs``; None, absent from the message, otherwise).
+    (``qp.inputs``; None, absent from the message, otherwise). ``twist``: with ``cbf.dynamics = "lag"``, the
+    drone's own body-frame velocity ``(vx, vy, omega)`` the second-order rows were built on (``qp.twist``;
+    the detections' measured twist, or the last command without one; None, absent, otherwise).
     """
 
     status: str
@@ -51,6 +53,7 @@ class QpReport:
     slack_fov: float = 0.0
     slack_distance: float = 0.0
     inputs: tuple[tuple[int, float, float, float, float, float, float], ...] | None = None
+    twist: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,9 @@ from .toml_io import dumps_toml, plain
 
 #: The [cbf] fields of the range row (DESIGN.md), left out of ``to_map`` while it is off and they are default.
 _RANGE_ROW_FIELDS = ("range_row", "gamma_r")
+#: The lag model's fields: written when cbf.dynamics = "lag" or they were set (a kinematic scenario resolves
+#: to the TOML it always did).
+_LAG_FIELDS = ("dynamics", "tau_v", "accel_max")
 
 __all__ = [
     "DENSITY_KINDS",
@@ -305,6 +308,8 @@ class Scenario:
                 and not self.cbf.range_row
                 and getattr(self.cbf, f.name) == f.default
             ):
+                continue
+            if f.name in _LAG_FIELDS and not self.cbf.lag and getattr(self.cbf, f.name) == f.default:
                 continue
             cbf[f.name] = plain(getattr(self.cbf, f.name))
         global_task = self.task.to_map()

@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from swarm_runtime.control.cbf import NEIGHBOR_MODELS, RELAXATIONS, CbfParams
+from swarm_runtime.control.params import DYNAMICS
 from swarm_runtime.control.tracking import TrackingParams
 from swarm_runtime.errors import ParameterError, ScenarioError
 
@@ -128,6 +129,12 @@ def _cbf_value(key: str, raw: Any) -> Any:
         return beta
     if key in ("safe_distance", "v_max", "omega_max", "gamma_f", "gamma_s", "gamma_r"):
         return fields.positive(raw, name)
+    if key == "tau_v":
+        return fields.positive(raw, name, " s")
+    if key == "accel_max":
+        return fields.positive(raw, name, " m/s^2")
+    if key == "dynamics":
+        return fields.choice(raw, name, DYNAMICS)
     if key == "range_row":
         return fields.boolean(raw, name)
     if key in ("max_neighbors", "max_proximity"):
@@ -162,10 +169,16 @@ def _parse_cbf(value: Any) -> tuple[bool, CbfParams]:
     return enabled, params
 
 
-def _parse_tracking(value: Any) -> TrackingParams:
-    """The ``[tracking]`` table: each field checked and named (``enabled`` defaults to true when present)."""
+def _parse_tracking(value: Any, cbf: CbfParams) -> TrackingParams:
+    """The ``[tracking]`` table: each field checked and named (``enabled`` defaults to true when present).
+
+    ``accel_max`` left out is ``cbf.accel_max`` under ``cbf.dynamics = "lag"`` (one parameter bounds the
+    neighbours' acceleration in the rows and in the estimator), else 0.1 m/s^2, the value every recording
+    and sweep row before the lag rows was made with."""
     table = fields.table(value, "tracking", _TRACKING_FIELDS)
     kwargs: dict[str, Any] = {"enabled": fields.boolean(table.get("enabled", True), "tracking.enabled")}
+    if cbf.lag:
+        kwargs["accel_max"] = cbf.accel_max
     for key in ("timeout", "epsilon0", "accel_max", "velocity_floor"):
         if key in table:
             kwargs[key] = fields.non_negative(table[key], f"tracking.{key}")
@@ -313,7 +326,7 @@ def _parse_scenario(data: Mapping[str, Any], default_name: str | None) -> Scenar
         task=task,
         drones=_parse_drones(data, world, cbf, task_raw, task),
         description=description,
-        tracking=_parse_tracking(data["tracking"]) if "tracking" in data else None,
+        tracking=_parse_tracking(data["tracking"], cbf) if "tracking" in data else None,
         sensor=parse_sensor(data["sensor"]) if "sensor" in data else None,
     )
 

@@ -22,7 +22,8 @@ from swarm_runtime.wire.messages.fast import _NO_SLACK, _fast_cmd
 
 
 def cmd_to_map(msg: Command) -> dict[str, Any]:
-    """The cmd message as a plain map (what goes on the wire); ``qp.inputs`` only with tracks."""
+    """The cmd message as a plain map (what goes on the wire); ``qp.inputs`` only with tracks (and the lag
+    rows), ``qp.twist`` only with ``cbf.dynamics = "lag"``."""
     out = {
         "tick": int(msg.tick),
         "t": _f(msg.t),
@@ -39,6 +40,8 @@ def cmd_to_map(msg: Command) -> dict[str, Any]:
     }
     if msg.qp.inputs is not None:
         out["qp"]["inputs"] = [[int(row[0]), *(_f(v) for v in row[1:])] for row in msg.qp.inputs]
+    if msg.qp.twist is not None:
+        out["qp"]["twist"] = [_f(v) for v in msg.qp.twist]
     return out
 
 
@@ -93,7 +96,9 @@ def _checked_cmd_from_map(obj: dict[str, Any]) -> Command:
             raise DecodeError(kind, f"must be >= 0, got {value}", f"qp.slack.{name}")
         slacks.append(value)
     inputs = _qp_inputs(kind, qp["inputs"]) if "inputs" in qp else None
-    report = QpReport(status, solve_us, used, tuple(h), proximity, slacks[0], slacks[1], inputs)  # type: ignore[arg-type]
+    # The own velocity the lag rows were built on (cbf.dynamics = "lag" only).
+    twist = _vec(kind, qp["twist"], "qp.twist", 3) if "twist" in qp else None
+    report = QpReport(status, solve_us, used, tuple(h), proximity, slacks[0], slacks[1], inputs, twist)  # type: ignore[arg-type]
     return Command(tick, t, u, u_des, report)
 
 

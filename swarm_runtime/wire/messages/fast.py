@@ -75,7 +75,7 @@ def _fast_cmd(obj: dict[str, Any]) -> Command | None:
     used, h = qp.get("used"), qp.get("h")
     if u is None or u_des is None or solve_us is None or type(status) is not str or status not in QP_STATUSES:
         return None
-    if "inputs" in qp:  # tracks' row inputs: the checked path
+    if "inputs" in qp or "twist" in qp:  # tracks' row inputs, the lag rows' twist: the checked path
         return None
     if type(used) is not list or type(h) is not list or len(used) > MAX_ITEMS or len(h) > MAX_ITEMS:
         return None

@@ -113,6 +113,11 @@ def lossless_cmd(msg: Command) -> Command | None:
         return None
     if qp.inputs is not None and not _plain_inputs(qp.inputs):
         return None
+    twist = qp.twist
+    if twist is not None and not (
+        type(twist) is tuple and len(twist) == 3 and all(type(v) is float and not v - v for v in twist)
+    ):
+        return None
     return msg
 
 

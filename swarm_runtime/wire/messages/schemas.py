@@ -72,6 +72,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                         "type": "array",
                         "items": _tuple_schema(_ID, _NUM, _NUM, _NON_NEG, _NUM, _NUM, _NON_NEG),
                     },
+                    "twist": {
+                        "description": "with cbf.dynamics = lag: the own [vx, vy, omega] the rows used, body frame",
+                        **_vec_schema(3),
+                    },
                     "slack": {
                         "type": "object",
                         "required": ["fov", "distance"],

@@ -5,7 +5,7 @@ position, the own measured twist, the neighbour's world velocity and acceleratio
 lag model ``v_w' = (R(theta) u_xy - v_w) / tau``, ``theta' = omega``, ``omega' = (u_omega - omega) / tau`` is
 integrated with RK4 a few microseconds either way, the neighbour moves with constant acceleration, the barrier
 h is computed from the world positions, and ``psi = h_dot + alpha(h)`` and ``psi_dot`` by central finite
-differences. The HOCBF condition is ``psi_dot + psi / tau >= 0``.
+differences. The HOCBF condition is ``psi_dot + (kappa / tau) psi >= 0``.
 """
 
 from __future__ import annotations
@@ -59,8 +59,8 @@ def _own_state(s: float, twist, u, tau: float):
     return state[0], state[1], state[2]
 
 
-def hocbf_value(kind, p, twist, u, vj, aj, tau, params) -> float:
-    """``psi_dot + psi / tau`` at time 0 for the true neighbour position ``p`` (body frame at time 0, which is
+def hocbf_value(kind, p, twist, u, vj, aj, tau, params, kappa: float = 1.0) -> float:
+    """``psi_dot + (kappa / tau) psi`` at time 0 for the true neighbour position ``p`` (body frame at time 0, which is
     the world frame here), own twist, command u, neighbour world velocity ``vj`` and acceleration ``aj``.
 
     ``params``: (tan_half, D, R, gamma_f, gamma_s, gamma_r)."""
@@ -81,4 +81,4 @@ def hocbf_value(kind, p, twist, u, vj, aj, tau, params) -> float:
         return (hs[k + 1] - hs[k - 1]) / (2 * d) + alpha(kind, hs[k], gf, gs, gr)
 
     psi_dot = (psi(1) - psi(-1)) / (2 * d)
-    return psi_dot + psi(0) / tau
+    return psi_dot + kappa * psi(0) / tau

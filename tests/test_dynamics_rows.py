@@ -37,8 +37,7 @@ def _disc(rng: random.Random, radius: float) -> tuple[float, float]:
     return s * math.cos(a), s * math.sin(a)
 
 
-def _case(rng: random.Random, estimated: bool):
-    p = LAG
+def _case(rng: random.Random, estimated: bool, p: CbfParams):
     x, y = rng.uniform(0.3, 3.5), rng.uniform(-2.5, 2.5)
     r = 0.0 if rng.random() < 0.4 else rng.uniform(0.0, 0.2)
     own = OwnTwist(*_disc(rng, p.v_max), rng.uniform(-p.omega_max, p.omega_max))
@@ -59,19 +58,21 @@ def _case(rng: random.Random, estimated: bool):
     return n, own, vj, aj, (x + dp[0], y + dp[1])
 
 
-@pytest.mark.parametrize("estimated", [False, True])
-def test_every_lag_row_implies_the_hocbf_condition_of_the_simulated_model(estimated: bool) -> None:
+@pytest.mark.parametrize(("estimated", "kappa"), [(False, 1.0), (True, 1.0), (False, 3.0), (True, 3.0)])
+def test_every_lag_row_implies_the_hocbf_condition_of_the_simulated_model(
+    estimated: bool, kappa: float
+) -> None:
     """For random true states (position in the disc, admissible neighbour velocity and acceleration) and
     random commands within the own limits that satisfy a barrier's rows, psi_dot + psi / tau >= 0 in the
     reference simulation. Many commands lie close to the row's border (the check is not vacuous)."""
-    rng = random.Random(21 + estimated)
-    p = LAG
+    rng = random.Random(21 + estimated + 10 * kappa)
+    p = dataclasses.replace(LAG, lag_gain=kappa)
     c = RowConstants.of(p)
     consts = (p.half_fov_tan, p.safe_distance, p.detection_range, p.gamma_f, p.gamma_s, p.gamma_r)
     checked = near = 0
     side = p.v_max * math.cos(math.pi / p.speed_polygon_sides)
     for _ in range(150):
-        n, own, vj, aj, true_p = _case(rng, estimated)
+        n, own, vj, aj, true_p = _case(rng, estimated, p)
         rows = qp_build.robust_fov_rows([(0.0, n)], c, p, p.detection_range, own)
         for kind, idx in ROWS.items():
             for _ in range(6):
@@ -89,7 +90,9 @@ def test_every_lag_row_implies_the_hocbf_condition_of_the_simulated_model(estima
                 slack = min(sum(a * b for a, b in zip(rows.rows[i], u, strict=True)) - rows.g[i] for i in idx)
                 if slack < 0.0:
                     continue
-                value = ref.hocbf_value(kind, true_p, (own.vx, own.vy, own.omega), u, vj, aj, p.tau_v, consts)
+                value = ref.hocbf_value(
+                    kind, true_p, (own.vx, own.vy, own.omega), u, vj, aj, p.tau_v, consts, kappa
+                )
                 assert value >= -1e-5, (kind, n, own, vj, aj, true_p, u, value)
                 checked += 1
                 near += slack < 0.1

@@ -49,16 +49,30 @@ class OwnTwist:
     omega: float
 
 
-def second_order_rhs(rhs_kinematic: float, tau: float, drift_bound: float) -> float:
-    """The HOCBF row's right-hand side: ``b = b_kin - tau M``.
+def second_order_rhs(
+    rhs_kinematic: float,
+    tau: float,
+    drift_bound: float,
+    kappa: float = 1.0,
+    own_rate: float = 0.0,
+    own_spread: float = 0.0,
+) -> float:
+    """The HOCBF row's right-hand side: ``b = kappa b_kin + (1 - kappa) L + |kappa - 1| S - tau M``.
 
-    ``psi = h_dot(v, omega, v_j) + alpha(h)``; ``psi_dot + psi / tau >= 0`` with ``v' = (u_xy - v) / tau`` and
-    ``omega' = (u_omega - omega) / tau`` reads ``(A_c u - A_c (v, omega)) / tau + D + (A_c (v, omega) +
-    grad h . v_j + alpha(h)) / tau >= 0``: the measured twist cancels, and times tau,
-    ``A_c u >= -alpha(h) - grad h . v_j - tau D``. ``b_kin`` bounds ``-alpha(h) - grad h . v_j`` (the
-    kinematic row's right-hand side, worst-case or estimated, over the disc) and ``M <= D``.
+    ``psi = h_dot(v, omega, v_j) + alpha(h) = A_c (v, omega) + grad h . v_j + alpha(h)``, and
+    ``psi_dot + (kappa / tau) psi >= 0`` with ``v' = (u_xy - v) / tau``, ``omega' = (u_omega - omega) / tau``
+    reads ``(A_c u - A_c (v, omega)) / tau + D + (kappa / tau) psi >= 0``, times tau
+    ``A_c u >= (1 - kappa) A_c (v, omega) - kappa (grad h . v_j + alpha(h)) - tau D``. ``b_kin`` bounds
+    ``-alpha(h) - grad h . v_j`` (the kinematic row's right-hand side, worst-case or estimated, over the
+    disc), ``M <= D``, ``L = A_c(p^) (v, omega)`` (the own term at the disc's centre) and ``S`` bounds
+    ``|A_c(p) (v, omega) - L|`` over the disc. With ``kappa = 1`` (the plant's own rate) the measured twist
+    cancels: ``b = b_kin - tau M``.
     """
-    return rhs_kinematic - tau * drift_bound
+    if kappa == 1.0:
+        return rhs_kinematic - tau * drift_bound
+    return (
+        kappa * rhs_kinematic + (1.0 - kappa) * own_rate + abs(kappa - 1.0) * own_spread - tau * drift_bound
+    )
 
 
 def fov_drift_bound(

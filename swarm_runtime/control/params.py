@@ -71,6 +71,9 @@ class CbfParams:
     accel_max : float
         The neighbours' acceleration bound, m/s^2 (read with ``dynamics = "lag"``; the estimator's bound
         uses it too, ``tracking.accel_max`` defaulting to it).
+    lag_gain : float
+        kappa: the HOCBF's second class-K function is ``(kappa / tau_v) psi`` (read with ``dynamics =
+        "lag"``; 1: the plant's own rate).
     """
 
     beta_deg: float = 100.0
@@ -91,6 +94,7 @@ class CbfParams:
     dynamics: str = "kinematic"
     tau_v: float = 0.3
     accel_max: float = 1.0
+    lag_gain: float = 1.0
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -110,6 +114,7 @@ class CbfParams:
             "detection_range",
             "tau_v",
             "accel_max",
+            "lag_gain",
         ):
             positive(name)
         if not isinstance(self.range_row, bool):

@@ -9,6 +9,8 @@ proximity drone.
 
 from __future__ import annotations
 
+import math
+
 from swarm_runtime.control import dynamics_rows, robust_rows
 from swarm_runtime.control.barrier import (
     constraint_matrix,
@@ -102,23 +104,16 @@ def robust_fov_rows(
         row2, row2_hi, g2 = robust_rows.fov_side_rows(x, y, r, -1, c, vx, vy, e)
         row3, g3 = robust_rows.distance_row(x, y, r, c)
         if own is not None:
-            tau = c.tau_v
-            g1 = dynamics_rows.second_order_rhs(
-                g1, tau, dynamics_rows.fov_drift_bound(x, y, r, 1, c, own, vx, vy, e)
-            )
-            g2 = dynamics_rows.second_order_rhs(
-                g2, tau, dynamics_rows.fov_drift_bound(x, y, r, -1, c, own, vx, vy, e)
-            )
-            g3 = dynamics_rows.second_order_rhs(g3, tau, dynamics_rows.distance_drift_bound(x, y, r, c, own))
+            g1, g2, g3 = _lag_rhs(x, y, r, c, own, vx, vy, e, (row1, row2, row3), (g1, g2, g3))
         cbf_rows += (row1, row2, row3)
         cbf_g += (g1, g2, g3)
         h = fov_barrier(x, y, t, D)
         if R is not None:
             row4, g4 = robust_rows.range_row(x, y, r, c, vx, vy, e)
             if own is not None:
-                g4 = dynamics_rows.second_order_rhs(
-                    g4, c.tau_v, dynamics_rows.range_drift_bound(x, y, r, c, own, vx, vy, e)
-                )
+                m4 = dynamics_rows.range_drift_bound(x, y, r, c, own, vx, vy, e)
+                spread4 = 2.0 * r * math.hypot(own.vx, own.vy)
+                g4 = dynamics_rows.second_order_rhs(g4, c.tau_v, m4, c.lag_gain, _dot(row4, own), spread4)
             cbf_rows.append(row4)
             cbf_g.append(g4)
             h = (*h, R * R - (x * x + y * y))
@@ -140,9 +135,32 @@ def robust_proximity_rows(out: CbfRows, ranked, c: robust_rows.RowConstants, own
     for _, j, x, y, r in ranked:
         row, rhs = robust_rows.distance_row(x, y, r, c)
         if own is not None:
-            rhs = dynamics_rows.second_order_rhs(
-                rhs, c.tau_v, dynamics_rows.distance_drift_bound(x, y, r, c, own)
-            )
+            m3 = dynamics_rows.distance_drift_bound(x, y, r, c, own)
+            spread = 2.0 * r * math.hypot(own.vx, own.vy)
+            rhs = dynamics_rows.second_order_rhs(rhs, c.tau_v, m3, c.lag_gain, _dot(row, own), spread)
         out.rows.append(row)
         out.g.append(rhs)
         out.prox.append(j)
+
+
+def _dot(row, own) -> float:
+    """``row . (v, omega)``: a row's own term on the measured twist."""
+    return row[0] * own.vx + row[1] * own.vy + row[2] * own.omega
+
+
+def _lag_rhs(x, y, r, c, own, vx, vy, e, rows, rhs) -> tuple[float, float, float]:
+    """The second-order right-hand sides of h1, h2 and h3
+    (:func:`~swarm_runtime.control.dynamics_rows.second_order_rhs`). ``rows``: their rows at the disc's
+    centre (h1 and h2 with the omega coefficient ``c^ - r k``: the own term is taken at ``c^``, its spread over
+    the disc ``r k |omega|``)."""
+    tau, kappa, spread = c.tau_v, c.lag_gain, r * c.k
+    row1, row2, row3 = rows
+    m1 = dynamics_rows.fov_drift_bound(x, y, r, 1, c, own, vx, vy, e)
+    m2 = dynamics_rows.fov_drift_bound(x, y, r, -1, c, own, vx, vy, e)
+    m3 = dynamics_rows.distance_drift_bound(x, y, r, c, own)
+    turn = spread * abs(own.omega)
+    g1 = dynamics_rows.second_order_rhs(rhs[0], tau, m1, kappa, _dot(row1, own) + spread * own.omega, turn)
+    g2 = dynamics_rows.second_order_rhs(rhs[1], tau, m2, kappa, _dot(row2, own) + spread * own.omega, turn)
+    spread3 = 2.0 * r * math.hypot(own.vx, own.vy)
+    g3 = dynamics_rows.second_order_rhs(rhs[2], tau, m3, kappa, _dot(row3, own), spread3)
+    return g1, g2, g3

@@ -21,7 +21,7 @@ from .toml_io import dumps_toml, plain
 _RANGE_ROW_FIELDS = ("range_row", "gamma_r")
 #: The lag model's fields: written when cbf.dynamics = "lag" or they were set (a kinematic scenario resolves
 #: to the TOML it always did).
-_LAG_FIELDS = ("dynamics", "tau_v", "accel_max")
+_LAG_FIELDS = ("dynamics", "tau_v", "accel_max", "lag_gain")
 
 __all__ = [
     "DENSITY_KINDS",

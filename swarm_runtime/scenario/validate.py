@@ -133,6 +133,8 @@ def _cbf_value(key: str, raw: Any) -> Any:
         return fields.positive(raw, name)
     if key == "tau_v":
         return fields.positive(raw, name, " s")
+    if key == "lag_gain":
+        return fields.positive(raw, name)
     if key == "accel_max":
         return fields.positive(raw, name, " m/s^2")
     if key == "dynamics":

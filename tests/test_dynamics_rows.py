@@ -108,7 +108,7 @@ def test_the_bound_is_tight_for_a_still_pair_with_the_exact_neighbour() -> None:
     """A still drone, a still neighbour known exactly (e = 0), u = 0: the row's slack and the reference's
     psi_dot + psi / tau differ only by what the bound gives away (the neighbour's acceleration a_max k, the
     worst case the reference does not draw here), i.e. the bound is not loose elsewhere."""
-    p = dataclasses.replace(LAG, range_row=False)
+    p = dataclasses.replace(LAG, range_row=False, lag_gain=1.0)
     c = RowConstants.of(p)
     n = NeighborInput(1, 1.2, 0.4, 0.0, 0.0, 0.0, 0.0)
     rows = qp_build.robust_fov_rows([(0.0, n)], c, p, None, OwnTwist(0.0, 0.0, 0.0))
@@ -121,12 +121,14 @@ def test_the_bound_is_tight_for_a_still_pair_with_the_exact_neighbour() -> None:
 # ------------------------------------------------------------------------------------- closed loop
 
 
-def _chase(dynamics: str, *, tau_plant: float = 0.3, a_plant: float = 1.0, seconds: float = 12.0):
+def _chase(
+    dynamics: str, *, tau_plant: float = 0.3, a_plant: float = 1.0, seconds: float = 12.0, kappa: float = 3.0
+):
     """A drone at rest, hovering (u* = 0); a sensed drone 2 m behind it flies straight at it at v_max (the
     worst case realised). The plant lags (world-frame velocity tau_plant, acceleration limit a_plant, yaw
     rate 0.1 s). Returns (closest distance, statuses)."""
     dt, v_max = 0.02, 0.5
-    p = CbfParams(v_max=v_max, dynamics=dynamics, tau_v=0.3, accel_max=1.0)
+    p = CbfParams(v_max=v_max, dynamics=dynamics, tau_v=0.3, accel_max=1.0, lag_gain=kappa)
     f = FovCbf(p, robust=True)
     x = y = th = om = 0.0
     vw = [0.0, 0.0]
@@ -167,9 +169,10 @@ def test_the_lag_rows_keep_the_distance_where_the_kinematic_rows_lose_it() -> No
     velocity at once); the lag rows start fleeing early enough and stay feasible throughout."""
     D = CbfParams().safe_distance
     kinematic, _ = _chase("kinematic")
-    lag, statuses = _chase("lag")
     assert kinematic < D - 0.02
-    assert lag >= D and set(statuses) == {"optimal"}
+    for kappa in (1.0, 3.0):
+        lag, statuses = _chase("lag", kappa=kappa)
+        assert lag >= D and set(statuses) == {"optimal"}, (kappa, lag, statuses)
 
 
 def test_the_lag_rows_hold_on_a_faster_plant_than_modelled() -> None:

@@ -73,7 +73,8 @@ class CbfParams:
         uses it too, ``tracking.accel_max`` defaulting to it).
     lag_gain : float
         kappa: the HOCBF's second class-K function is ``(kappa / tau_v) psi`` (read with ``dynamics =
-        "lag"``; 1: the plant's own rate).
+        "lag"``; 1 is the plant's own rate, where the measured twist cancels from the rows; 3, the default,
+        relaxed half as many ticks in the closed loop, docs/results/speed-sweep.md).
     """
 
     beta_deg: float = 100.0
@@ -94,7 +95,7 @@ class CbfParams:
     dynamics: str = "kinematic"
     tau_v: float = 0.3
     accel_max: float = 1.0
-    lag_gain: float = 1.0
+    lag_gain: float = 3.0
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:

@@ -95,7 +95,7 @@ class RowConstants:
     detection_range: float = 6.0
     tau_v: float = 0.3
     accel_max: float = 1.0
-    lag_gain: float = 1.0
+    lag_gain: float = 3.0
 
     @classmethod
     def of(cls, params) -> RowConstants:
@@ -113,7 +113,7 @@ class RowConstants:
             detection_range=getattr(params, "detection_range", 6.0),
             tau_v=getattr(params, "tau_v", 0.3),
             accel_max=getattr(params, "accel_max", 1.0),
-            lag_gain=getattr(params, "lag_gain", 1.0),
+            lag_gain=getattr(params, "lag_gain", 3.0),
         )
 
 

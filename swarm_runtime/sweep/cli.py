@@ -91,6 +91,21 @@ def _print_table(summary_groups: list[dict[str, Any]]) -> None:
     Console(highlight=False).print(table)
 
 
+def _say_what_needs_physics(plan: list) -> None:
+    """Name the runs whose plant is crazyflow when the optional extra ``physics`` is not installed: they run
+    and fail with that reason in their rows; the others are unaffected."""
+    import importlib.util
+
+    needing = [spec for spec in plan if spec.needs_physics]
+    if needing and importlib.util.find_spec("crazyflow") is None:
+        cells = sorted({spec.level or spec.variant for spec in needing})
+        _err(
+            f"{len(needing)} of {len(plan)} runs ({', '.join(cells)}) fly the crazyflow plant, which needs the "
+            "optional extra `physics` (pip install -e '.[physics]'); crazyflow is not installed here, so their "
+            "rows will say so (status error) and every other run goes on"
+        )
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``swarm sweep``: see the module docstring for the exit codes."""
     import json
@@ -112,6 +127,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except SwarmError as exc:  # no feasible start (a room too small for the drone count)
         _err(f"bad sweep file: starts: {exc}")
         return 2
+    _say_what_needs_physics(plan)
     workers = args.workers or os.cpu_count() or 1
     where = f"Dask at {args.dask}" if args.dask else f"{workers} worker(s)"
     engine = "distributed (swarm run)" if args.distributed else "in-process"

@@ -139,6 +139,12 @@ class RunSpec:
     level: str = ""
 
     @property
+    def needs_physics(self) -> bool:
+        """Whether the run's plant is crazyflow, which needs the optional extra ``physics``."""
+        plant = tomllib.loads(self.scenario_toml).get("plant", {})
+        return isinstance(plant, dict) and plant.get("kind") == "crazyflow"
+
+    @property
     def name(self) -> str:
         """``<variant>[-<level>]-n<N>-s<seed>``: the run's label and file stem."""
         label = f"{self.variant}-{self.level}" if self.level else self.variant

@@ -290,10 +290,12 @@ def test_a_bad_lag_field_exits_2_naming_it(tmp_path, line: str, field: str) -> N
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(120)
-def test_a_lag_recording_verifies_exactly(tmp_path) -> None:
-    """swarm run on a lag-rows scenario (kinematic plant: the twist is the last command), then swarm verify
-    re-runs the dynamics-aware controllers: |du| = 0, and every cmd carries qp.twist."""
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("plant", ["", '[plant]\nkind = "lag"\ntau_v = 0.3\n'])
+def test_a_lag_recording_verifies_exactly(tmp_path, plant: str) -> None:
+    """swarm run on a lag-rows scenario, on the kinematic plant (the twist is the last command) and on the
+    lag plant (the detections' measured twist), then swarm verify re-runs the dynamics-aware controllers:
+    |du| = 0, and every cmd carries qp.twist: the detections' twist when they have one."""
     text = (
         load_scenario("paper-validation")
         .to_toml()
@@ -301,11 +303,18 @@ def test_a_lag_recording_verifies_exactly(tmp_path) -> None:
         .replace("v_max = 0.1", "v_max = 0.5")
     )
     path = tmp_path / "lag.toml"
-    path.write_text(text)
-    rec_path = record_run(tmp_path, str(path), 1)
-    rec = Recording.open(rec_path)
+    path.write_text(text + "\n" + plant)
+    rec = Recording.open(record_run(tmp_path, str(path), 1))
     report = verify_recording(rec, tolerance=0.0)
     assert report.ok, report.failure_reason()
     assert all(d.max_du == 0.0 and d.compared > 0 for d in report.drones.values())
-    cmds = [m.decode() for m in rec.messages() if m.kind == "cmd"]
-    assert cmds and all(c.qp.twist is not None and c.qp.inputs is not None for c in cmds)
+    twists = {}
+    for m in rec.messages():
+        if m.kind == "detections":
+            det = m.decode()
+            twists[(m.topic.split("/")[-2], det.tick)] = det.twist
+    cmds = [(m.topic.split("/")[-2], m.decode()) for m in rec.messages() if m.kind == "cmd"]
+    assert cmds and all(c.qp.twist is not None and c.qp.inputs is not None for _, c in cmds)
+    if plant:
+        assert all(c.qp.twist == twists[(d, c.tick)] for d, c in cmds)
+        assert any(c.qp.twist != (0.0, 0.0, 0.0) for _, c in cmds)

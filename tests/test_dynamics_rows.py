@@ -280,6 +280,7 @@ def test_lag_fields_round_trip_and_set_the_estimators_bound() -> None:
         ('dynamics = "second-order"', "cbf.dynamics"),
         ("tau_v = 0.0", "cbf.tau_v"),
         ("accel_max = -1", "cbf.accel_max"),
+        ('dynamics = "lag"\ntau_v = 0.05', "cbf.lag_gain"),  # kappa / tau_v faster than the tick
     ],
 )
 def test_a_bad_lag_field_exits_2_naming_it(tmp_path, line: str, field: str) -> None:

@@ -316,6 +316,14 @@ def _parse_scenario(data: Mapping[str, Any], default_name: str | None) -> Scenar
     mode = fields.choice(data.get("mode", DEFAULT_MODE), "mode", MODES)
     world = _parse_world(data.get("world", {}))
     cbf_enabled, cbf = _parse_cbf(data.get("cbf", {}))
+    if cbf.lag and cbf.lag_gain * dt > cbf.tau_v:
+        # psi_dot >= -(kappa / tau_v) psi sampled once a tick: a rate past 1 / dt overshoots (the rows chase
+        # their own last answer and the QP turns infeasible).
+        raise ScenarioError(
+            "cbf.lag_gain",
+            f"kappa = {cbf.lag_gain} makes the rows' rate kappa / tau_v = {cbf.lag_gain / cbf.tau_v:.3g} /s faster "
+            f"than the tick 1 / dt = {1.0 / dt:.3g} /s: lower it or raise cbf.tau_v to >= {cbf.lag_gain * dt:.3g} s",
+        )
     task_raw = data.get("task", {})
     task = _parse_task(task_raw, "task", world.bounds, require_goal=False)
     return Scenario(

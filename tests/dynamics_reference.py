@@ -5,7 +5,8 @@ position, the own measured twist, the neighbour's world velocity and acceleratio
 lag model ``v_w' = (R(theta) u_xy - v_w) / tau``, ``theta' = omega``, ``omega' = (u_omega - omega) / tau`` is
 integrated with RK4 a few microseconds either way, the neighbour moves with constant acceleration, the barrier
 h is computed from the world positions, and ``psi = h_dot + alpha(h)`` and ``psi_dot`` by central finite
-differences. The HOCBF condition is ``psi_dot + (kappa / tau) psi >= 0``.
+differences. The HOCBF condition is ``psi_dot + alpha_2(psi) >= 0``, ``alpha_2(psi) = (kappa / tau) psi`` for
+``psi >= 0`` and ``psi / tau`` below.
 """
 
 from __future__ import annotations
@@ -81,4 +82,5 @@ def hocbf_value(kind, p, twist, u, vj, aj, tau, params, kappa: float = 1.0) -> f
         return (hs[k + 1] - hs[k - 1]) / (2 * d) + alpha(kind, hs[k], gf, gs, gr)
 
     psi_dot = (psi(1) - psi(-1)) / (2 * d)
-    return psi_dot + kappa * psi(0) / tau
+    value = psi(0)  # alpha_2: (kappa / tau) psi for psi >= 0, psi / tau below
+    return psi_dot + (kappa if value >= 0.0 else 1.0) * value / tau

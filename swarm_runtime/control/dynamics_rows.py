@@ -57,22 +57,23 @@ def second_order_rhs(
     own_rate: float = 0.0,
     own_spread: float = 0.0,
 ) -> float:
-    """The HOCBF row's right-hand side: ``b = kappa b_kin + (1 - kappa) L + |kappa - 1| S - tau M``.
+    """The HOCBF row's right-hand side: ``b = b_kin - (kappa - 1) max(L^ - S - b_kin, 0) - tau M``.
 
-    ``psi = h_dot(v, omega, v_j) + alpha(h) = A_c (v, omega) + grad h . v_j + alpha(h)``, and
-    ``psi_dot + (kappa / tau) psi >= 0`` with ``v' = (u_xy - v) / tau``, ``omega' = (u_omega - omega) / tau``
-    reads ``(A_c u - A_c (v, omega)) / tau + D + (kappa / tau) psi >= 0``, times tau
-    ``A_c u >= (1 - kappa) A_c (v, omega) - kappa (grad h . v_j + alpha(h)) - tau D``. ``b_kin`` bounds
-    ``-alpha(h) - grad h . v_j`` (the kinematic row's right-hand side, worst-case or estimated, over the
-    disc), ``M <= D``, ``L = A_c(p^) (v, omega)`` (the own term at the disc's centre) and ``S`` bounds
-    ``|A_c(p) (v, omega) - L|`` over the disc. With ``kappa = 1`` (the plant's own rate) the measured twist
-    cancels: ``b = b_kin - tau M``.
+    ``psi = h_dot(v, omega, v_j) + alpha(h) = A_c (v, omega) + grad h . v_j + alpha(h)``; the row is
+    ``psi_dot + alpha_2(psi) >= 0`` with the extended class-K ``alpha_2(psi) = (kappa / tau) psi`` for
+    ``psi >= 0`` and ``psi / tau`` below (kappa >= 1: the rows recover a violated psi at the plant's own
+    rate, and use the slack of a satisfied one faster). With ``v' = (u_xy - v) / tau``,
+    ``omega' = (u_omega - omega) / tau``, times tau: ``A_c u >= L - tau alpha_2(psi) - tau D`` with
+    ``L = A_c (v, omega)``. ``psi >= L - b_kin`` (``b_kin`` bounds ``-alpha(h) - grad h . v_j``: the kinematic
+    row's right-hand side, worst-case or estimated, over the disc), and ``L - tau alpha_2(L - b_kin) = b_kin
+    - (kappa - 1) max(L - b_kin, 0)`` does not increase with L, so over the disc (``|L - L^| <= S``, ``L^``
+    the own term at the disc's centre) its largest value is at ``L^ - S``. ``M <= D``. With ``kappa = 1``
+    the measured twist cancels: ``b = b_kin - tau M``.
     """
-    if kappa == 1.0:
+    slack = own_rate - own_spread - rhs_kinematic
+    if kappa == 1.0 or slack <= 0.0:
         return rhs_kinematic - tau * drift_bound
-    return (
-        kappa * rhs_kinematic + (1.0 - kappa) * own_rate + abs(kappa - 1.0) * own_spread - tau * drift_bound
-    )
+    return rhs_kinematic - (kappa - 1.0) * slack - tau * drift_bound
 
 
 def fov_drift_bound(

@@ -72,9 +72,9 @@ class CbfParams:
         The neighbours' acceleration bound, m/s^2 (read with ``dynamics = "lag"``; the estimator's bound
         uses it too, ``tracking.accel_max`` defaulting to it).
     lag_gain : float
-        kappa: the HOCBF's second class-K function is ``(kappa / tau_v) psi`` (read with ``dynamics =
-        "lag"``; 1 is the plant's own rate, where the measured twist cancels from the rows; 3, the default,
-        relaxed half as many ticks in the closed loop, docs/results/speed-sweep.md).
+        kappa >= 1: the HOCBF's second class-K function is ``(kappa / tau_v) psi`` for ``psi >= 0`` and
+        ``psi / tau_v`` below (read with ``dynamics = "lag"``; 1 is the plant's own rate, where the measured
+        twist cancels from the rows; docs/explanation/dynamics-rows.md).
     """
 
     beta_deg: float = 100.0
@@ -118,6 +118,8 @@ class CbfParams:
             "lag_gain",
         ):
             positive(name)
+        if self.lag_gain < 1.0:
+            raise ParameterError(f"lag_gain must be >= 1, got {self.lag_gain!r}")
         if not isinstance(self.range_row, bool):
             raise ParameterError(f"range_row must be true or false, got {self.range_row!r}")
         if (

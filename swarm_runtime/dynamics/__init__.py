@@ -27,7 +27,16 @@ from .lag import GUST_STREAM, Command3, LagParams, LagPlant, Pose, gust_step, la
 if TYPE_CHECKING:
     from swarm_runtime.scenario.plant import PlantConfig
 
-__all__ = ["GUST_STREAM", "DronePlant", "LagParams", "LagPlant", "PlantError", "build_plant", "gust_step", "lag_step"]
+__all__ = [
+    "GUST_STREAM",
+    "DronePlant",
+    "LagParams",
+    "LagPlant",
+    "PlantError",
+    "build_plant",
+    "gust_step",
+    "lag_step",
+]
 
 
 class DronePlant(Protocol):

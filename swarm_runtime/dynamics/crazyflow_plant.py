@@ -67,7 +67,9 @@ def load_crazyflow() -> ModuleType:
     if "crazyflow" in sys.modules:
         return sys.modules["crazyflow"]
     if importlib.util.find_spec("crazyflow") is None:  # not installed: say that first, whatever else is wrong
-        raise PlantError(f"the crazyflow plant needs the optional extra `physics`: {_INSTALL} (not installed)")
+        raise PlantError(
+            f"the crazyflow plant needs the optional extra `physics`: {_INSTALL} (not installed)"
+        )
     if "scipy" in sys.modules and os.environ.get("SCIPY_ARRAY_API") != "1":
         raise PlantError(
             "the crazyflow plant needs scipy's array API, which must be on before scipy is imported, and "

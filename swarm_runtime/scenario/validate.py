@@ -134,7 +134,12 @@ def _cbf_value(key: str, raw: Any) -> Any:
     if key == "tau_v":
         return fields.positive(raw, name, " s")
     if key == "lag_gain":
-        return fields.positive(raw, name)
+        gain = fields.positive(raw, name)
+        if gain < 1.0:
+            raise ScenarioError(
+                name, f"must be >= 1 (kappa / tau_v no slower than the plant), got {fields.show(raw)}"
+            )
+        return gain
     if key == "accel_max":
         return fields.positive(raw, name, " m/s^2")
     if key == "dynamics":

@@ -98,6 +98,7 @@ nav:
       - explanation/range-row.md
       - explanation/sensing.md
       - explanation/plants.md
+      - explanation/dynamics-rows.md
       - explanation/timing.md
       - explanation/compiled-kernels.md
       - explanation/architecture.md
@@ -134,6 +135,7 @@ nav:
       - Live view: results/live-view.md
       - Faults, hostile input, access, multi-host: results/robustness.md
       - Plants with dynamics: results/plants.md
+      - The speed sweep: results/speed-sweep.md
       - Hardware tests: results/hardware-tests.md
       - Fake flights that hold: results/fly-hold.md
   - Limitations: limitations.md

@@ -155,7 +155,6 @@ MAX_MODULE_LINES = 550
 #: Modules over the limit that another engineer is splitting now (issue 23); the lead empties this at merge.
 #: An entry that is no longer over the limit fails the test, so the list cannot go stale.
 BEING_SPLIT = {
-    "swarm_runtime.control.cbf": "branch rows",
 }
 
 

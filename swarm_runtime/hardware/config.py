@@ -224,6 +224,20 @@ def _parse(data: Mapping[str, Any], default_name: str | None) -> HardwareConfig:
     )
 
 
+def _fake_mocap_options(options: dict[str, str]) -> None:
+    """``system = "fake"``: ``port`` (a loopback UDP port, as a string) and optionally ``host``."""
+    for key in options:
+        if key not in ("port", "host"):
+            raise ScenarioError(f"source.options.{key}", 'unknown for system = "fake"; known: port, host')
+    port = options.get("port")
+    if port is None:
+        raise ScenarioError("source.options.port", 'missing: system = "fake" needs the UDP port the fakes send to')
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ScenarioError("source.options.port", f"must be a port number 1..65535 (a string), got {port!r}")
+    if options.get("host", "127.0.0.1") not in ("127.0.0.1", "localhost"):
+        raise ScenarioError("source.options.host", f"a fake mocap stream is loopback only, got {options['host']!r}")
+
+
 def _source(value: Any) -> SourceConfig:
     fields.table(value, "source", _SOURCE_FIELDS)
     if "kind" not in value:
@@ -241,6 +255,8 @@ def _source(value: Any) -> SourceConfig:
     pairs = []
     for key, option in options.items():
         pairs.append((key, fields.string(option, fields.join("source.options", key))))
+    if system == "fake":
+        _fake_mocap_options(dict(pairs))
     return SourceConfig(kind=kind, system=system, options=tuple(sorted(pairs)))
 
 

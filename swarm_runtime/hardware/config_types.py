@@ -34,8 +34,9 @@ __all__ = [
 SOURCE_KINDS = ("mocap", "mavlink")
 SINK_KINDS = ("mavlink", "crazyflie")
 AUTOPILOTS = ("px4", "ardupilot")
-#: The motioncapture backends built into its wheel.
-MOCAP_SYSTEMS = ("vicon", "optitrack", "qualisys", "vrpn", "mock")
+#: The motioncapture backends built into its wheel, and ``"fake"``: the fake vehicles' own stream of their
+#: true poses (:mod:`swarm_runtime.hardware.fake_mocap`, for rehearsals on loopback).
+MOCAP_SYSTEMS = ("vicon", "optitrack", "qualisys", "vrpn", "mock", "fake")
 #: pymavlink connection strings accepted as an endpoint: ``udpin:HOST:PORT`` and the like, or a serial
 #: device ``/dev/ttyACM0`` with an optional ``,BAUD``.
 ENDPOINT_KINDS = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")

@@ -77,11 +77,15 @@ class MocapSource:
     def from_config(cls, hw: HardwareConfig) -> MocapSource:
         """The source of a hardware file."""
         assert hw.source.system is not None  # the validator saw to it
+        connect = None
+        if hw.source.system == "fake":  # the fake vehicles' stream of their true poses
+            from .fake_mocap import connect
         return cls(
             {d.id: d.body for d in hw.drones if d.body is not None},
             hw.source.system,
             hw.source.options_map,
             hw.mocap_to_room,
+            connect=connect,
         )
 
     def start(self) -> None:
@@ -130,6 +134,10 @@ class MocapSource:
             self._thread.join(timeout=2.0)
             if self._thread.is_alive():
                 log.warning("mocap reader still waiting for a frame; left to die with the process")
+            else:
+                closer = getattr(self._mc, "close", None)  # the fake stream's socket
+                if callable(closer):
+                    closer()
             self._thread = None
         self._mc = None
 

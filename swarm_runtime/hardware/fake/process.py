@@ -21,6 +21,7 @@ from swarm_runtime.hardware.base import HardwareError
 from swarm_runtime.hardware.fake_options import FakeOptions, add_fake_arguments, options_from_args
 
 from .link import PortInUseError
+from .mocap_stream import MocapStreamer
 from .params import copter_params, px4_params
 from .protocol import FakeVehicle
 
@@ -118,6 +119,7 @@ def run_fakes(
     report = threading.Event()
     failsafe = threading.Event()
     vehicles: list[FakeVehicle] = []
+    streamer: MocapStreamer | None = None
     previous: dict[int, Any] = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -141,6 +143,13 @@ def run_fakes(
             print(f"fake vehicle: drone {drone_id}, sysid {link.system_id}, {hw.mavlink.autopilot} ({estimator}), "
                   f"{where}, at ({x:.2f}, {y:.2f}, {theta * 57.29577951308232:.0f} deg) on the ground",
                   file=sys.stderr)  # fmt: skip
+        if hw.source.kind == "mocap" and hw.source.system == "fake":  # the fakes play the mocap system too
+            opts = hw.source.options_map
+            bodies = {d.id: d.body for d in hw.drones if d.body is not None}
+            streamer = MocapStreamer(vehicles, bodies, int(opts["port"]), host=opts.get("host", "127.0.0.1"))
+            streamer.start()
+            print(f"fake mocap: true poses of {len(streamer.vehicles)} vehicles at {streamer.rate:.0f} Hz to "
+                  f"{opts.get('host', '127.0.0.1')}:{opts['port']}", file=sys.stderr)  # fmt: skip
         _emit("fake_ready", vehicles=[{"drone": v.drone, "endpoint": v.endpoint} for v in vehicles])
         while not stop.wait(0.1):
             if report.is_set():
@@ -158,10 +167,13 @@ def run_fakes(
         print(f"swarm hardware fake: {exc}", file=sys.stderr)
         return 1
     finally:
+        if streamer is not None:
+            streamer.stop()
         for v in vehicles:
             v.stop()
         if vehicles:
-            _emit("fake_status", vehicles=[v.status() for v in vehicles], final=True)
+            extra = {"mocap": streamer.status()} if streamer is not None else {}
+            _emit("fake_status", vehicles=[v.status() for v in vehicles], final=True, **extra)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 

@@ -240,6 +240,11 @@ class FakeVehicle:
         with self._lock:
             self.model.demand_failsafe(time.monotonic(), reason)
 
+    def true_pose(self) -> tuple[float, float, float, float]:
+        """Where it truly is (not its estimate): room ``(x, y, theta, z)``, as a mocap sees it."""
+        with self._lock:
+            return ned_to_room(NedOrigin(), *self.model.pos, self.model.yaw)
+
     def status(self) -> dict[str, Any]:
         """What it received, did and is (room frame: ``pose`` its true one, ``estimate`` its own)."""
         with self._lock:

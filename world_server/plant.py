@@ -154,6 +154,10 @@ class HardwarePlant:
         self.source.start()
         if self.sink is not self.source:
             self.sink.start()
+        if getattr(self.sink, "forward_mocap", "off") != "off" and hasattr(self.source, "on_frame"):
+            # each fresh mocap frame into the estimators as it arrives (the mocap rate), not once a tick;
+            # the tick's own forward_poses still keeps the height hold's mocap height
+            self.source.on_frame = self.sink.forward_poses
         log.info(
             "hardware: poses from %s, commands to %s%s",
             self.source.name,

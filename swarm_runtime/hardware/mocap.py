@@ -72,6 +72,9 @@ class MocapSource:
         self._thread: threading.Thread | None = None
         self._mc: Any = None
         self._error: str | None = None
+        #: Called from the reader thread with each frame's fresh samples (e.g. the MAVLink sink's
+        #: ``forward_poses``, which is safe from any thread), so that they leave at the mocap rate.
+        self.on_frame: Callable[[dict[int, PoseSample]], None] | None = None
 
     @classmethod
     def from_config(cls, hw: HardwareConfig) -> MocapSource:
@@ -172,3 +175,9 @@ class MocapSource:
                 for name in bodies:
                     self._seen[name] = now
                 self._samples.update(samples)
+            on_frame = self.on_frame
+            if on_frame is not None and samples:
+                try:
+                    on_frame(samples)
+                except Exception as exc:  # noqa: BLE001 - a failed forward must not stop the reader
+                    log.error("mocap: forwarding a frame: %s", exc)

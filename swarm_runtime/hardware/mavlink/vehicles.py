@@ -253,7 +253,8 @@ class MavlinkVehicles:
 
     def forward_poses(self, poses: Mapping[int, PoseSample]) -> None:
         """Keep the mocap heights for the height hold, and (``forward_mocap``) send each fresh mocap pose
-        into the vehicle's estimator."""
+        into the vehicle's estimator. Safe from any thread (a mocap reader calls it per frame: see
+        :attr:`~swarm_runtime.hardware.mocap.MocapSource.on_frame`)."""
         out = []
         with self._lock:
             for drone, pose in poses.items():

@@ -32,7 +32,12 @@ def _fake_map(**options: str) -> dict:
 def test_a_frame_round_trips_and_a_malformed_one_is_refused() -> None:
     bodies = decode_frame(encode_frame(1.5, {"a": (1.0, 2.0, 0.5, 1.0, 0.0, 0.0, 0.0)}))
     assert bodies["a"].position == (1.0, 2.0, 0.5) and bodies["a"].rotation.w == 1.0
-    for bad in (b"not json", b'{"t": 1}', b'{"bodies": {"a": [1, 2]}}', b'{"bodies": {"a": [1,2,3,1,0,0,"x"]}}'):
+    for bad in (
+        b"not json",
+        b'{"t": 1}',
+        b'{"bodies": {"a": [1, 2]}}',
+        b'{"bodies": {"a": [1,2,3,1,0,0,"x"]}}',
+    ):
         with pytest.raises(ValueError):
             decode_frame(bad)
 
@@ -51,7 +56,9 @@ def test_the_mocap_source_reads_the_stream_in_the_room_frame_and_hands_each_fram
             tx.sendto(b"garbage", ("127.0.0.1", port))  # dropped, the reader goes on
             send = encode_frame(0.0, {"fake_1": (2.0, 3.0, 1.0, math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)),
                                       "other": (0, 0, 0, 1, 0, 0, 0)})  # fmt: skip
-            got = wait_for(lambda: tx.sendto(send, ("127.0.0.1", port)) and src.latest().get(0), 5.0, "a pose")
+            got = wait_for(
+                lambda: tx.sendto(send, ("127.0.0.1", port)) and src.latest().get(0), 5.0, "a pose"
+            )
         assert (got.x, got.y, got.z, got.theta) == pytest.approx((2.0, 3.0, 1.0, yaw), abs=1e-9)
         assert got.source == "mocap" and set(src.bodies_seen()) == {"fake_1", "other"}
         assert frames and set(frames[0]) == {0}
@@ -79,11 +86,15 @@ def test_the_rehearsal_file_flies_fakes_on_their_own_mocap_with_forwarding() -> 
     hw = load_hardware("px4-mocap-fake")
     assert (hw.source.kind, hw.source.system, hw.sink.kind) == ("mocap", "fake", "mavlink")
     assert hw.mavlink.forward_mocap == "odometry" and hw.mavlink.autopilot == "px4"
-    assert all(d.body for d in hw.drones) and all(d.endpoint.startswith("udpout:127.0.0.1:") for d in hw.drones)
+    assert all(d.body for d in hw.drones) and all(
+        d.endpoint.startswith("udpout:127.0.0.1:") for d in hw.drones
+    )
 
 
 def test_the_streamer_sends_the_true_pose_not_the_estimate() -> None:
-    vehicle = FakeVehicle(1, f"udpin:127.0.0.1:{free_udp_port()}", (2.0, 3.0, 0.0), drone=0, estimator="vision")
+    vehicle = FakeVehicle(
+        1, f"udpin:127.0.0.1:{free_udp_port()}", (2.0, 3.0, 0.0), drone=0, estimator="vision"
+    )
     vehicle.start()
     port = free_udp_port()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:

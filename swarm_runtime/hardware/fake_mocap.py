@@ -129,5 +129,7 @@ def connect(system: str, options: Mapping[str, str]) -> FakeMocapConnection:
     try:
         port = int(options["port"])
     except (KeyError, ValueError):
-        raise HardwareError(f"fake mocap: options.port must be a port number, got {options.get('port')!r}") from None
+        raise HardwareError(
+            f"fake mocap: options.port must be a port number, got {options.get('port')!r}"
+        ) from None
     return FakeMocapConnection(host, port)

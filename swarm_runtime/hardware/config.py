@@ -13,7 +13,8 @@ File format::
 
     [source]                        # where poses come from
     kind = "mocap"                  # "mocap" | "mavlink" (the vehicles' own estimates)
-    system = "optitrack"            # mocap: a motioncapture backend: vicon | optitrack | qualisys | vrpn | mock
+    system = "optitrack"            # mocap: a motioncapture backend: vicon | optitrack | qualisys | vrpn | mock,
+    #                               # or "fake": the fake vehicles' own stream (options port, host)
     options = { hostname = "192.168.1.10" }   # mocap: strings, passed to motioncapture.connect
 
     [sink]                          # where commands go

@@ -1,5 +1,6 @@
 """Motion capture as a pose source, through ``motioncapture`` (libmotioncapture: vicon, optitrack,
-qualisys, vrpn, mock).
+qualisys, vrpn, mock), or the fake vehicles' own stream of their true poses (``system = "fake"``,
+:mod:`~swarm_runtime.hardware.fake_mocap`, for rehearsals on loopback).
 
 One daemon thread blocks in ``waitForNextFrame`` (which releases the GIL) and, for each mapped rigid body
 in the frame, turns its position and quaternion into a room pose through the hardware file's
@@ -7,6 +8,8 @@ mocap-to-room transform (:func:`~swarm_runtime.hardware.conversions.mocap_to_roo
 full room-frame orientation for a Crazyflie's external pose. An occluded or untracked body is missing
 from the frame: its drone keeps its last sample, which ages (``stamp`` is when it was received; the
 supervisor decides when it is stale). libmotioncapture exposes no timestamps or latency to Python.
+Each frame's fresh samples also go to :attr:`MocapSource.on_frame` when set (the world sets the MAVLink
+sink's ``forward_poses`` there when it forwards mocap, so that poses leave at the mocap rate).
 """
 
 from __future__ import annotations

@@ -232,11 +232,15 @@ def _fake_mocap_options(options: dict[str, str]) -> None:
             raise ScenarioError(f"source.options.{key}", 'unknown for system = "fake"; known: port, host')
     port = options.get("port")
     if port is None:
-        raise ScenarioError("source.options.port", 'missing: system = "fake" needs the UDP port the fakes send to')
+        raise ScenarioError(
+            "source.options.port", 'missing: system = "fake" needs the UDP port the fakes send to'
+        )
     if not port.isdigit() or not 1 <= int(port) <= 65535:
         raise ScenarioError("source.options.port", f"must be a port number 1..65535 (a string), got {port!r}")
     if options.get("host", "127.0.0.1") not in ("127.0.0.1", "localhost"):
-        raise ScenarioError("source.options.host", f"a fake mocap stream is loopback only, got {options['host']!r}")
+        raise ScenarioError(
+            "source.options.host", f"a fake mocap stream is loopback only, got {options['host']!r}"
+        )
 
 
 def _source(value: Any) -> SourceConfig:

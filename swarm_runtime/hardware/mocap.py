@@ -1,5 +1,6 @@
 """Motion capture as a pose source, through ``motioncapture`` (libmotioncapture: vicon, optitrack,
-qualisys, vrpn, mock).
+qualisys, vrpn, mock), or the fake vehicles' own stream of their true poses (``system = "fake"``,
+:mod:`~swarm_runtime.hardware.fake_mocap`, for rehearsals on loopback).
 
 One daemon thread blocks in ``waitForNextFrame`` (which releases the GIL) and, for each mapped rigid body
 in the frame, turns its position and quaternion into a room pose through the hardware file's
@@ -7,6 +8,8 @@ mocap-to-room transform (:func:`~swarm_runtime.hardware.conversions.mocap_to_roo
 full room-frame orientation for a Crazyflie's external pose. An occluded or untracked body is missing
 from the frame: its drone keeps its last sample, which ages (``stamp`` is when it was received; the
 supervisor decides when it is stale). libmotioncapture exposes no timestamps or latency to Python.
+Each frame's fresh samples also go to :attr:`MocapSource.on_frame` when set (the world sets the MAVLink
+sink's ``forward_poses`` there when it forwards mocap, so that poses leave at the mocap rate).
 """
 
 from __future__ import annotations
@@ -72,16 +75,23 @@ class MocapSource:
         self._thread: threading.Thread | None = None
         self._mc: Any = None
         self._error: str | None = None
+        #: Called from the reader thread with each frame's fresh samples (e.g. the MAVLink sink's
+        #: ``forward_poses``, which is safe from any thread), so that they leave at the mocap rate.
+        self.on_frame: Callable[[dict[int, PoseSample]], None] | None = None
 
     @classmethod
     def from_config(cls, hw: HardwareConfig) -> MocapSource:
         """The source of a hardware file."""
         assert hw.source.system is not None  # the validator saw to it
+        connect = None
+        if hw.source.system == "fake":  # the fake vehicles' stream of their true poses
+            from .fake_mocap import connect
         return cls(
             {d.id: d.body for d in hw.drones if d.body is not None},
             hw.source.system,
             hw.source.options_map,
             hw.mocap_to_room,
+            connect=connect,
         )
 
     def start(self) -> None:
@@ -130,6 +140,10 @@ class MocapSource:
             self._thread.join(timeout=2.0)
             if self._thread.is_alive():
                 log.warning("mocap reader still waiting for a frame; left to die with the process")
+            else:
+                closer = getattr(self._mc, "close", None)  # the fake stream's socket
+                if callable(closer):
+                    closer()
             self._thread = None
         self._mc = None
 
@@ -164,3 +178,9 @@ class MocapSource:
                 for name in bodies:
                     self._seen[name] = now
                 self._samples.update(samples)
+            on_frame = self.on_frame
+            if on_frame is not None and samples:
+                try:
+                    on_frame(samples)
+                except Exception as exc:  # noqa: BLE001 - a failed forward must not stop the reader
+                    log.error("mocap: forwarding a frame: %s", exc)

@@ -91,6 +91,7 @@ nav:
       - how-to/hardware-backends.md
       - how-to/fake-vehicles.md
       - how-to/crazyflie.md
+      - how-to/px4-mocap-rehearsal.md
   - Explanation:
       - explanation/index.md
       - explanation/method.md

@@ -12,11 +12,28 @@ from collections.abc import Sequence
 from typing import Any
 
 from swarm_runtime.control.cbf import CbfParams, FovCbf
+from swarm_runtime.control.coverage import Density
 from swarm_runtime.control.kernels.warm import warm_up
 from swarm_runtime.control.neighbor_inputs import NeighborInputs
 from swarm_runtime.control.tasks import desired_input
 from swarm_runtime.control.tracking import TrackingParams
 from swarm_runtime.control.types import Command, Detections, QpReport
+from swarm_runtime.errors import ParameterError
+
+
+def kernel_groups(task: Any, cbf: CbfParams) -> tuple[str, ...]:
+    """The groups of compiled kernels (:data:`swarm_runtime.control.kernels.warm.GROUPS`) a controller of
+    this task and these CBF parameters calls: the coverage task's density (``uniform`` or ``gaussian``)
+    and ``fewest-edges`` with that relaxation."""
+    groups: list[str] = []
+    if getattr(task, "kind", None) == "coverage":
+        try:
+            groups.append(Density.of(getattr(task, "density", None)).kind)
+        except ParameterError:  # a bad density is the first tick's error, as it always was
+            groups.append("uniform")
+    if cbf.relaxation == "fewest-edges":
+        groups.append("fewest-edges")
+    return tuple(groups)
 
 
 class DroneController:
@@ -56,9 +73,10 @@ class DroneController:
         tracking: TrackingParams | None = None,
         dt: float = 0.02,
     ) -> None:
-        # The compiled kernels loaded now (or compiled once, under a lock): an agent builds its controller
-        # before it says it is ready, so the first tick does not pay the loading (0.3-1.3 s).
-        warm_up()
+        # The compiled kernels this controller calls loaded now (or compiled once, under a lock): an agent
+        # builds its controller before it says it is ready, so the first tick does not pay the loading
+        # (0.2-1.3 s); only those it calls, since each further group costs 10-35 ms more of start-up.
+        warm_up(kernel_groups(task, cbf))
         self.task = task
         self.bounds = bounds
         self.cbf_enabled = cbf_enabled

@@ -402,8 +402,8 @@ def cell_moments(
     """
     dens = Density.of(density)
     if dens.kind == "uniform" and kernels.COMPILED:  # the same arithmetic, compiled (kernels.cell)
-        if not warm.READY:
-            warm.warm_up()
+        if "uniform" not in warm.WARM:
+            warm.warm_up(("uniform",))
         ox, oy, r = float(p[0]), float(p[1]), float(sensing_radius)
         nbrs = np.array(neighbors, dtype=float).reshape(-1, 2)
         found, mass, mx, my, second = uniform_cell_moments(
@@ -413,8 +413,8 @@ def cell_moments(
             return CellMoments(0.0, (ox, oy), 0.0)
         return CellMoments(mass, (mx + ox * mass, my + oy * mass), second)
     if dens.kind == "gaussian" and kernels.COMPILED:  # numpy's arithmetic and order, compiled
-        if not warm.READY:
-            warm.warm_up()
+        if "gaussian" not in warm.WARM:
+            warm.warm_up(("gaussian",))
         ox, oy, r = float(p[0]), float(p[1]), float(sensing_radius)
         sigma = dens.sigma
         found, mass, mx, my, second = gaussian_cell_moments(
@@ -467,8 +467,8 @@ def coverage_command_body(
     """
     dens = density if type(density) is Density else Density.of(density)
     if dens.kind == "uniform" and kernels.COMPILED:
-        if not warm.READY:
-            warm.warm_up()
+        if "uniform" not in warm.WARM:
+            warm.warm_up(("uniform",))
         r = float(sensing_radius)
         return uniform_coverage_command(
             float(pose[0]),

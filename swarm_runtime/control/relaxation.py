@@ -334,8 +334,8 @@ def least_l1_slacks(
     """
     if not kernels.COMPILED:
         return least_l1_slacks_numpy(hard_rows, hard_g, soft_rows, soft_g, weights, u_star, H, v_fixed)
-    if not warm.READY:
-        warm.warm_up()
+    if "fewest-edges" not in warm.WARM:
+        warm.warm_up(("fewest-edges",))
     S = np.array(soft_rows, dtype=float).reshape(-1, 3)
     slacks, u = np.empty(S.shape[0]), np.empty(3)
     fixed = v_fixed is not None

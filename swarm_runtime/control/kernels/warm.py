@@ -1,45 +1,93 @@
-"""Loading the compiled kernels once per process, before the first tick needs them.
+"""Loading the compiled kernels a process uses, once, before the first tick needs them.
 
-A kernel's first call in a process loads it from numba's on-disk cache (0.3-0.5 s, most of it numba's own
-set-up), or compiles it when no process has yet (about 17 s of CPU for all of them). :func:`warm_up` does
-that for every kernel at once, under :func:`~swarm_runtime.control.kernels.compile_lock`, so that an agent
-pays it while it starts (``DroneController`` calls it) and not at its first tick, and so that a dozen
-processes started together compile once.
+A kernel's first call in a process loads it from numba's on-disk cache, or compiles it when no process has
+yet (about 17 s of CPU for all of them). The first kernel a process loads pays numba's set-up (its
+implementation registries, 0.2-0.3 s: :func:`~swarm_runtime.control.kernels.numba_setup.deferred_blas_check`
+keeps scipy.linalg out of it); each further kernel costs 10-35 ms. :func:`warm_up` loads the kernels of the
+groups it is given (:data:`GROUPS`) under :func:`~swarm_runtime.control.kernels.compile_lock`, so that an
+agent pays it while it starts (``DroneController`` calls it with the groups its task and relaxation use)
+and not at its first tick, and so that a dozen processes started together compile once. A kernel called
+before its group was warmed warms its group there and then (the same results, only later).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
-from swarm_runtime.control.kernels import COMPILED, cell, compile_lock, gaussian, vertices
+from swarm_runtime.control.kernels import COMPILED, compile_lock, numba_setup
 
-#: True once :func:`warm_up` has run in this process.
-READY = False
+#: The kernel groups: ``uniform`` (the uniform-density cell and coverage command), ``gaussian`` (the
+#: Gaussian-density cell moments), ``fewest-edges`` (the enumeration of ``relaxation = "fewest-edges"``).
+GROUPS = ("uniform", "gaussian", "fewest-edges")
+
+#: The groups loaded in this process so far (every group at once without numba: nothing to load).
+WARM: set[str] = set(GROUPS) if not COMPILED else set()
+
+#: True once every group is loaded (:func:`warm_up` without arguments).
+READY = not COMPILED
 
 
-def warm_up() -> None:
-    """Load every kernel (compiling and caching them first if no process has yet), by calling each once
-    on a small problem. Idempotent; a no-op without numba. A process that runs the controller calls it
-    before it says it is ready (the first call of a kernel otherwise pays its loading, 0.3-0.5 s)."""
-    global READY
-    if READY or not COMPILED:
-        READY = True
-        return
-    with compile_lock():
-        room = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]])
-        cell.uniform_coverage_command(
-            2.0, 2.0, 0.1, np.array([[1.0, 1.0, 0.5]]), room, 3.0, 18.0, 4.5, 81.0, 0.5
-        )
-        cell.uniform_cell_moments(2.0, 2.0, np.array([[3.0, 2.5]]), room, 3.0, 18.0, 4.5, 81.0)
-        gl = np.array([0.1, 0.5, 0.9]), np.array([0.3, 0.4, 0.3])
-        gaussian.gaussian_cell_moments(
-            2.0, 2.0, np.array([[3.0, 2.5]]), room, 3.0, 7.0, 3.0, 1.0, 0.5, *gl, 3.0, 0.785, 64
+def _uniform() -> None:
+    from swarm_runtime.control.kernels import cell
+
+    room = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]])
+    cell.uniform_coverage_command(2.0, 2.0, 0.1, np.array([[1.0, 1.0, 0.5]]), room, 3.0, 18.0, 4.5, 81.0, 0.5)
+    cell.uniform_cell_moments(2.0, 2.0, np.array([[3.0, 2.5]]), room, 3.0, 18.0, 4.5, 81.0)
+
+
+def _gaussian() -> None:
+    from swarm_runtime.control.kernels import gaussian
+
+    room = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]])
+    gl = np.array([0.1, 0.5, 0.9]), np.array([0.3, 0.4, 0.3])
+    gaussian.gaussian_cell_moments(
+        2.0, 2.0, np.array([[3.0, 2.5]]), room, 3.0, 7.0, 3.0, 1.0, 0.5, *gl, 3.0, 0.785, 64
+    )  # fmt: skip
+
+
+def _fewest_edges() -> None:
+    from swarm_runtime.control.kernels import vertices
+
+    box = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+    one = np.ones(1)
+    for fixed in (False, True):
+        vertices.least_l1_vertex(
+            box, -np.ones(6), np.array([[1.0, 0.2, 0.1]]), 2 * one, one, np.zeros(3), np.ones(3),
+            fixed, 0.0, 0.0, np.empty(1), np.empty(3),
         )  # fmt: skip
-        box = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
-        one = np.ones(1)
-        for fixed in (False, True):
-            vertices.least_l1_vertex(
-                box, -np.ones(6), np.array([[1.0, 0.2, 0.1]]), 2 * one, one, np.zeros(3), np.ones(3),
-                fixed, 0.0, 0.0, np.empty(1), np.empty(3),
-            )  # fmt: skip
-    READY = True
+
+
+_LOADERS = {"uniform": _uniform, "gaussian": _gaussian, "fewest-edges": _fewest_edges}
+
+
+def warm_up(groups: Iterable[str] | None = None) -> None:
+    """Load the kernels of ``groups`` (every group when None), compiling and caching them first if no
+    process has yet, by calling each once on a small problem. Idempotent per group; a no-op without numba.
+
+    A process that runs the controller calls it before it says it is ready, with the groups its
+    controller uses (:meth:`DroneController.__init__ <swarm_runtime.control.controller.DroneController>`):
+    the first call of a kernel otherwise pays its loading. Even with no group, numba's set-up (the larger
+    part of the cost) is paid here, by loading the smallest kernel: a controller whose relaxation first
+    runs mid-flight must not stall its tick for it.
+
+    Raises
+    ------
+    ValueError
+        A group not in :data:`GROUPS`.
+    """
+    global READY
+    wanted = list(GROUPS) if groups is None else list(dict.fromkeys(groups))
+    unknown = [g for g in wanted if g not in _LOADERS]
+    if unknown:
+        raise ValueError(f"unknown kernel groups {unknown}; expected some of {GROUPS}")
+    if not wanted and not WARM:
+        wanted = ["fewest-edges"]  # numba's registries loaded by the cheapest kernel
+    todo = [g for g in wanted if g not in WARM]
+    if todo:
+        with compile_lock(), numba_setup.deferred_blas_check():
+            for group in todo:
+                _LOADERS[group]()
+                WARM.add(group)
+    READY = WARM.issuperset(GROUPS)

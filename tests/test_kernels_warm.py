@@ -89,7 +89,7 @@ def test_warm_up_rejects_an_unknown_group_and_is_idempotent():
     with pytest.raises(ValueError, match="unknown kernel groups"):
         warm.warm_up(("quadratic",))
     warm.warm_up()
-    assert warm.READY and warm.WARM == set(warm.GROUPS)
+    assert warm.READY and set(warm.GROUPS) == warm.WARM
     warm.warm_up(("uniform",))  # nothing left to load
     assert warm.READY
 

@@ -7,7 +7,8 @@ compiled kernels this loads them from the on-disk cache: ``kernels.warm_up`` in 
 constructor) and answers one detections message: the time from the interpreter's start to that first
 command, which is what a spawned agent pays before its first tick, and what a sweep worker pays before
 its first run. The process's wall time (``time.perf_counter`` around ``subprocess.run``) and its CPU
-(``RUSAGE_CHILDREN``). Medians [min, max] over ``--repeats``; the difference to each baseline per repeat.
+(``RUSAGE_CHILDREN``). Medians [min, max] over ``--repeats``; the difference of wall and of CPU to each
+baseline within each repeat (the trees run one after the other in every repeat, so a load spike hits all).
 The kernels' cache must be warm (run the tests, or this benchmark once): a cold cache is a compile, see
 ``docs/explanation/compiled-kernels.md``.
 """
@@ -64,13 +65,17 @@ def main() -> None:
             print(
                 f"[{rep + 1}/{args.repeats}] {label:8s} wall {rows[label][-1][0]:.3f} s cpu {rows[label][-1][1]:.3f} s"
             )
-    print("\n| tree | start to first command, wall s | CPU s | this - tree, wall s (same repeat) |")
-    print("|---|---|---|---|")
+    print(
+        "\n| tree | start to first command, wall s | CPU s "
+        "| this - tree, wall s (same repeat) | this - tree, CPU s (same repeat) |"
+    )
+    print("|---|---|---|---|---|")
     for label, vals in rows.items():
-        diff = ""
+        dwall = dcpu = ""
         if label != "this":
-            diff = fmt([a[0] - b[0] for a, b in zip(rows["this"], vals, strict=True)])
-        print(f"| {label} | {fmt([v[0] for v in vals])} | {fmt([v[1] for v in vals])} | {diff} |")
+            dwall = fmt([a[0] - b[0] for a, b in zip(rows["this"], vals, strict=True)])
+            dcpu = fmt([a[1] - b[1] for a, b in zip(rows["this"], vals, strict=True)])
+        print(f"| {label} | {fmt([v[0] for v in vals])} | {fmt([v[1] for v in vals])} | {dwall} | {dcpu} |")
     print(f"\nload average at the end: {os.getloadavg()}")
 
 

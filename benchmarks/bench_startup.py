@@ -36,8 +36,11 @@ ctl.step(Detections(0, 0.0, (2.0, 2.0, 0.0), ((2, 1.0, 0.5),)))
 """
 
 
-def once(tree: Path) -> tuple[float, float]:
+def once(tree: Path, no_jit: bool = False) -> tuple[float, float]:
     env = {**os.environ, "PYTHONPATH": str(tree)}
+    env.pop("SWARM_NO_JIT", None)
+    if no_jit:  # the kernels as plain Python: numba never imported
+        env["SWARM_NO_JIT"] = "1"
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-c", _WORKER], env=env, check=True, timeout=300, cwd="/")
@@ -54,14 +57,23 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", type=Path, action="append", default=[])
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument(
+        "--no-jit", action="store_true", help="also this tree with SWARM_NO_JIT=1 (numba's share of the cost)"
+    )
     args = ap.parse_args()
-    trees = {"this": ROOT, **{b.resolve().name.removeprefix("base-"): b.resolve() for b in args.baseline}}
+    trees = {
+        "this": (ROOT, False),
+        **{b.resolve().name.removeprefix("base-"): (b.resolve(), False) for b in args.baseline},
+    }
+    if args.no_jit:
+        trees["this-nojit"] = (ROOT, True)
     print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load {os.getloadavg()}")
-    once(ROOT)  # the cache warm, the files in the page cache
+    for tree, no_jit in trees.values():  # every tree's kernel cache warm (each tree caches in its own
+        once(tree, no_jit)  # __pycache__: a first run there compiles), the files in the page cache
     rows: dict[str, list[tuple[float, float]]] = {label: [] for label in trees}
     for rep in range(args.repeats):
-        for label, tree in trees.items():
-            rows[label].append(once(tree))
+        for label, (tree, no_jit) in trees.items():
+            rows[label].append(once(tree, no_jit))
             print(
                 f"[{rep + 1}/{args.repeats}] {label:8s} wall {rows[label][-1][0]:.3f} s cpu {rows[label][-1][1]:.3f} s"
             )

@@ -28,7 +28,10 @@ sc = load_scenario(sys.argv[1])
 ctl = sc.drone_controller(sc.drones[0].id)
 warmed = sorted(warm.WARM)
 cmd = ctl.step(Detections(0, 0.0, (2.0, 2.0, 0.0), ((2, 1.0, 0.5),)))
-out = {"warm_at_ready": warmed, "scipy_linalg": "scipy.linalg" in sys.modules, "cmd": re.sub(r"solve_us=[0-9.e+-]+", "", repr(cmd))}
+import gc, time
+t0 = time.process_time()
+gc.collect()
+out = {"full_gc_s": time.process_time() - t0, "frozen": gc.get_freeze_count(), "warm_at_ready": warmed, "scipy_linalg": "scipy.linalg" in sys.modules, "cmd": re.sub(r"solve_us=[0-9.e+-]+", "", repr(cmd))}
 if "numba.np.arraymath" in sys.modules:
     import numba.np.arraymath as am, numba.np.linalg as la
     out["have_blas"] = am._HAVE_BLAS
@@ -61,6 +64,7 @@ def test_a_uniform_agent_loads_only_its_kernels_and_no_scipy_linalg():
     assert got["scipy_linalg"] is False
     assert got["have_blas"] is True  # numba's answer unchanged: scipy's cython_blas is installed
     assert got["restored"] is True  # numba's own ensure_blas back in both modules afterwards
+    assert got["frozen"] > 50_000  # numba's objects out of the collector's reach: a full collection is cheap
 
 
 @pytest.mark.skipif(not kernels.COMPILED, reason="numba not importable or SWARM_NO_JIT set")

@@ -12,6 +12,7 @@ before its group was warmed warms its group there and then (the same results, on
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Iterable
 
 import numpy as np
@@ -90,4 +91,8 @@ def warm_up(groups: Iterable[str] | None = None) -> None:
             for group in todo:
                 _LOADERS[group]()
                 WARM.add(group)
+        # numba's types, templates and registries (some 75,000 objects, for the life of the process) out of
+        # the cyclic collector's reach: every full collection otherwise walks them (48 ms against 14 ms
+        # without numba: a stall of two ticks in an agent, whenever one comes), as does the exit.
+        gc.freeze()
     READY = WARM.issuperset(GROUPS)

@@ -543,8 +543,14 @@ def test_pairwise_sum_is_numpys_order(n):
 
 def test_cached_quadrature_grids_give_the_uncached_sums():
     """The Gaussian cell's cached tensor grids are the arrays numpy builds afresh: the moments equal
-    those of the rule built inline (meshgrid and outer product per call), bit for bit."""
-    from swarm_runtime.control import coverage
+    those of the rule built inline (meshgrid and outer product per call), bit for bit. The Python rule
+    (``gaussian_cell``), which the compiled kernel is checked against in test_kernels."""
+    from swarm_runtime.control import coverage, gaussian_cell
+
+    def python_moments(p, nbs, r, d):
+        pieces = coverage.cell_pieces(p, coverage.voronoi_polygon(p, nbs, RECT), r)
+        mass, mx, my, second = gaussian_cell._gaussian_moments(pieces, coverage.Density.of(d))
+        return coverage.CellMoments(mass, (mx, my), second)
 
     def inline_triangle_rule(n_rad, n_ang):
         uq, uw = coverage._composite_rule(n_rad)
@@ -569,13 +575,13 @@ def test_cached_quadrature_grids_give_the_uncached_sums():
             "sigma": float(rng.choice([0.3, 1.0])),
         }
         cases.append((p, nbs, float(rng.choice([1.0, 3.0])), density))
-    cached = [cell_moments(p, nbs, RECT, r, d) for p, nbs, r, d in cases]
-    original = coverage._triangle_rule, coverage._sector_rule
+    cached = [python_moments(p, nbs, r, d) for p, nbs, r, d in cases]
+    original = gaussian_cell._triangle_rule, gaussian_cell._sector_rule
     try:
-        coverage._triangle_rule, coverage._sector_rule = inline_triangle_rule, inline_sector_rule
-        inline = [cell_moments(p, nbs, RECT, r, d) for p, nbs, r, d in cases]
+        gaussian_cell._triangle_rule, gaussian_cell._sector_rule = inline_triangle_rule, inline_sector_rule
+        inline = [python_moments(p, nbs, r, d) for p, nbs, r, d in cases]
     finally:
-        coverage._triangle_rule, coverage._sector_rule = original
+        gaussian_cell._triangle_rule, gaussian_cell._sector_rule = original
     assert [bits((m.mass, *m.first, m.second)) for m in cached] == [
         bits((m.mass, *m.first, m.second)) for m in inline
     ]

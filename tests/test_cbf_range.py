@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from swarm_runtime.control import relaxation as relaxation_mod
@@ -160,7 +160,8 @@ def _check_against_reference(solver: FovCbf, nb, prox, u_des) -> str:
     p = solver.params
     res = solver.solve(nb, u_des, prox)
     want = ref.reference_contract(nb, prox, u_des, ref.ref_params(p, with_range=True), p.relaxation)
-    assert list(res.used) == want.used and list(res.proximity) == want.proximity
+    _assert_same_order_but_exact_ties(res.used, want.used, nb, ref.ref_params(p, with_range=True))
+    assert list(res.proximity) == want.proximity
     by_id = {j: (x, y) for j, x, y in nb}
     for row in res.h:
         assert len(row) == 5
@@ -173,6 +174,24 @@ def _check_against_reference(solver: FovCbf, nb, prox, u_des) -> str:
     assert res.slack_fov == pytest.approx(want.slack_fov, abs=1e-6)
     assert res.slack_distance == pytest.approx(want.slack_distance, abs=1e-6)
     return res.status
+
+
+def _assert_same_order_but_exact_ties(used, want_used, nb, rp) -> None:
+    """The selection's order is the reference's, except where two neighbours' margins agree to 1e-12 (the
+    same margin reached through other float operations, e.g. two drones at the same range both beyond R: the
+    tie is broken by id on each side's own last bit, hypot against sqrt)."""
+    used = list(used)
+    if used == want_used:
+        return
+    by_id = {j: (x, y) for j, x, y in nb}
+    assert len(used) == len(want_used), (used, want_used)
+    for got, want in zip(used, want_used, strict=True):
+        if got != want:
+            assert ref.margin(*by_id[got], rp) == pytest.approx(ref.margin(*by_id[want], rp), abs=1e-12), (
+                used,
+                want_used,
+            )
+    assert sorted(used) == sorted(want_used), (used, want_used)
 
 
 _SOLVERS: dict = {}
@@ -203,6 +222,16 @@ _case = st.fixed_dictionaries(
 
 @settings(max_examples=100, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(_case)
+# two neighbours at the same range, both beyond R: their margins tie up to the last bit (found by hypothesis)
+@example(
+    {
+        "relaxation": "safety-first",
+        "R": 3.0,
+        "nb": [(0.0, 1.05), (18.25, 1.05)],
+        "prox": [],
+        "u": (0.0, 0.0, 0.0),
+    }
+)
 def test_solve_with_the_range_row_matches_the_exact_reference(case):
     R = case["R"]
     nb = [

@@ -8,7 +8,18 @@ from __future__ import annotations
 from test_architecture import GRAPH
 
 H = "swarm_runtime.hardware"
-LEAVES = {f"{H}.base", f"{H}.conversions", f"{H}.config", f"{H}.config_types", f"{H}.autopilot_modes", H}
+#: Leaves every backend may import: the contracts, the frames, the file's types, the autopilots' mode numbers,
+#: and the fake mocap's datagram format (shared by the fake vehicles that send it and the mocap source that
+#: reads it; it imports only ``base``).
+LEAVES = {
+    f"{H}.base",
+    f"{H}.conversions",
+    f"{H}.config",
+    f"{H}.config_types",
+    f"{H}.autopilot_modes",
+    f"{H}.fake_mocap",
+    H,
+}
 BACKENDS = (f"{H}.mocap", f"{H}.mavlink", f"{H}.crazyflie")
 #: The packages of the wing: their ``__init__`` re-exports their modules, and is left out of the cycle check.
 PACKAGES = {H, f"{H}.mavlink", f"{H}.fake"}

@@ -102,6 +102,22 @@ def _qos() -> dict:
     return dict(congestion_control=zenoh.CongestionControl.BLOCK, express=True)
 
 
+def _timed_puts(bench: Bench, pub, put, payload: bytes, n: int) -> dict:
+    """Warm the route (50 puts), then time ``n`` puts of ``payload``: CPU per put and the rate until the
+    subscriber acknowledged the last; undeclares ``pub``."""
+    for _ in range(50):  # warm: routes resolved
+        put(payload)
+    time.sleep(0.2)
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    for _ in range(n):
+        put(payload)
+    cpu = time.process_time() - cpu0
+    bench.wait_ack()
+    wall = time.perf_counter() - wall0
+    pub.undeclare()
+    return {"cpu_us": 1e6 * cpu / n, "rate": n / wall}
+
+
 def put_case(how: str, n: int) -> dict:
     """n puts of 200 B on one key, by a declared publisher or by session.put."""
     bench = Bench("count", n)
@@ -110,17 +126,7 @@ def put_case(how: str, n: int) -> dict:
         key = "bench/data/1"
         pub = transport.block_publisher(bench.session, key)
         put = pub.put if how == "publisher" else (lambda p: bench.session.put(key, p, **_qos()))
-        for _ in range(50):  # warm: routes resolved
-            put(payload)
-        time.sleep(0.2)
-        cpu0, wall0 = time.process_time(), time.perf_counter()
-        for _ in range(n):
-            put(payload)
-        cpu = time.process_time() - cpu0
-        bench.wait_ack()
-        wall = time.perf_counter() - wall0
-        pub.undeclare()
-        return {"cpu_us": 1e6 * cpu / n, "rate": n / wall}
+        return _timed_puts(bench, pub, put, payload, n)
     finally:
         bench.close()
 
@@ -140,17 +146,7 @@ def shm_case(how: str, size: int, n: int) -> dict:
                 pub.put(buf)
         else:
             put = pub.put
-        for _ in range(50):
-            put(payload)
-        time.sleep(0.2)
-        cpu0, wall0 = time.process_time(), time.perf_counter()
-        for _ in range(n):
-            put(payload)
-        cpu = time.process_time() - cpu0
-        bench.wait_ack()
-        wall = time.perf_counter() - wall0
-        pub.undeclare()
-        return {"cpu_us": 1e6 * cpu / n, "rate": n / wall}
+        return _timed_puts(bench, pub, put, payload, n)
     finally:
         bench.close()
 

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from swarm_runtime.control import active_set, qp_build, robust_rows, selection
+from swarm_runtime.control import active_set, kernels, qp_build, robust_rows, selection
 from swarm_runtime.control.barrier import (
     barrier_gradient_norms,
     class_k,
@@ -41,8 +41,9 @@ from swarm_runtime.control.barrier import (
 from swarm_runtime.control.cbf_qp import OSQP_SETTINGS, _PersistentQp
 from swarm_runtime.control.cbf_result import CbfResult
 from swarm_runtime.control.dynamics_rows import OwnTwist
+from swarm_runtime.control.kernels import warm
 from swarm_runtime.control.params import NEIGHBOR_MODELS, RELAXATIONS, CbfParams
-from swarm_runtime.control.qp_steps import ExactSteps
+from swarm_runtime.control.qp_steps import CompiledState, ExactSteps
 from swarm_runtime.control.relaxation import RELAX_MARGIN, RelaxationSteps
 from swarm_runtime.control.robust_rows import NeighborInput
 from swarm_runtime.errors import ParameterError
@@ -145,6 +146,15 @@ class FovCbf(ExactSteps, RelaxationSteps):
         # When the last answer was relaxed: the names of the rows tight at the LP's optimum and at the
         # loosened QP's (the relaxed hot start).
         self._last_relaxed: tuple | None = None
+        # The compiled steps 0 and 0b of solve (kernels.cbf_step), with their arrays; None without numba.
+        self._compiled: CompiledState | None = None
+        if kernels.COMPILED:
+            if "cbf" not in warm.WARM:
+                warm.warm_up(("cbf",))
+            side = barrier_gradient_norms(0.0, 0.0, self._tan_half)[0]
+            self._compiled = CompiledState(
+                p, side, self._d_inv, self._limit_rows, self._limit_g, self._limit_norms
+            )
 
     def select(self, neighbors: Sequence[tuple[int, float, float]]) -> list[tuple[float, int, float, float]]:
         """The at most ``max_neighbors`` neighbours with the lowest margin (:func:`fov_margin`).
@@ -211,6 +221,14 @@ class FovCbf(ExactSteps, RelaxationSteps):
         p = self.params
         try:
             u_star = [float(v) for v in u_des]
+        except (ValueError, TypeError, IndexError):
+            return self._hold(start)
+        if self._compiled is not None and self._last_relaxed is None and len(u_star) == 3:
+            # Steps 0 and 0b compiled, the same operations (kernels.cbf_step); None: the steps below decide.
+            res = self._solve_compiled(start, neighbors, u_star, proximity)
+            if res is not None:
+                return res
+        try:
             chosen = self._select(neighbors)
         except (ValueError, TypeError, IndexError):
             return self._hold(start)

@@ -11,18 +11,146 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from swarm_runtime.control import active_set
 from swarm_runtime.control.cbf_qp import HardQp, row_names, rows_of
 from swarm_runtime.control.cbf_result import CbfResult, fill_result
+from swarm_runtime.control.kernels import cbf_step
+from swarm_runtime.control.kernels.cbf_rows import C_D, C_DINV, C_GF, C_GR, C_GS, C_H0, C_R, C_SIDE, C_SIZE, C_T, C_VMAX
 
-__all__ = ["ExactSteps"]
+__all__ = ["CompiledState", "ExactSteps"]
+
+#: No drones: the (0, 3) array the compiled solve takes for an empty list.
+_NO_DRONES = np.empty((0, 3))
+#: The compiled solve's answers by step (cbf_step.HOT_START, SPEED_LIMITS).
+_STEP_NAMES = ("hot-start", "speed-limits")
+
+
+class CompiledState:
+    """The arrays of one FovCbf's compiled solve (:func:`~swarm_runtime.control.kernels.cbf_step.paper_step`):
+    ``F`` (float64: the constants, the hot start's last answer, the output, the speed limits, room for the
+    rows) and ``I`` (int64: the sizes, the hot start's active set by row names, the output ids); the layout
+    is in that module.
+
+    The hot start's state lives either in these arrays (``in_arrays``, after a compiled call) or in the
+    FovCbf's Python attributes ``_last_active`` / ``_warm`` (after a call of the Python steps); each path
+    converts it when it finds it in the other's form (:meth:`ExactSteps._state_to_arrays`,
+    :meth:`ExactSteps._state_to_python`).
+    """
+
+    __slots__ = ("F", "I", "h_columns", "in_arrays", "max_neighbors", "out_size")
+
+    def __init__(self, params, side: float, d_inv, limit_rows, limit_g, limit_norms) -> None:
+        per, n_limits, m = params.rows_per_neighbor, len(limit_rows), params.max_neighbors
+        size_i, size_f, at_limits, at_rows = cbf_step.layout(m, params.max_proximity, per, n_limits)
+        F = np.zeros(size_f)
+        F[C_T], F[C_D], F[C_VMAX] = params.half_fov_tan, params.safe_distance, params.v_max
+        F[C_R] = params.detection_range if params.range_row else 0.0
+        F[C_GF], F[C_GS], F[C_GR] = params.gamma_f, params.gamma_s, params.gamma_r
+        F[C_H0 : C_H0 + 3] = params.H
+        F[C_SIDE] = side
+        F[C_DINV : C_DINV + 4] = d_inv
+        F[at_limits : at_limits + 4 * n_limits] = np.array(limit_rows, dtype=np.float64).ravel()
+        F[at_limits + 4 * n_limits : at_limits + 5 * n_limits] = limit_g
+        F[at_limits + 5 * n_limits : at_limits + 6 * n_limits] = limit_norms
+        I = np.zeros(size_i, dtype=np.int64)
+        I[cbf_step.I_MAX_NEIGHBORS], I[cbf_step.I_MAX_PROXIMITY], I[cbf_step.I_PER] = m, params.max_proximity, per
+        I[cbf_step.I_RANGE], I[cbf_step.I_LIMITS] = params.range_row, n_limits
+        I[cbf_step.I_K_MAX] = per * m + params.max_proximity + n_limits
+        I[cbf_step.I_AT_LIMITS], I[cbf_step.I_AT_ROWS] = at_limits, at_rows
+        I[cbf_step.I_N_NAMES] = -1
+        self.F, self.I, self.max_neighbors = F, I, m
+        self.out_size = 3 + per * m
+        # Where each column of h starts in the output (h1, h2, h3[, h4] of the used neighbours).
+        self.h_columns = tuple(3 + col * m for col in range(per))
+        self.in_arrays = False
 
 
 class ExactSteps:
     """Steps 0-3 on the CBF rows of one call (module text)."""
 
+    def _solve_compiled(self, start: int, neighbors, u_star: list[float], proximity) -> CbfResult | None:
+        """Steps 0 and 0b of :meth:`solve`, compiled (:func:`~swarm_runtime.control.kernels.cbf_step.paper_step`):
+        the answer, or None when the Python steps must run the call (neither step certifies, or an input the
+        Python rejects; nothing is changed then)."""
+        ks = self._compiled
+        try:
+            n_nbr = len(neighbors)
+            drones = np.array((*neighbors, *proximity), dtype=np.float64) if n_nbr or len(proximity) else _NO_DRONES
+            u0, u1, u2 = u_star
+        except (ValueError, TypeError, IndexError, OverflowError):
+            return None
+        if drones.ndim != 2 or drones.shape[1] != 3:
+            return None
+        if not ks.in_arrays and not self._state_to_arrays():
+            return None
+        step, n_used, n_prox = cbf_step.paper_step(drones, n_nbr, u0, u1, u2, ks.F, ks.I)
+        if step < 0:
+            return None
+        ids = ks.I[cbf_step.I_OUT : cbf_step.I_OUT + n_used + n_prox].tolist()
+        f = ks.F[cbf_step.F_OUT : cbf_step.F_OUT + ks.out_size].tolist()
+        used = ids[:n_used]
+        res = object.__new__(CbfResult)  # as fill_result, with no slack
+        res.__dict__.update(
+            u=(f[0], f[1], f[2]),
+            status="optimal" if n_used or n_prox else "unconstrained",
+            used=tuple(used),
+            h=tuple(zip(used, *[f[at : at + n_used] for at in ks.h_columns], strict=True)),
+            solve_us=(time.perf_counter_ns() - start) / 1000.0,
+            max_slack=0.0,
+            solver=_STEP_NAMES[step],
+            proximity=tuple(ids[n_used:]),
+            slack_fov=0.0,
+            slack_distance=0.0,
+            inputs=(),
+        )
+        return res
+
+    def _state_to_arrays(self) -> bool:
+        """The hot start's state from the Python attributes into the compiled solve's arrays; False (nothing
+        changed) when they cannot hold it (more than four names, an id beyond int64)."""
+        ks, names, warm = self._compiled, self._last_active, self._warm
+        ist, fst = ks.I, ks.F
+        if names is not None and len(names) > cbf_step.MAX_NAMES:
+            return False
+        if warm is not None and (warm[1] is not names or len(warm[0]) != 4):
+            return False  # _remember keeps one names tuple for both: anything else is not ours to convert
+        flat = []
+        for j, r in names or ():
+            flat += (1, 0, r) if j is None else (0, j, r)
+        try:
+            ist[cbf_step.I_NAMES : cbf_step.I_NAMES + len(flat)] = flat
+        except OverflowError:
+            return False
+        ist[cbf_step.I_N_NAMES] = -1 if names is None else len(names)
+        ist[cbf_step.I_WARM] = warm is not None
+        if warm is not None:
+            fst[cbf_step.F_WARM_X : cbf_step.F_WARM_X + 4] = warm[0]
+            fst[cbf_step.F_WARM_NU : cbf_step.F_WARM_NU + len(names)] = warm[2]
+        ks.in_arrays = True
+        return True
+
+    def _state_to_python(self) -> None:
+        """The hot start's state from the compiled solve's arrays into ``_last_active`` / ``_warm``."""
+        ks = self._compiled
+        ist, fst = ks.I, ks.F
+        n = int(ist[cbf_step.I_N_NAMES])
+        names = None
+        if n >= 0:
+            flat = ist[cbf_step.I_NAMES : cbf_step.I_NAMES + 3 * n].tolist()
+            names = tuple((None if flat[3 * a] else flat[3 * a + 1], flat[3 * a + 2]) for a in range(n))
+        self._last_active = names
+        self._warm = None
+        if ist[cbf_step.I_WARM]:
+            x = tuple(fst[cbf_step.F_WARM_X : cbf_step.F_WARM_X + 4].tolist())
+            self._warm = (x, names, tuple(fst[cbf_step.F_WARM_NU : cbf_step.F_WARM_NU + n].tolist()))
+        ks.in_arrays = False
+
     def _solve_rows(self, start, u_star, cbf_rows, cbf_g, used, h_report, k_fov, prox, per) -> CbfResult:
         """Steps 0-4 on the CBF rows built by :meth:`solve` or :meth:`solve_robust`."""
+        if self._compiled is not None and self._compiled.in_arrays:
+            self._state_to_python()
         p = self.params
         H = p.H
         q = [-2.0 * H[0] * u_star[0], -2.0 * H[1] * u_star[1], -2.0 * H[2] * u_star[2]]

@@ -19,9 +19,10 @@ import numpy as np
 
 from swarm_runtime.control.kernels import COMPILED, compile_lock, numba_setup
 
-#: The kernel groups: ``uniform`` (the uniform-density cell and coverage command), ``gaussian`` (the
-#: Gaussian-density cell moments), ``fewest-edges`` (the enumeration of ``relaxation = "fewest-edges"``).
-GROUPS = ("uniform", "gaussian", "fewest-edges")
+#: The kernel groups: ``cbf`` (the FOV CBF's selection, rows and exact steps 0 and 0b: every FovCbf
+#: loads it when it is built), ``uniform`` (the uniform-density cell and coverage command), ``gaussian``
+#: (the Gaussian-density cell moments), ``fewest-edges`` (the enumeration of ``relaxation = "fewest-edges"``).
+GROUPS = ("cbf", "uniform", "gaussian", "fewest-edges")
 
 #: The groups loaded in this process so far (every group at once without numba: nothing to load).
 WARM: set[str] = set(GROUPS) if not COMPILED else set()
@@ -60,7 +61,23 @@ def _fewest_edges() -> None:
         )  # fmt: skip
 
 
-_LOADERS = {"uniform": _uniform, "gaussian": _gaussian, "fewest-edges": _fewest_edges}
+def _cbf() -> None:
+    from swarm_runtime.control.kernels import cbf_step
+
+    # FovCbf's argument types (qp_steps.CompiledState): a square speed limit and the yaw-rate rows, two
+    # neighbours and a sensed drone, from no hot start and then from the answer's (both steps run).
+    size_i, size_f, at_limits, at_rows = cbf_step.layout(2, 1, 3, 4)
+    F = np.zeros(size_f)
+    F[: cbf_step.C_SIZE] = (1.19, 0.5, 0.0, 0.1, 1.0, 2.0, 2.0, 1.0, 1.0, 0.05, 1.55, 0.5, 0.5, 10.0, 1.0)
+    F[at_limits:at_rows] = (-1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1, 0, 0, 0, -1, 0, -0.1, -0.1, -1, -1, 1, 1, 4.47, 4.47)
+    I = np.zeros(size_i, dtype=np.int64)
+    I[: cbf_step.I_N_NAMES + 1] = (2, 1, 3, 0, 4, 11, at_limits, at_rows, -1)
+    drones = np.array([[1.0, 2.0, 0.5], [2.0, 1.0, -0.2], [3.0, -0.6, 0.1]])
+    for _ in range(2):
+        cbf_step.paper_step(drones, 2, 0.05, 0.0, 0.1, F, I)
+
+
+_LOADERS = {"cbf": _cbf, "uniform": _uniform, "gaussian": _gaussian, "fewest-edges": _fewest_edges}
 
 
 def warm_up(groups: Iterable[str] | None = None) -> None:
@@ -84,7 +101,7 @@ def warm_up(groups: Iterable[str] | None = None) -> None:
     if unknown:
         raise ValueError(f"unknown kernel groups {unknown}; expected some of {GROUPS}")
     if not wanted and not WARM:
-        wanted = ["fewest-edges"]  # numba's registries loaded by the cheapest kernel
+        wanted = ["cbf"]  # numba's registries loaded by the kernels every controller's FovCbf calls
     todo = [g for g in wanted if g not in WARM]
     if todo:
         with compile_lock(), numba_setup.deferred_blas_check():

@@ -60,7 +60,8 @@ def _probe(scenario: str, no_jit: bool = False) -> dict:
 @pytest.mark.skipif(not kernels.COMPILED, reason="numba not importable or SWARM_NO_JIT set")
 def test_a_uniform_agent_loads_only_its_kernels_and_no_scipy_linalg():
     got = _probe("paper-coverage-symmetric")
-    assert got["warm_at_ready"] == ["uniform"]  # warmed in the constructor, before the first tick
+    # warmed in the constructor, before the first tick: its density's and the CBF's (every FovCbf's)
+    assert got["warm_at_ready"] == ["cbf", "uniform"]
     assert got["scipy_linalg"] is False
     assert got["have_blas"] is True  # numba's answer unchanged: scipy's cython_blas is installed
     assert got["restored"] is True  # numba's own ensure_blas back in both modules afterwards

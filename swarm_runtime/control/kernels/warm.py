@@ -86,9 +86,9 @@ def warm_up(groups: Iterable[str] | None = None) -> None:
 
     A process that runs the controller calls it before it says it is ready, with the groups its
     controller uses (:meth:`DroneController.__init__ <swarm_runtime.control.controller.DroneController>`):
-    the first call of a kernel otherwise pays its loading. Even with no group, numba's set-up (the larger
-    part of the cost) is paid here, by loading the smallest kernel: a controller whose relaxation first
-    runs mid-flight must not stall its tick for it.
+    the first call of a kernel otherwise pays its loading. Every :class:`~swarm_runtime.control.cbf.FovCbf`
+    loads ``cbf`` when it is built (its solve calls it on every tick); with no group given, ``cbf`` is
+    loaded here too, so numba's set-up (the larger part of the cost) is paid before the first tick.
 
     Raises
     ------

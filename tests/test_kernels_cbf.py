@@ -61,7 +61,8 @@ def test_libm_pow_is_cpythons_power():
 
 def _random_neighbors(rng: random.Random, n: int, ties: bool = False):
     out = [(j, rng.uniform(-1, 6), rng.uniform(-4, 4)) for j in rng.sample(range(40), n)]
-    if ties and out:  # mirror images: equal h3, equal margins where h3 decides; and an exact duplicate position
+    # mirror images: equal h3, equal margins where h3 decides; and an exact duplicate position
+    if ties and out:
         j, x, y = out[0]
         out.append((41, x, -y))
         out.append((43, x, y))
@@ -127,9 +128,13 @@ def test_active_set_kernels_equal_python():
         want = active_set.solve_prepared(d_inv, q, rows, g, norms, n=3)
         R, G_, N_ = np.array(rows), np.array(g), np.array(norms)
         x, act, lam = np.empty(4), np.empty(5, dtype=np.int64), np.empty(5)
-        status, k, blocking = kas.solve_prepared(R, G_, N_, len(g), 3, np.array(d_inv), np.array(q), x, act, lam)
+        status, k, blocking = kas.solve_prepared(
+            R, G_, N_, len(g), 3, np.array(d_inv), np.array(q), x, act, lam
+        )
         assert status == {"optimal": 0, "infeasible": 1, "iteration_limit": 2}[want.status]
-        assert act[:k].tolist() == list(want.active) and _bits(lam[:k].tolist()) == _bits(list(want.multipliers))
+        assert act[:k].tolist() == list(want.active) and _bits(lam[:k].tolist()) == _bits(
+            list(want.multipliers)
+        )
         if want.x is not None:
             assert _bits(x.tolist()) == _bits(list(want.x))
             kinds["optimal"] += 1
@@ -141,11 +146,23 @@ def test_active_set_kernels_equal_python():
         for guess in guesses:
             ref = active_set.certify_prepared(d_inv, q, rows, g, guess)
             nu = np.empty(5)
-            ok = kas.certify(R, G_, len(g), np.array(d_inv), np.array(q), np.array(guess, dtype=np.int64), len(guess), x, nu)
+            ok = kas.certify(
+                R,
+                G_,
+                len(g),
+                np.array(d_inv),
+                np.array(q),
+                np.array(guess, dtype=np.int64),
+                len(guess),
+                x,
+                nu,
+            )
             assert ok == (ref is not None)
             if ok:
                 kinds["certified"] += 1
-                assert _bits(x.tolist()) == _bits(list(ref[0])) and _bits(nu[: len(guess)].tolist()) == _bits(ref[1])
+                assert _bits(x.tolist()) == _bits(list(ref[0])) and _bits(nu[: len(guess)].tolist()) == _bits(
+                    ref[1]
+                )
     assert min(kinds.values()) > 100
 
 
@@ -203,9 +220,10 @@ def test_inputs_the_python_rejects_or_the_arrays_cannot_hold_take_the_python_pat
     for nbrs, u, prox in cases * 2:
         a, b = compiled.solve(nbrs, u, prox), python.solve(nbrs, u, prox)
         assert _fields(a) == _fields(b)
-        assert compiled.solve(((1, 2.0, 0.5),), (0.1, 0.0, 0.0)).solver == python.solve(
-            ((1, 2.0, 0.5),), (0.1, 0.0, 0.0)
-        ).solver
+        assert (
+            compiled.solve(((1, 2.0, 0.5),), (0.1, 0.0, 0.0)).solver
+            == python.solve(((1, 2.0, 0.5),), (0.1, 0.0, 0.0)).solver
+        )
 
 
 def test_state_carries_over_between_solve_and_solve_robust():

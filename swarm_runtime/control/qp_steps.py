@@ -17,7 +17,18 @@ from swarm_runtime.control import active_set
 from swarm_runtime.control.cbf_qp import HardQp, row_names, rows_of
 from swarm_runtime.control.cbf_result import CbfResult, fill_result
 from swarm_runtime.control.kernels import cbf_step
-from swarm_runtime.control.kernels.cbf_rows import C_D, C_DINV, C_GF, C_GR, C_GS, C_H0, C_R, C_SIDE, C_SIZE, C_T, C_VMAX
+from swarm_runtime.control.kernels.cbf_rows import (
+    C_D,
+    C_DINV,
+    C_GF,
+    C_GR,
+    C_GS,
+    C_H0,
+    C_R,
+    C_SIDE,
+    C_T,
+    C_VMAX,
+)
 
 __all__ = ["CompiledState", "ExactSteps"]
 
@@ -29,8 +40,8 @@ _STEP_NAMES = ("hot-start", "speed-limits")
 
 class CompiledState:
     """The arrays of one FovCbf's compiled solve (:func:`~swarm_runtime.control.kernels.cbf_step.paper_step`):
-    ``F`` (float64: the constants, the hot start's last answer, the output, the speed limits, room for the
-    rows) and ``I`` (int64: the sizes, the hot start's active set by row names, the output ids); the layout
+    ``floats`` (float64: the constants, the hot start's last answer, the output, the speed limits, room for the
+    rows) and ``ints`` (int64: the sizes, the hot start's active set by row names, the output ids); the layout
     is in that module.
 
     The hot start's state lives either in these arrays (``in_arrays``, after a compiled call) or in the
@@ -39,28 +50,32 @@ class CompiledState:
     :meth:`ExactSteps._state_to_python`).
     """
 
-    __slots__ = ("F", "I", "h_columns", "in_arrays", "max_neighbors", "out_size")
+    __slots__ = ("floats", "ints", "h_columns", "in_arrays", "max_neighbors", "out_size")
 
     def __init__(self, params, side: float, d_inv, limit_rows, limit_g, limit_norms) -> None:
         per, n_limits, m = params.rows_per_neighbor, len(limit_rows), params.max_neighbors
         size_i, size_f, at_limits, at_rows = cbf_step.layout(m, params.max_proximity, per, n_limits)
-        F = np.zeros(size_f)
-        F[C_T], F[C_D], F[C_VMAX] = params.half_fov_tan, params.safe_distance, params.v_max
-        F[C_R] = params.detection_range if params.range_row else 0.0
-        F[C_GF], F[C_GS], F[C_GR] = params.gamma_f, params.gamma_s, params.gamma_r
-        F[C_H0 : C_H0 + 3] = params.H
-        F[C_SIDE] = side
-        F[C_DINV : C_DINV + 4] = d_inv
-        F[at_limits : at_limits + 4 * n_limits] = np.array(limit_rows, dtype=np.float64).ravel()
-        F[at_limits + 4 * n_limits : at_limits + 5 * n_limits] = limit_g
-        F[at_limits + 5 * n_limits : at_limits + 6 * n_limits] = limit_norms
-        I = np.zeros(size_i, dtype=np.int64)
-        I[cbf_step.I_MAX_NEIGHBORS], I[cbf_step.I_MAX_PROXIMITY], I[cbf_step.I_PER] = m, params.max_proximity, per
-        I[cbf_step.I_RANGE], I[cbf_step.I_LIMITS] = params.range_row, n_limits
-        I[cbf_step.I_K_MAX] = per * m + params.max_proximity + n_limits
-        I[cbf_step.I_AT_LIMITS], I[cbf_step.I_AT_ROWS] = at_limits, at_rows
-        I[cbf_step.I_N_NAMES] = -1
-        self.F, self.I, self.max_neighbors = F, I, m
+        floats = np.zeros(size_f)
+        floats[C_T], floats[C_D], floats[C_VMAX] = params.half_fov_tan, params.safe_distance, params.v_max
+        floats[C_R] = params.detection_range if params.range_row else 0.0
+        floats[C_GF], floats[C_GS], floats[C_GR] = params.gamma_f, params.gamma_s, params.gamma_r
+        floats[C_H0 : C_H0 + 3] = params.H
+        floats[C_SIDE] = side
+        floats[C_DINV : C_DINV + 4] = d_inv
+        floats[at_limits : at_limits + 4 * n_limits] = np.array(limit_rows, dtype=np.float64).ravel()
+        floats[at_limits + 4 * n_limits : at_limits + 5 * n_limits] = limit_g
+        floats[at_limits + 5 * n_limits : at_limits + 6 * n_limits] = limit_norms
+        ints = np.zeros(size_i, dtype=np.int64)
+        ints[cbf_step.I_MAX_NEIGHBORS], ints[cbf_step.I_MAX_PROXIMITY], ints[cbf_step.I_PER] = (
+            m,
+            params.max_proximity,
+            per,
+        )
+        ints[cbf_step.I_RANGE], ints[cbf_step.I_LIMITS] = params.range_row, n_limits
+        ints[cbf_step.I_K_MAX] = per * m + params.max_proximity + n_limits
+        ints[cbf_step.I_AT_LIMITS], ints[cbf_step.I_AT_ROWS] = at_limits, at_rows
+        ints[cbf_step.I_N_NAMES] = -1
+        self.floats, self.ints, self.max_neighbors = floats, ints, m
         self.out_size = 3 + per * m
         # Where each column of h starts in the output (h1, h2, h3[, h4] of the used neighbours).
         self.h_columns = tuple(3 + col * m for col in range(per))
@@ -77,7 +92,11 @@ class ExactSteps:
         ks = self._compiled
         try:
             n_nbr = len(neighbors)
-            drones = np.array((*neighbors, *proximity), dtype=np.float64) if n_nbr or len(proximity) else _NO_DRONES
+            drones = (
+                np.array((*neighbors, *proximity), dtype=np.float64)
+                if n_nbr or len(proximity)
+                else _NO_DRONES
+            )
             u0, u1, u2 = u_star
         except (ValueError, TypeError, IndexError, OverflowError):
             return None
@@ -85,11 +104,11 @@ class ExactSteps:
             return None
         if not ks.in_arrays and not self._state_to_arrays():
             return None
-        step, n_used, n_prox = cbf_step.paper_step(drones, n_nbr, u0, u1, u2, ks.F, ks.I)
+        step, n_used, n_prox = cbf_step.paper_step(drones, n_nbr, u0, u1, u2, ks.floats, ks.ints)
         if step < 0:
             return None
-        ids = ks.I[cbf_step.I_OUT : cbf_step.I_OUT + n_used + n_prox].tolist()
-        f = ks.F[cbf_step.F_OUT : cbf_step.F_OUT + ks.out_size].tolist()
+        ids = ks.ints[cbf_step.I_OUT : cbf_step.I_OUT + n_used + n_prox].tolist()
+        f = ks.floats[cbf_step.F_OUT : cbf_step.F_OUT + ks.out_size].tolist()
         used = ids[:n_used]
         res = object.__new__(CbfResult)  # as fill_result, with no slack
         res.__dict__.update(
@@ -111,7 +130,7 @@ class ExactSteps:
         """The hot start's state from the Python attributes into the compiled solve's arrays; False (nothing
         changed) when they cannot hold it (more than four names, an id beyond int64)."""
         ks, names, warm = self._compiled, self._last_active, self._warm
-        ist, fst = ks.I, ks.F
+        ist, fst = ks.ints, ks.floats
         if names is not None and len(names) > cbf_step.MAX_NAMES:
             return False
         if warm is not None and (warm[1] is not names or len(warm[0]) != 4):
@@ -134,7 +153,7 @@ class ExactSteps:
     def _state_to_python(self) -> None:
         """The hot start's state from the compiled solve's arrays into ``_last_active`` / ``_warm``."""
         ks = self._compiled
-        ist, fst = ks.I, ks.F
+        ist, fst = ks.ints, ks.floats
         n = int(ist[cbf_step.I_N_NAMES])
         names = None
         if n >= 0:

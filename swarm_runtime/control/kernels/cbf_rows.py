@@ -76,7 +76,7 @@ def rank_fov(nbr: np.ndarray, c: np.ndarray, has_range: bool, max_neighbors: int
         g3 = 2.0 * libm_pow(x * x + y * y, 0.5)
         # fov_margin: min(h1 / g1, h2 / g2, h3 / max(g3, 1e-12)[, h4 / max(g4, 1e-12)]), the first of equals
         g3c = g3
-        if 1e-12 > g3c:
+        if g3c < 1e-12:
             g3c = 1e-12
         margin = h1 / side
         v = h2 / side
@@ -106,7 +106,9 @@ def rank_fov(nbr: np.ndarray, c: np.ndarray, has_range: bool, max_neighbors: int
 
 
 @njit
-def paper_rows(scored: np.ndarray, n_used: int, c: np.ndarray, has_range: bool, G: np.ndarray, g: np.ndarray) -> int:
+def paper_rows(
+    scored: np.ndarray, n_used: int, c: np.ndarray, has_range: bool, G: np.ndarray, g: np.ndarray
+) -> int:
     """``qp_build.paper_rows``: eq. (10)'s rows (and the range row after them) of the ranked neighbours into
     ``G`` (4 columns, the 4th 0) and eq. (11)'s right-hand sides into ``g``; returns the number of rows."""
     t, vmax, gf, gs, gr = c[C_T], c[C_VMAX], c[C_GF], c[C_GS], c[C_GR]

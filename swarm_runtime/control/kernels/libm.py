@@ -39,7 +39,9 @@ if COMPILED:
 
         def codegen(context, builder, signature, args):  # noqa: ARG001
             double = ir.DoubleType()
-            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(double, [double, double]), "pow")
+            fn = cgutils.get_or_insert_function(
+                builder.module, ir.FunctionType(double, [double, double]), "pow"
+            )
             return builder.call(fn, args)
 
         return sig, codegen

@@ -67,14 +67,30 @@ def _cbf() -> None:
     # FovCbf's argument types (qp_steps.CompiledState): a square speed limit and the yaw-rate rows, two
     # neighbours and a sensed drone, from no hot start and then from the answer's (both steps run).
     size_i, size_f, at_limits, at_rows = cbf_step.layout(2, 1, 3, 4)
-    F = np.zeros(size_f)
-    F[: cbf_step.C_SIZE] = (1.19, 0.5, 0.0, 0.1, 1.0, 2.0, 2.0, 1.0, 1.0, 0.05, 1.55, 0.5, 0.5, 10.0, 1.0)
-    F[at_limits:at_rows] = (-1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1, 0, 0, 0, -1, 0, -0.1, -0.1, -1, -1, 1, 1, 4.47, 4.47)
-    I = np.zeros(size_i, dtype=np.int64)
-    I[: cbf_step.I_N_NAMES + 1] = (2, 1, 3, 0, 4, 11, at_limits, at_rows, -1)
+    floats = np.zeros(size_f)
+    floats[: cbf_step.C_SIZE] = (
+        1.19,
+        0.5,
+        0.0,
+        0.1,
+        1.0,
+        2.0,
+        2.0,
+        1.0,
+        1.0,
+        0.05,
+        1.55,
+        0.5,
+        0.5,
+        10.0,
+        1.0,
+    )
+    floats[at_limits:at_rows] = (-1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1, 0, 0, 0, -1, 0, -0.1, -0.1, -1, -1, 1, 1, 4.47, 4.47)  # fmt: skip
+    ints = np.zeros(size_i, dtype=np.int64)
+    ints[: cbf_step.I_N_NAMES + 1] = (2, 1, 3, 0, 4, 11, at_limits, at_rows, -1)
     drones = np.array([[1.0, 2.0, 0.5], [2.0, 1.0, -0.2], [3.0, -0.6, 0.1]])
     for _ in range(2):
-        cbf_step.paper_step(drones, 2, 0.05, 0.0, 0.1, F, I)
+        cbf_step.paper_step(drones, 2, 0.05, 0.0, 0.1, floats, ints)
 
 
 _LOADERS = {"cbf": _cbf, "uniform": _uniform, "gaussian": _gaussian, "fewest-edges": _fewest_edges}

@@ -239,3 +239,8 @@ def test_state_carries_over_between_solve_and_solve_robust():
         else:
             a, b = compiled.solve(nbrs, u, prox), python.solve(nbrs, u, prox)
         assert _fields(a) == _fields(b)
+
+
+def test_the_kernels_tolerances_are_the_pythons():
+    assert kas.FEASIBILITY_TOL == active_set.FEASIBILITY_TOL
+    assert kas.DEPENDENCE_TOL == active_set._DEPENDENCE_TOL

@@ -19,9 +19,10 @@ import numpy as np
 
 from swarm_runtime.control.kernels import COMPILED, compile_lock, numba_setup
 
-#: The kernel groups: ``uniform`` (the uniform-density cell and coverage command), ``gaussian`` (the
-#: Gaussian-density cell moments), ``fewest-edges`` (the enumeration of ``relaxation = "fewest-edges"``).
-GROUPS = ("uniform", "gaussian", "fewest-edges")
+#: The kernel groups: ``cbf`` (the FOV CBF's selection, rows and exact steps 0 and 0b: every FovCbf
+#: loads it when it is built), ``uniform`` (the uniform-density cell and coverage command), ``gaussian``
+#: (the Gaussian-density cell moments), ``fewest-edges`` (the enumeration of ``relaxation = "fewest-edges"``).
+GROUPS = ("cbf", "uniform", "gaussian", "fewest-edges")
 
 #: The groups loaded in this process so far (every group at once without numba: nothing to load).
 WARM: set[str] = set(GROUPS) if not COMPILED else set()
@@ -60,7 +61,39 @@ def _fewest_edges() -> None:
         )  # fmt: skip
 
 
-_LOADERS = {"uniform": _uniform, "gaussian": _gaussian, "fewest-edges": _fewest_edges}
+def _cbf() -> None:
+    from swarm_runtime.control.kernels import cbf_step
+
+    # FovCbf's argument types (qp_steps.CompiledState): a square speed limit and the yaw-rate rows, two
+    # neighbours and a sensed drone, from no hot start and then from the answer's (both steps run).
+    size_i, size_f, at_limits, at_rows = cbf_step.layout(2, 1, 3, 4)
+    floats = np.zeros(size_f)
+    floats[: cbf_step.C_SIZE] = (
+        1.19,
+        0.5,
+        0.0,
+        0.1,
+        1.0,
+        2.0,
+        2.0,
+        1.0,
+        1.0,
+        0.05,
+        1.55,
+        0.5,
+        0.5,
+        10.0,
+        1.0,
+    )
+    floats[at_limits:at_rows] = (-1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1, 0, 0, 0, -1, 0, -0.1, -0.1, -1, -1, 1, 1, 4.47, 4.47)  # fmt: skip
+    ints = np.zeros(size_i, dtype=np.int64)
+    ints[: cbf_step.I_N_NAMES + 1] = (2, 1, 3, 0, 4, 11, at_limits, at_rows, -1)
+    drones = np.array([[1.0, 2.0, 0.5], [2.0, 1.0, -0.2], [3.0, -0.6, 0.1]])
+    for _ in range(2):
+        cbf_step.paper_step(drones, 2, 0.05, 0.0, 0.1, floats, ints)
+
+
+_LOADERS = {"cbf": _cbf, "uniform": _uniform, "gaussian": _gaussian, "fewest-edges": _fewest_edges}
 
 
 def warm_up(groups: Iterable[str] | None = None) -> None:
@@ -69,9 +102,9 @@ def warm_up(groups: Iterable[str] | None = None) -> None:
 
     A process that runs the controller calls it before it says it is ready, with the groups its
     controller uses (:meth:`DroneController.__init__ <swarm_runtime.control.controller.DroneController>`):
-    the first call of a kernel otherwise pays its loading. Even with no group, numba's set-up (the larger
-    part of the cost) is paid here, by loading the smallest kernel: a controller whose relaxation first
-    runs mid-flight must not stall its tick for it.
+    the first call of a kernel otherwise pays its loading. Every :class:`~swarm_runtime.control.cbf.FovCbf`
+    loads ``cbf`` when it is built (its solve calls it on every tick); with no group given, ``cbf`` is
+    loaded here too, so numba's set-up (the larger part of the cost) is paid before the first tick.
 
     Raises
     ------
@@ -84,7 +117,7 @@ def warm_up(groups: Iterable[str] | None = None) -> None:
     if unknown:
         raise ValueError(f"unknown kernel groups {unknown}; expected some of {GROUPS}")
     if not wanted and not WARM:
-        wanted = ["fewest-edges"]  # numba's registries loaded by the cheapest kernel
+        wanted = ["cbf"]  # numba's registries loaded by the kernels every controller's FovCbf calls
     todo = [g for g in wanted if g not in WARM]
     if todo:
         with compile_lock(), numba_setup.deferred_blas_check():

@@ -35,8 +35,13 @@ part 3 is statistical. The distance rows never use the estimate.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_runtime.control import kernels
+from swarm_runtime.control.kernels import warm
+from swarm_runtime.control.kernels.tracks import window_fits
 
 __all__ = ["MIN_SAMPLES", "MIN_SPAN", "VelocityEstimate", "VelocityEstimator"]
 
@@ -61,8 +66,52 @@ class VelocityEstimate:
     samples: int = 0
 
 
+class _Frames:
+    """One neighbour's frames ``(t, x, y, eps)``, oldest first, as the rows ``start:end`` of a float64
+    array (what :func:`~swarm_runtime.control.kernels.tracks.window_fits` reads); dropping the oldest frames
+    moves ``start``, and the rows are moved to the front when the array is full."""
+
+    __slots__ = ("end", "rows", "start")
+
+    def __init__(self) -> None:
+        self.rows = np.empty((32, 4))
+        self.start = self.end = 0
+
+    def __len__(self) -> int:
+        return self.end - self.start
+
+    def append(self, t: float, x: float, y: float, eps: float) -> None:
+        if self.end == self.rows.shape[0]:
+            live = self.rows[self.start : self.end]
+            if self.start == 0:  # full of live frames: twice the room
+                self.rows = np.empty((2 * self.rows.shape[0], 4))
+            self.rows[: len(live)] = live.copy()
+            self.start, self.end = 0, len(live)
+        self.rows[self.end] = (t, x, y, eps)
+        self.end += 1
+
+    def first_t(self) -> float:
+        return float(self.rows[self.start, 0])
+
+    def last_t(self) -> float:
+        return float(self.rows[self.end - 1, 0])
+
+    def drop_before(self, start: float) -> None:
+        """Drop the frames captured before ``start`` (s)."""
+        rows, i, end = self.rows, self.start, self.end
+        while i < end and rows[i, 0] < start:
+            i += 1
+        self.start = i
+
+    def as_tuples(self) -> list[tuple[float, float, float, float]]:
+        return [tuple(r) for r in self.rows[self.start : self.end].tolist()]
+
+
 class VelocityEstimator:
     """The windowed least-squares velocity of each neighbour (module text), fed frame by frame.
+
+    The fits are :func:`~swarm_runtime.control.kernels.tracks.window_fits` when the kernels are compiled
+    (:meth:`_fit`'s arithmetic bit for bit), else :meth:`_fit` itself.
 
     Parameters
     ----------
@@ -79,20 +128,24 @@ class VelocityEstimator:
     def __init__(self, v_max: float, window: float, accel_max: float, floor: float) -> None:
         self.v_max, self.window, self.accel_max = float(v_max), float(window), float(accel_max)
         self.floor = float(floor)
-        self._samples: dict[int, deque] = {}
+        self._samples: dict[int, _Frames] = {}
+        self._out = np.empty(6)
+        if kernels.COMPILED and "tracks" not in warm.WARM:  # loaded now, not on the first estimated tick
+            warm.warm_up(("tracks",))
 
     def add(self, neighbor: int, t: float, world: tuple[float, float], eps: float) -> None:
         """One frame of ``neighbor``: captured at time ``t`` (s), world position, its error bound (m).
 
         A frame no later than the last one kept is ignored (a repeated frame carries nothing new).
         """
-        samples = self._samples.setdefault(neighbor, deque())
-        if samples and t <= samples[-1][0]:
+        samples = self._samples.get(neighbor)
+        if samples is None:
+            samples = self._samples[neighbor] = _Frames()
+        if len(samples) and t <= samples.last_t():
             return
-        samples.append((float(t), float(world[0]), float(world[1]), float(eps)))
-        start = t - self.window - 1e-9
-        while samples[0][0] < start:  # out of the window for good (frames only get newer)
-            samples.popleft()
+        samples.append(float(t), float(world[0]), float(world[1]), float(eps))
+        # Out of the window for good (frames only get newer).
+        samples.drop_before(t - self.window - 1e-9)
 
     def forget(self, neighbor: int) -> None:
         """Drop a neighbour's frames (its track was dropped)."""
@@ -104,25 +157,28 @@ class VelocityEstimator:
         samples = self._samples.get(neighbor)
         if not samples:
             return worst
-        start = now - self.window - 1e-9
-        while samples and samples[0][0] < start:
-            samples.popleft()
+        samples.drop_before(now - self.window - 1e-9)
         n = len(samples)
-        if n < MIN_SAMPLES or samples[-1][0] - samples[0][0] < MIN_SPAN:
+        if n < MIN_SAMPLES or samples.last_t() - samples.first_t() < MIN_SPAN:
             return worst
-        frames = list(samples)
-        fit = self._fit(frames, now)
-        if n > RECENT:
-            # The model check: the fit of the last RECENT frames bounds v(now) too; if the two discs are
-            # apart, the neighbour's velocity changed faster than accel_max allows: keep only those frames.
-            recent = self._fit(frames[-RECENT:], now)
-            if (
-                recent[2] < self.v_max
-                and math.hypot(fit[0] - recent[0], fit[1] - recent[1]) > fit[2] + recent[2]
-            ):
-                for _ in range(n - RECENT):
-                    samples.popleft()
-                fit = recent
+        if kernels.COMPILED:
+            out = self._out
+            window_fits(samples.rows, samples.start, samples.end, float(now), self.accel_max, RECENT, out)
+            fit = (float(out[0]), float(out[1]), float(out[2]))
+            recent = (float(out[3]), float(out[4]), float(out[5])) if n > RECENT else None
+        else:
+            frames = samples.as_tuples()
+            fit = self._fit(frames, now)
+            recent = self._fit(frames[-RECENT:], now) if n > RECENT else None
+        # The model check: the fit of the last RECENT frames bounds v(now) too; if the two discs are
+        # apart, the neighbour's velocity changed faster than accel_max allows: keep only those frames.
+        if (
+            recent is not None
+            and recent[2] < self.v_max
+            and math.hypot(fit[0] - recent[0], fit[1] - recent[1]) > fit[2] + recent[2]
+        ):
+            samples.start = samples.end - RECENT
+            fit = recent
         vx, vy, e = fit
         if not e < self.v_max:
             return worst

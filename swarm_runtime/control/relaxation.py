@@ -18,7 +18,7 @@ import numpy as np
 from swarm_runtime.control import active_set, kernels
 from swarm_runtime.control.cbf_qp import HardQp, row_names, rows_of
 from swarm_runtime.control.kernels import warm
-from swarm_runtime.control.kernels.vertices import least_l1_vertex
+from swarm_runtime.control.kernels.robust_vertices import least_l1_vertex_pruned
 
 #: Extra loosening of every CBF row in the relaxed QP, beyond the least feasible amount: a micrometre per
 #: second, physically nothing, so the relaxed feasible set is a sliver, never a single point on which
@@ -223,6 +223,7 @@ class RelaxationSteps:
             u_star,
             H,
             (first[2][0], first[2][1]) if fixed else None,
+            reach=None if fixed else self._limits_reach(),
         )
         if found is None:
             return None
@@ -235,6 +236,22 @@ class RelaxationSteps:
             return None
         self._last_relaxed = None  # no relaxed hot start: the slacks are found afresh each call
         return solved.x, max(slacks, default=0.0), delta_d
+
+    def _limits_reach(self) -> tuple[float, float]:
+        """``(reach_v, reach_omega)``: the speed limits' region as the enumeration's feasibility test sees it
+        (tolerance ``1e-9 (1 + |g|)`` on each limit row), a disc in (vx, vy) times an interval in omega.
+
+        The polygon's rows are ``n_k . v <= offset`` with unit normals ``n_k`` at the angles ``(2k + 1) pi /
+        sides`` (:func:`~swarm_runtime.control.barrier.speed_polygon`); loosened by the tolerance its
+        vertices lie on the circle of radius ``(offset + tol) / cos(pi / sides)``.
+        """
+        sides = self._sides
+        if sides < 3 or len(self._limit_g) != sides + 2:  # not the regular polygon and omega's two rows
+            return 0.0, 0.0
+        offset = max(-g for g in self._limit_g[:sides])
+        omega = max(-g for g in self._limit_g[sides:])
+        reach_v = (offset + 1e-9 * (1.0 + offset)) / math.cos(math.pi / sides)
+        return reach_v, omega + 1e-9 * (1.0 + omega)  # (0, 0): nothing left out
 
     @staticmethod
     def _certified_lp(lp: _Lp, guess: list[int]):
@@ -326,11 +343,19 @@ def least_l1_slacks(
     u_star,
     H,
     v_fixed: tuple[float, float] | None = None,
+    *,
+    reach: tuple[float, float] | None = None,
 ) -> tuple[list[float], tuple[float, float, float]] | None:
     """The least weighted sum of per-row slacks (:func:`least_l1_slacks_numpy`'s problem and answer),
-    by the compiled enumeration :func:`~swarm_runtime.control.kernels.vertices.least_l1_vertex` when the
+    by the compiled enumeration (:func:`~swarm_runtime.control.kernels.vertices.least_l1_vertex`'s, as
+    :func:`~swarm_runtime.control.kernels.robust_vertices.least_l1_vertex_pruned` runs it) when the
     kernels are compiled: the same vertices in the same order, each solved by scalar elimination instead
     of LAPACK, so within 1e-12 of numpy's, not bit for bit (that module's docstring; tests/test_kernels.py).
+
+    ``reach = (reach_v, reach_omega)``: the hard rows hold the speed limits, and every point satisfying
+    them (within the enumeration's tolerance) has ``|(vx, vy)| <= reach_v`` and ``|omega| <= reach_omega``;
+    the planes that miss that region are then left out of the enumeration, with the same answer bit for
+    bit (:mod:`~swarm_runtime.control.kernels.robust_vertices`). Ignored with ``v_fixed``.
     """
     if not kernels.COMPILED:
         return least_l1_slacks_numpy(hard_rows, hard_g, soft_rows, soft_g, weights, u_star, H, v_fixed)
@@ -340,7 +365,8 @@ def least_l1_slacks(
     slacks, u = np.empty(S.shape[0]), np.empty(3)
     fixed = v_fixed is not None
     vx, vy = (float(v_fixed[0]), float(v_fixed[1])) if fixed else (0.0, 0.0)
-    found = least_l1_vertex(
+    reach_v, reach_omega = (0.0, 0.0) if reach is None or fixed else (float(reach[0]), float(reach[1]))
+    found = least_l1_vertex_pruned(
         np.array(hard_rows, dtype=float).reshape(-1, 3),
         np.array(hard_g, dtype=float).reshape(-1),
         S,
@@ -353,6 +379,8 @@ def least_l1_slacks(
         vy,
         slacks,
         u,
+        reach_v,
+        reach_omega,
     )
     if not found:
         return None
@@ -368,6 +396,8 @@ def least_l1_slacks_numpy(
     u_star,
     H,
     v_fixed: tuple[float, float] | None = None,
+    *,
+    reach: tuple[float, float] | None = None,
 ) -> tuple[list[float], tuple[float, float, float]] | None:
     """The least weighted sum of per-row slacks: ``min sum_i w_i s_i`` over u = (vx, vy, omega) and
     ``s >= 0`` subject to ``soft_i . u + s_i >= soft_g_i`` and ``hard_j . u >= hard_g_j``.
@@ -392,12 +422,16 @@ def least_l1_slacks_numpy(
         Where ties between optimal vertices are broken (the nearest).
     H : 3 floats > 0
     v_fixed : (vx, vy), optional
+    reach : (reach_v, reach_omega), optional
+        Accepted for :func:`least_l1_slacks`'s signature and ignored: this enumeration is the reference,
+        every triple solved.
 
     Returns
     -------
     (slacks, u) or None
         The slacks at the chosen vertex u; None when the hard rows hold nowhere.
     """
+    del reach  # the reference enumerates every triple
     S = np.array(soft_rows, dtype=float).reshape(-1, 3)
     sg = np.array(soft_g, dtype=float)
     w = np.array(weights, dtype=float)

@@ -20,8 +20,9 @@ import numpy as np
 from swarm_runtime.control.kernels import COMPILED, compile_lock, numba_setup
 
 #: The kernel groups: ``uniform`` (the uniform-density cell and coverage command), ``gaussian`` (the
-#: Gaussian-density cell moments), ``fewest-edges`` (the enumeration of ``relaxation = "fewest-edges"``).
-GROUPS = ("uniform", "gaussian", "fewest-edges")
+#: Gaussian-density cell moments), ``fewest-edges`` (the enumeration of ``relaxation = "fewest-edges"``),
+#: ``tracks`` (the velocity estimator's fits, ``neighbor_model = "estimated"``).
+GROUPS = ("uniform", "gaussian", "fewest-edges", "tracks")
 
 #: The groups loaded in this process so far (every group at once without numba: nothing to load).
 WARM: set[str] = set(GROUPS) if not COMPILED else set()
@@ -49,18 +50,28 @@ def _gaussian() -> None:
 
 
 def _fewest_edges() -> None:
-    from swarm_runtime.control.kernels import vertices
+    # relaxation.least_l1_slacks calls the pruned enumeration (it calls vertices._solve3 in turn).
+    from swarm_runtime.control.kernels import robust_vertices
 
     box = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
     one = np.ones(1)
     for fixed in (False, True):
-        vertices.least_l1_vertex(
+        robust_vertices.least_l1_vertex_pruned(
             box, -np.ones(6), np.array([[1.0, 0.2, 0.1]]), 2 * one, one, np.zeros(3), np.ones(3),
-            fixed, 0.0, 0.0, np.empty(1), np.empty(3),
+            fixed, 0.0, 0.0, np.empty(1), np.empty(3), 1.5, 1.0,
         )  # fmt: skip
 
 
-_LOADERS = {"uniform": _uniform, "gaussian": _gaussian, "fewest-edges": _fewest_edges}
+def _tracks() -> None:
+    from swarm_runtime.control.kernels import tracks
+
+    frames = np.array(
+        [[0.0, 0.0, 0.0, 0.01], [0.02, 0.01, 0.0, 0.01], [0.04, 0.02, 0.1, 0.01], [0.06, 0.0, 0.0, 0.0]]
+    )
+    tracks.window_fits(frames, 0, 4, 0.07, 0.1, 3, np.empty(6))
+
+
+_LOADERS = {"uniform": _uniform, "gaussian": _gaussian, "fewest-edges": _fewest_edges, "tracks": _tracks}
 
 
 def warm_up(groups: Iterable[str] | None = None) -> None:

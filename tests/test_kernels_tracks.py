@@ -217,3 +217,104 @@ def test_estimator_streams_equal_the_python_path(monkeypatch):
     assert [(e.vx.hex(), e.vy.hex(), e.e.hex(), e.samples) for e in compiled] == [
         (e.vx.hex(), e.vy.hex(), e.e.hex(), e.samples) for e in python
     ]
+
+
+# ------------------------------------------------------------------- the sweep's sensing figures
+
+
+def _reference_sensing_errors(rec, scenario, window_s, bound):
+    """``sweep.sensing.sensing_errors`` as it was (the plain walk over every pair and tick, the trig per
+    point): the reference of the faster one."""
+    from swarm_runtime.sweep.sensing import SensingErrors, _bearing_error, _body
+
+    states = rec.world_states()
+    poses = {st.tick: {int(r[0]): (r[1], r[2], r[3]) for r in st.poses} for st in states}
+    edges = {st.tick: {(int(a), int(b)) for a, b in st.edges} for st in states}
+    eps0, eps1 = bound
+    D = scenario.cbf.safe_distance
+    first_close = {}
+    for st in states:
+        p = poses[st.tick]
+        ids = sorted(p)
+        for a, i in enumerate(ids):
+            for j in ids[a + 1 :]:
+                if (i, j) not in first_close and math.hypot(p[i][0] - p[j][0], p[i][1] - p[j][1]) < D:
+                    first_close[i, j] = st.tick
+    window = round(window_s / scenario.dt)
+    worst_ratio = dict.fromkeys(first_close, 0.0)
+    max_r = max_b = max_p = max_now = 0.0
+    delivered = 0
+    for i, series in rec.detections().items():
+        for tick, det in series:
+            now = poses.get(tick)
+            if now is None:
+                continue
+            truth = edges[tick]
+            delivered += sum(1 for j, _, _ in det.neighbors if (i, j) in truth)
+            for points, captured in ((det.neighbors, det.captured), (det.proximity, det.proximity_captured)):
+                c = tick if captured is None else captured
+                then = poses.get(c)
+                if then is None:
+                    continue
+                for j, x, y in points:
+                    if j not in then or i not in then:
+                        continue
+                    tx, ty = _body(then[i], then[j][0], then[j][1])
+                    r_true = math.hypot(tx, ty)
+                    err = math.hypot(x - tx, y - ty)
+                    max_r = max(max_r, abs(math.hypot(x, y) - r_true))
+                    max_b = max(max_b, _bearing_error((x, y), (tx, ty)))
+                    max_p = max(max_p, err)
+                    nx, ny = _body(now[i], now[j][0], now[j][1])
+                    max_now = max(max_now, math.hypot(x - nx, y - ny))
+                    pair = (min(i, j), max(i, j))
+                    start = first_close.get(pair)
+                    if start is not None and start - window <= tick <= start:
+                        b = eps0 + eps1 * r_true
+                        ratio = err / b if b > 0 else (math.inf if err > 0 else 0.0)
+                        worst_ratio[pair] = max(worst_ratio[pair], ratio)
+    true_total = sum(len(e) for e in edges.values())
+    return SensingErrors(
+        max_range_error=max_r,
+        max_bearing_error_deg=math.degrees(max_b),
+        max_position_error=max_p,
+        max_error_now=max_now,
+        camera_recall=delivered / true_total if true_total else None,
+        collisions_beyond_bound=sum(1 for r in worst_ratio.values() if r > 1.0),
+        collision_error_ratio=max(worst_ratio.values()) if worst_ratio else None,
+    )
+
+
+@pytest.mark.parametrize("level", ["good", "poor"])
+def test_sensing_errors_equal_the_plain_walk(level, tmp_path):
+    """The sweep's sensing figures (the first close tick of each pair found on all ticks at once, the
+    trig once per pose) equal the plain walk's to the bit, with a safe distance from none to most pairs
+    close and the error bounds of the level and of none."""
+    from pathlib import Path
+
+    from swarm_runtime.scenario import scenario_from_toml
+    from swarm_runtime.sweep.engine import run_lockstep
+    from swarm_runtime.sweep.sensing import error_bound, sensing_errors
+    from swarm_runtime.sweep.spec import load_sweep
+
+    # The reduced sensing sweep cut to one run per variant and level (its starts are drawn up front).
+    text = (Path(__file__).parents[1] / "benchmarks" / "sweep_sensing_reduced.toml").read_text()
+    text = text.replace("counts = [4, 8, 12]", "counts = [6]").replace("seeds = 3", "seeds = 1")
+    (tmp_path / "mini.toml").write_text(text)
+    spec = next(
+        r
+        for r in load_sweep(str(tmp_path / "mini.toml")).runs()
+        if (r.variant, r.level) == ("tracked", level)
+    )
+    run = run_lockstep(dataclasses.replace(scenario_from_toml(spec.scenario_toml, "<t>"), duration=3.0))
+    checked_close = 0
+    for D in (0.01, run.scenario.cbf.safe_distance, 1.5, 3.0, 8.0):
+        scenario = dataclasses.replace(
+            run.scenario, cbf=dataclasses.replace(run.scenario.cbf, safe_distance=D)
+        )
+        for bound in (error_bound(run.scenario), (0.0, 0.0), (0.01, 0.05)):
+            got = sensing_errors(run, scenario, window_s=1.0, bound=bound)
+            want = _reference_sensing_errors(run, scenario, 1.0, bound)
+            assert got == want
+            checked_close += want.collision_error_ratio is not None
+    assert checked_close >= 6  # the collision windows exercised

@@ -27,6 +27,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from swarm_runtime.scenario import Scenario
 
 __all__ = ["SensingErrors", "error_bound", "sensing_errors"]
@@ -81,6 +83,54 @@ def _body(pose: tuple[float, float, float], x: float, y: float) -> tuple[float, 
     return c * dx + s * dy, -s * dx + c * dy
 
 
+def _framed(poses: dict[int, tuple[float, float, float]]) -> dict[int, tuple[float, float, float, float]]:
+    """Each pose as ``(x, y, cos theta, sin theta)``: what :func:`_body_in` needs, the trig once per pose."""
+    return {i: (p[0], p[1], math.cos(p[2]), math.sin(p[2])) for i, p in poses.items()}
+
+
+def _body_in(frame: tuple[float, float, float, float], x: float, y: float) -> tuple[float, float]:
+    """:func:`_body` with the pose's cos and sin given (the same expressions, the same bits)."""
+    c, s = frame[2], frame[3]
+    dx, dy = x - frame[0], y - frame[1]
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def _first_close(states: list, poses: dict, D: float) -> dict[tuple[int, int], int]:
+    """The first tick each pair came closer than ``D`` (``math.hypot`` of the position difference), by
+    ``(tick, i, j)`` as they are found tick by tick. The pairs that cannot be that close are left out
+    first, all ticks at once: a squared distance above ``D^2 (1 + 1e-6)`` is a hypot above D whatever
+    the last bits (both are within a few ulps); only the others get the exact test."""
+    first: dict[tuple[int, int], int] = {}
+    ids = sorted(poses[states[0].tick]) if states else []
+    if any(sorted(poses[st.tick]) != ids for st in states):  # drones come and go: the plain walk
+        for st in states:
+            p = poses[st.tick]
+            order = sorted(p)
+            for a, i in enumerate(order):
+                for j in order[a + 1 :]:
+                    if (i, j) not in first and math.hypot(p[i][0] - p[j][0], p[i][1] - p[j][1]) < D:
+                        first[i, j] = st.tick
+        return first
+    if len(ids) < 2:
+        return first
+    xy = np.array([[poses[st.tick][i][:2] for i in ids] for st in states], dtype=float)  # (T, N, 2)
+    a_idx, b_idx = np.triu_indices(len(ids), 1)  # the pairs in the walk's order (a, then b)
+    d = xy[:, a_idx, :] - xy[:, b_idx, :]
+    near = (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) <= D * D * (1.0 + 1e-6)  # (T, pairs)
+    found = []
+    for k in np.flatnonzero(near.any(axis=0)):
+        i, j = ids[a_idx[k]], ids[b_idx[k]]
+        for t in np.flatnonzero(near[:, k]):
+            tick = states[t].tick
+            p = poses[tick]
+            if math.hypot(p[i][0] - p[j][0], p[i][1] - p[j][1]) < D:
+                found.append((t, int(k), tick, i, j))
+                break
+    for _, _, tick, i, j in sorted(found):  # the walk's order: by tick, then pair
+        first[i, j] = tick
+    return first
+
+
 def _bearing_error(meas: tuple[float, float], true: tuple[float, float]) -> float:
     return abs(math.remainder(math.atan2(meas[1], meas[0]) - math.atan2(true[1], true[0]), 2.0 * math.pi))
 
@@ -117,14 +167,8 @@ def sensing_errors(
     eps0, eps1 = error_bound(scenario) if bound is None else bound
     D = scenario.cbf.safe_distance
     # The first tick each pair came closer than D.
-    first_close: dict[tuple[int, int], int] = {}
-    for st in states:
-        p = poses[st.tick]
-        ids = sorted(p)
-        for a, i in enumerate(ids):
-            for j in ids[a + 1 :]:
-                if (i, j) not in first_close and math.hypot(p[i][0] - p[j][0], p[i][1] - p[j][1]) < D:
-                    first_close[i, j] = st.tick
+    first_close = _first_close(states, poses, D)
+    frames: dict[int, dict[int, tuple[float, float, float, float]]] = {}  # per tick, on first use
     window = round(window_s / scenario.dt)
     worst_ratio: dict[tuple[int, int], float] = dict.fromkeys(first_close, 0.0)
     max_r = max_b = max_p = max_now = 0.0
@@ -134,6 +178,9 @@ def sensing_errors(
             now = poses.get(tick)
             if now is None:
                 continue
+            now_f = frames.get(tick)
+            if now_f is None:
+                now_f = frames[tick] = _framed(now)
             truth = edges[tick]
             delivered += sum(1 for j, _, _ in det.neighbors if (i, j) in truth)
             for points, captured in ((det.neighbors, det.captured), (det.proximity, det.proximity_captured)):
@@ -141,16 +188,19 @@ def sensing_errors(
                 then = poses.get(c)
                 if then is None:
                     continue
+                then_f = frames.get(c)
+                if then_f is None:
+                    then_f = frames[c] = _framed(then)
                 for j, x, y in points:
                     if j not in then or i not in then:
                         continue
-                    tx, ty = _body(then[i], then[j][0], then[j][1])
+                    tx, ty = _body_in(then_f[i], then[j][0], then[j][1])
                     r_true = math.hypot(tx, ty)
                     err = math.hypot(x - tx, y - ty)
                     max_r = max(max_r, abs(math.hypot(x, y) - r_true))
                     max_b = max(max_b, _bearing_error((x, y), (tx, ty)))
                     max_p = max(max_p, err)
-                    nx, ny = _body(now[i], now[j][0], now[j][1])
+                    nx, ny = _body_in(now_f[i], now[j][0], now[j][1])
                     max_now = max(max_now, math.hypot(x - nx, y - ny))
                     pair = (min(i, j), max(i, j))
                     start = first_close.get(pair)

@@ -133,6 +133,7 @@ nav:
       - Engine and ring-12 against 51492ba: results/engine-51492ba.md
       - The compiled engine: results/engine.md
       - "The compiled CBF solve (cbfjit)": results/cbfjit.md
+      - "The sensing sweep's tracked variants: profile and kernels": results/tracksjit.md
       - Runtime: results/runtime.md
       - Live view: results/live-view.md
       - Faults, hostile input, access, multi-host: results/robustness.md

@@ -1,19 +1,105 @@
-"""Shared pytest configuration of the test suite."""
+"""Shared pytest configuration of the test suite.
+
+The suite runs on two pytest-xdist workers (``-n 2 --dist loadgroup`` in pyproject's ``addopts``): each test
+goes to whichever worker is free, except that the tests of a module that share a module-scoped fixture (a
+recording, a docs build, a flight) are kept on one worker (:func:`pytest_collection_modifyitems`), so the
+fixture is built once and not once per worker. ``-n 0`` runs the suite in this one process.
+"""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
+import pytest
+
 # ``import helpers`` from any test module, whatever pytest's import mode.
 _TESTS = str(Path(__file__).resolve().parent)
 if _TESTS not in sys.path:
     sys.path.insert(0, _TESTS)
 
+#: Where an xdist worker puts the lines a test wrote to the terminal past the capture (its own terminal is
+#: not the user's): sent to the controller with the worker's output, printed in its summary.
+_RELAYED = "swarm_relayed_lines"
 
-def pytest_configure(config) -> None:
+#: Fixture scopes whose value is built once per module or wider: such a module's users share a worker.
+_SHARED_SCOPES = ("module", "package", "session")
+
+
+def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers",
         "slow: starts real processes (world, recorder, agents) over Zenoh; the default command runs it, "
         "deselect with -m 'not slow'",
     )
+    if hasattr(config, "workerinput"):  # an xdist worker
+        config.pluginmanager.register(_LineRelay(config), "swarm-line-relay")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Put every test that uses a module-scoped (or wider) fixture in its module's xdist group.
+
+    Under ``--dist loadgroup`` a group runs on one worker, so a module's recording or docs build is made
+    once; every other test is scheduled on its own. Without xdist the mark does nothing.
+    """
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None:
+            continue
+        module = item.nodeid.split("::", 1)[0]
+        shared = any(
+            defs[-1].scope in _SHARED_SCOPES and defs[-1].baseid == module  # defined in the test's module
+            for name in info.names_closure
+            if (defs := info.name2fixturedefs.get(name))
+        )
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(module))
+
+
+class _LineRelay:
+    """On an xdist worker: a copy of every line written with the terminal reporter's ``write_line`` during
+    a test (its setup, call or teardown: e.g. ``tests/test_faults.py``'s table of figures, printed past the
+    capture at the end of its module) goes to the controller, which prints it at the end of the run."""
+
+    def __init__(self, config: pytest.Config) -> None:
+        self.config = config
+        self.lines: list[str] = config.workeroutput.setdefault(_RELAYED, [])  # type: ignore[attr-defined]
+        self.in_test = False
+
+    @pytest.hookimpl(trylast=True)
+    def pytest_sessionstart(self, session: pytest.Session) -> None:
+        reporter = self.config.pluginmanager.getplugin("terminalreporter")
+        if reporter is None:
+            return
+        write_line = reporter.write_line
+
+        def relayed(line: str, **markup: bool) -> None:
+            if self.in_test:
+                self.lines.append(str(line))
+            write_line(line, **markup)
+
+        reporter.write_line = relayed
+
+    @pytest.hookimpl(wrapper=True)
+    def pytest_runtest_protocol(self, item: pytest.Item, nextitem: pytest.Item | None):
+        self.in_test = True
+        try:
+            return (yield)
+        finally:
+            self.in_test = False
+
+
+@pytest.hookimpl(optionalhook=True)  # an xdist hook: unknown without xdist
+def pytest_testnodedown(node, error) -> None:
+    """The controller collects the lines a worker relayed (:class:`_LineRelay`)."""
+    lines = getattr(node, "workeroutput", {}).get(_RELAYED)
+    if lines:
+        node.config.stash.setdefault(_RELAYED_KEY, []).extend(lines)
+
+
+_RELAYED_KEY = pytest.StashKey[list]()
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
+    for line in config.stash.get(_RELAYED_KEY, []):
+        terminalreporter.write_line(line)

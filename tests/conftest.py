@@ -4,10 +4,16 @@ The suite runs on two pytest-xdist workers (``-n 2 --dist loadgroup`` in pyproje
 goes to whichever worker is free, except that the tests of a module that share a module-scoped fixture (a
 recording, a docs build, a flight) are kept on one worker (:func:`pytest_collection_modifyitems`), so the
 fixture is built once and not once per worker. ``-n 0`` runs the suite in this one process.
+
+Before the workers run a test, the controller has the compiled kernels loaded, or compiled and cached on a
+fresh clone, once, in a child process (:func:`pytest_configure`, :func:`pytest_xdist_node_collection_finished`):
+otherwise the first agents of one worker's run would wait on the compile lock while the other worker's test
+compiles, and their start-up waits would count the compile (a quarter of a minute of CPU).
 """
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from pathlib import Path
 
@@ -34,6 +40,48 @@ def pytest_configure(config: pytest.Config) -> None:
     )
     if hasattr(config, "workerinput"):  # an xdist worker
         config.pluginmanager.register(_LineRelay(config), "swarm-line-relay")
+    elif getattr(config.option, "numprocesses", 0):  # the xdist controller: warm while the workers start
+        config.stash[_WARMING_KEY] = subprocess.Popen(
+            [sys.executable, "-c", "from swarm_runtime.control.kernels.warm import warm_up; warm_up()"],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """A warm-up child still running (the session ended before a worker collected) is stopped."""
+    proc = config.stash.get(_WARMING_KEY, None)
+    if proc is not None and proc.poll() is None:
+        proc.kill()
+        proc.communicate()
+
+
+#: The controller's warm-up child (:func:`pytest_configure`).
+_WARMING_KEY = pytest.StashKey[subprocess.Popen]()
+
+#: At most this long, s, for the kernels to compile on a fresh clone (about 20 s of CPU on the 2-core machine).
+WARM_TIMEOUT = 600
+
+
+@pytest.hookimpl(optionalhook=True)  # an xdist hook: unknown without xdist
+def pytest_xdist_node_collection_finished(node, ids) -> None:
+    """The first worker to finish collecting waits for the warm-up before any test is scheduled; a
+    warm-up that fails is reported, and the tests that need the kernels then fail by themselves."""
+    proc = node.config.stash.get(_WARMING_KEY, None)
+    if proc is None or proc.returncode is not None:
+        return
+    try:
+        _, err = proc.communicate(timeout=WARM_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+    if proc.returncode != 0:
+        reporter = node.config.pluginmanager.getplugin("terminalreporter")
+        if reporter is not None:
+            reporter.write_line(
+                f"kernel warm-up failed (exit {proc.returncode}):\n{err.decode(errors='replace')[-2000:]}"
+            )
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -139,4 +139,5 @@ nav:
       - The speed sweep: results/speed-sweep.md
       - Hardware tests: results/hardware-tests.md
       - Fake flights that hold: results/fly-hold.md
+      - The test suite's time: results/suite.md
   - Limitations: limitations.md

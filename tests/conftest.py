@@ -85,23 +85,41 @@ def pytest_xdist_node_collection_finished(node, ids) -> None:
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Put every test that uses a module-scoped (or wider) fixture in its module's xdist group.
+    """Put every test that asks for a module-scoped (or wider) fixture of its module, directly or through
+    another fixture, in its module's xdist group.
 
     Under ``--dist loadgroup`` a group runs on one worker, so a module's recording or docs build is made
-    once; every other test is scheduled on its own. Without xdist the mark does nothing.
+    once; every other test is scheduled on its own. An autouse fixture alone does not group a module (it
+    runs on each worker that has one of its tests: ``tests/test_faults.py``'s table of figures, printed by
+    each worker for its share of the tests). Without xdist the mark does nothing.
     """
     for item in items:
         info = getattr(item, "_fixtureinfo", None)
         if info is None:
             continue
         module = item.nodeid.split("::", 1)[0]
-        shared = any(
-            defs[-1].scope in _SHARED_SCOPES and defs[-1].baseid == module  # defined in the test's module
-            for name in info.names_closure
-            if (defs := info.name2fixturedefs.get(name))
-        )
-        if shared:
+        if any(
+            (defs := info.name2fixturedefs.get(name))
+            and defs[-1].scope in _SHARED_SCOPES
+            and defs[-1].baseid == module  # defined in the test's module
+            for name in _requested(item, info)
+        ):
             item.add_marker(pytest.mark.xdist_group(module))
+
+
+def _requested(item: pytest.Item, info) -> set[str]:
+    """The fixtures ``item`` asks for (its arguments and ``usefixtures``) and those they ask for, autouse
+    fixtures left out."""
+    todo = list(info.argnames) + [n for m in item.iter_markers("usefixtures") for n in m.args]
+    seen: set[str] = set()
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        if defs := info.name2fixturedefs.get(name):
+            todo.extend(defs[-1].argnames)
+    return seen
 
 
 class _LineRelay:

@@ -25,6 +25,8 @@ from swarm_runtime.wire import keys, transport
 
 PY = sys.executable
 START_TIMEOUT = 30.0
+#: ``--wait-timeout`` of the replays a recorder or agents attach to, s: how long they may take to start.
+WAIT_SUBSCRIBERS = 30
 DETECTIONS = "swarm/*/drone/*/detections"
 
 pytestmark = pytest.mark.timeout(90)
@@ -128,7 +130,9 @@ def _done(procs: Procs, name: str) -> dict:
 def _replay_into_recorder(procs: Procs, replay_argv: list[str], endpoint: str) -> Path:
     """Start a replay (router at ``endpoint``) and a recorder attached to it; both must exit 0."""
     out = procs.tmp / "replayed.mcap"
-    procs.start("replay", *replay_argv)
+    # The recorder must be attached before the first message: wait for it as long as the re-drives do (the
+    # 10 s default is short for a recorder's start on a loaded 2-core machine running the suite on 2 workers).
+    procs.start("replay", *replay_argv, "--wait-timeout", str(WAIT_SUBSCRIBERS))
     procs.wait_status("replay", "listening")
     procs.start("recorder", "-m", "swarm_runtime.bag.recorder", "--connect", endpoint, "--out", str(out))
     assert procs.wait("replay") == 0, procs.stderr("replay")
@@ -331,7 +335,7 @@ def _redrive(procs: Procs, recording: Path, drones: tuple[int, ...], creds: Path
         "--wait-agents",
         "--wait-recorder",
         "--wait-timeout",
-        "30",
+        str(WAIT_SUBSCRIBERS),
         "--start-delay",
         "0.3",
         "--settle",
@@ -399,7 +403,10 @@ def test_loop_repeats_until_stopped(procs: Procs, recording: Path) -> None:
     ep = transport.free_tcp_endpoint()
     out = procs.tmp / "looped.mcap"
     argv = ["-m", "swarm_runtime.bag.replay", str(recording), "--listen", ep, "--rate", "1000", "--loop"]
-    procs.start("replay", *argv, "--start-delay", "0.2", "--topics", "*/world/state", "*/config")
+    procs.start(
+        "replay", *argv, "--start-delay", "0.2", "--wait-timeout", str(WAIT_SUBSCRIBERS),
+        "--topics", "*/world/state", "*/config",
+    )  # fmt: skip
     procs.wait_status("replay", "listening")
     procs.start("recorder", "-m", "swarm_runtime.bag.recorder", "--connect", ep, "--out", str(out))
     procs.wait_status("replay", "pass", count=3)

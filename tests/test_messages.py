@@ -567,6 +567,8 @@ def test_decode_error_attributes():
 # ----------------------------------------------------------------------------------------------- fuzz
 
 FUZZ_COUNTS: dict[str, int] = {}
+#: A fuzz test's hang bound, s (the suite's default): 120 s was hit at load 17 with the suite on 2 workers.
+FUZZ_TIMEOUT = 300
 FUZZ_SETTINGS = {
     "deadline": None,
     "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large],
@@ -594,7 +596,7 @@ def all_decoders(payload: bytes) -> None:
         decode_checked(kind, payload)
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(FUZZ_TIMEOUT)
 def test_fuzz_random_bytes():
     fuzz("random bytes", 4000, st.binary(max_size=300), all_decoders)
 
@@ -638,7 +640,7 @@ FIELD_NAMES = [
 STRUCTURED = st.dictionaries(st.sampled_from(FIELD_NAMES), NESTED, max_size=6)
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(FUZZ_TIMEOUT)
 def test_fuzz_random_msgpack_structures():
     def check(obj):
         all_decoders(pack(obj))
@@ -646,7 +648,7 @@ def test_fuzz_random_msgpack_structures():
     fuzz("random msgpack structures", 1500, NESTED, check)
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(FUZZ_TIMEOUT)
 def test_fuzz_maps_with_field_names():
     def check(obj):
         if "qp" in obj and obj.get("t") is None and isinstance(obj["qp"], dict):
@@ -707,7 +709,7 @@ def mutated_messages(draw):
     return kind, obj
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(FUZZ_TIMEOUT)
 def test_fuzz_valid_messages_with_mutations():
     outcomes = {"decoded": 0, "rejected": 0}
 
@@ -848,7 +850,7 @@ def test_schema_rejects_what_the_decoder_rejects(kind, path, value, field):
     assert satisfies(SCHEMAS[kind], obj) != []
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(FUZZ_TIMEOUT)
 @settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.one_of(mutated_messages(), cmd_st.map(lambda msg: ("cmd", unpack(encode_cmd(msg))))))
 def test_cmd_fast_path_agrees_with_the_checked_decoder(example):
@@ -867,7 +869,7 @@ def test_cmd_fast_path_agrees_with_the_checked_decoder(example):
         assert fast is not None
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(FUZZ_TIMEOUT)
 @settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.one_of(

@@ -204,7 +204,11 @@ class Sweep:
         swarm_runtime.sweep.starts.StartError
             If no feasible start is found for ``(n, seed)``.
         """
-        poses = random_start(n, seed, self.starts)
+        return self._scenario_at(variant, n, seed, level, random_start(n, seed, self.starts))
+
+    def _scenario_at(
+        self, variant: str, n: int, seed: int, level: str, poses: list[tuple[float, float, float]]
+    ) -> Scenario:
         data = self._base_map(variant, level)
         label = f"{variant}-{level}" if level else variant
         data["name"] = f"{self.name}-{label}-n{n}-s{seed}"
@@ -217,9 +221,12 @@ class Sweep:
         out = []
         for n in sorted(self.counts, reverse=True):
             for seed in self.seeds:
+                # One draw per (n, seed): every variant and level starts there (the sensing sweep's 720
+                # runs share 60 starts; drawing each run's took most of the 24 s before the first run).
+                poses = random_start(n, seed, self.starts)
                 for variant in self.variants:
                     for level in self.level_names:
-                        toml = self.scenario(variant, n, seed, level).to_toml()
+                        toml = self._scenario_at(variant, n, seed, level, poses).to_toml()
                         out.append(RunSpec(variant, n, seed, toml, level))
         return out
 

@@ -104,7 +104,8 @@ class Agent:
         if ts is None or self.late_s is None:
             return False
         try:
-            lag = time.time() - ts.get_time().timestamp()
+            # ns from the NTP64 time: a third of the cost of get_time()'s datetime, once a tick
+            lag = (time.time_ns() - ts.get_time_as_ntp64().as_nanos()) * 1e-9
         except Exception:  # an unreadable timestamp is no reason to delay the sample
             return False
         if self._min_lag is None or lag < self._min_lag:

@@ -107,6 +107,8 @@ class CommandIntake:
         self._record = record
         self.check_limits = check_limits
         self.latest = {i: LatestCommand() for i in self.ids}  # main thread only
+        # cmd key -> drone id, filled as each drone's key first parses (keys.parse: 8 us a sample)
+        self._cmd_keys: dict[str, int] = {}
         # Guards what the liveliness callback shares with the main loop (alive, unresponsive, ...).
         self.cond = threading.Condition()
         self.alive: set[int] = set()
@@ -133,9 +135,12 @@ class CommandIntake:
         payload = sample.payload.to_bytes()
         self._record(key, payload, sample_publish_time_ns(sample))
         try:
-            _, kind, drone_id = keys.parse(key)
-            if kind != "cmd" or drone_id not in self.latest:
-                raise DecodeError("cmd", f"no drone {drone_id} in this run")
+            drone_id = self._cmd_keys.get(key)
+            if drone_id is None:
+                _, kind, drone_id = keys.parse(key)
+                if kind != "cmd" or drone_id not in self.latest:
+                    raise DecodeError("cmd", f"no drone {drone_id} in this run")
+                self._cmd_keys[key] = drone_id  # only this run's drones' cmd keys: at most N entries
             cmd = messages.decode_cmd(payload)
         except (DecodeError, ValueError) as exc:
             self.rejects.reject(key, exc)

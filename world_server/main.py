@@ -121,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
             log.warning(
                 "no --credentials: the router is OPEN, anyone who reaches %s can steer any drone", args.listen
             )
-        config = transport.router_config(args.listen, creds)
+        lowlatency = transport.lowlatency_fits(len(scenario.drones), hardware=hardware is not None)
+        config = transport.router_config(args.listen, creds, lowlatency=lowlatency)
         session = transport.open_session(config, what="world")
     except (SwarmError, ValueError, OSError) as exc:
         log.error("%s", exc)

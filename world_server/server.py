@@ -126,6 +126,7 @@ class WorldServer:
         self._recorder_alive = False  # under self.intake.cond
         self._config_payload = messages.encode_config(scenario.to_map())
         self._wake_key = keys.world_wake(run)
+        self._state_key = keys.world_state(run)
         self.intake = CommandIntake(
             scenario,
             self.ids,
@@ -252,7 +253,8 @@ class WorldServer:
                 }
             config_pub = transport.block_publisher(s, keys.config(run))
             state_pub = transport.block_publisher(s, keys.world_state(run))
-            det_pubs = {i: transport.block_publisher(s, keys.detections(run, i)) for i in self.ids}
+            det_keys = {i: keys.detections(run, i) for i in self.ids}  # built once (5 us each)
+            det_pubs = {i: (det_keys[i], transport.block_publisher(s, det_keys[i])) for i in self.ids}
             token = s.liveliness().declare_token(keys.world_alive(run))
             self._record(keys.world_alive(run), msgpack.packb({"alive": True}), wake=True)
             watchdog.start()
@@ -292,7 +294,8 @@ class WorldServer:
                 time.sleep(LINGER_S)
                 token.undeclare()
                 self._wait_for_clients_to_leave(LEAVE_TIMEOUT_S)
-                for pub in (config_pub, state_pub, *det_pubs.values(), *self._hw_pubs.values()):
+                det = [pub for _, pub in det_pubs.values()]
+                for pub in (config_pub, state_pub, *det, *self._hw_pubs.values()):
                     pub.undeclare()
 
     def _close_recording(self) -> None:
@@ -370,11 +373,10 @@ class WorldServer:
 
     def _publish_detections(self, tick: int, t: float, det_pubs: dict) -> dict[int, list]:
         seen, sensed = tick_detections(self.model, self.sensor, tick, t)  # seen: the truth, for the edges
-        run = self.run
-        for i in self.ids:
+        for i, (key, pub) in det_pubs.items():
             payload = messages.encode_detections(sensed[i])
-            det_pubs[i].put(payload)
-            self._record(keys.detections(run, i), payload)
+            pub.put(payload)
+            self._record(key, payload)
         if self._rec is not None:
             with stop_signals_deferred():  # a Ctrl-C mid-write would lose the sample being written
                 self._rec.write_pending()  # on this thread, while the agents compute: no GIL contention
@@ -398,7 +400,7 @@ class WorldServer:
         if tick == 0:
             self._initial_state = payload
         state_pub.put(payload)
-        self._record(keys.world_state(self.run), payload)
+        self._record(self._state_key, payload)
 
     def _progress(self, tick: int, t: float, wall0: float, last: list[float]) -> None:
         now = time.monotonic()

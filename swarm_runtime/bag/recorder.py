@@ -32,12 +32,15 @@ FLUSH_EVERY_S = 1.0
 
 
 def sample_publish_time_ns(sample: zenoh.Sample) -> int | None:
-    """The sample's Zenoh timestamp in ns since the epoch, if it carries one."""
+    """The sample's Zenoh timestamp in ns since the epoch, if it carries one.
+
+    Read as the NTP64 time's nanoseconds (``get_time_as_ntp64().as_nanos()``: 3 us a sample here, where
+    ``get_time()``'s datetime took 10-18 us, on the world's tick thread for every command)."""
     ts = sample.timestamp
     if ts is None:
         return None
     try:
-        return int(ts.get_time().timestamp() * 1e9)
+        return int(ts.get_time_as_ntp64().as_nanos())
     except Exception:  # a timestamp we cannot read is no reason to lose the sample
         return None
 

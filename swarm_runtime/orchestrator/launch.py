@@ -56,15 +56,26 @@ class RunFiles:
     cred_file: Path
     scenario_file: Path
     endpoint: str
+    #: The run's router uses Zenoh's low-latency transport: the clients started here offer it too.
+    lowlatency: bool = False
+
+    @property
+    def client_env(self) -> dict[str, str]:
+        """What every client started for this run gets in its environment (the low-latency offer)."""
+        return {transport.LOWLATENCY_ENV: "1"} if self.lowlatency else {}
 
 
-def prepare(scenario: Scenario, run: str, tmp: Path) -> RunFiles:
-    """Fresh per-run credentials and the scenario as TOML in ``tmp`` (0700), and a free loopback port."""
+def prepare(scenario: Scenario, run: str, tmp: Path, *, hardware: bool = False) -> RunFiles:
+    """Fresh per-run credentials and the scenario as TOML in ``tmp`` (0700), and a free loopback port.
+
+    The world decides the same way from the same scenario whether its router asks for the low-latency
+    transport (:func:`~swarm_runtime.wire.transport.lowlatency_fits`); the clients then offer it."""
     creds = credentials.RunCredentials.generate(run, scenario.drone_ids)
     cred_file = creds.to_file(tmp / "credentials.json")
     scenario_file = tmp / "scenario.toml"
     scenario_file.write_text(scenario.to_toml(), encoding="utf-8")
-    return RunFiles(run, tmp, creds, cred_file, scenario_file, transport.free_tcp_endpoint())
+    lowlatency = transport.lowlatency_fits(len(scenario.drone_ids), hardware=hardware)
+    return RunFiles(run, tmp, creds, cred_file, scenario_file, transport.free_tcp_endpoint(), lowlatency)
 
 
 def world(files: RunFiles, out: Path, recorder: str, start_timeout: float) -> ChildSpec:
@@ -79,7 +90,7 @@ def recorder(files: RunFiles, out: Path) -> ChildSpec:
     """A separate ``swarm record`` process writing ``out``."""
     argv = ["-m", "swarm_runtime.bag.recorder", "--connect", files.endpoint, "--run", files.run]
     # One Zenoh worker thread, as for agents (10-30 % less recorder CPU measured); never for the world.
-    env = {**files.creds.recorder.to_env(), **transport.AGENT_RUNTIME_ENV}
+    env = {**files.creds.recorder.to_env(), **transport.AGENT_RUNTIME_ENV, **files.client_env}
     return ChildSpec("recorder", [*argv, "--out", str(out)], env)
 
 
@@ -102,7 +113,7 @@ def agents(files: RunFiles, drone_ids: list[int] | tuple[int, ...], per_process:
             data = {"run": files.run, "drones": {str(i): files.creds.drone(i).to_dict() for i in group}}
             path = credentials.write_private(files.tmp / f"{name}.json", json.dumps(data) + "\n")
             argv += ["--ids", ",".join(map(str, group)), "--credentials", str(path)]
-        specs.append(ChildSpec(name, argv, {**env, **runtime}))
+        specs.append(ChildSpec(name, argv, {**env, **runtime, **files.client_env}))
     return specs
 
 
@@ -111,4 +122,6 @@ def viewer(files: RunFiles, port: int) -> ChildSpec:
     viewer_creds = files.creds.viewer or files.creds.monitor
     assert viewer_creds is not None
     argv = ["-m", "swarm_runtime.bag.viewer", "--connect", files.endpoint, "--run", files.run]
-    return ChildSpec("viewer", [*argv, "--port", str(port)], viewer_creds.to_env(), status=True)
+    return ChildSpec(
+        "viewer", [*argv, "--port", str(port)], {**viewer_creds.to_env(), **files.client_env}, status=True
+    )

@@ -85,7 +85,8 @@ class Orchestrator:
     def start(self) -> None:
         """Start the world, then the viewer and the recorder (if any) and the agents; return once all
         are spawned."""
-        self.files = launch.prepare(self.scenario, self.run, self.tmp)
+        hardware = "--hardware" in self.world_args  # swarm fly: the default transport, as the world's
+        self.files = launch.prepare(self.scenario, self.run, self.tmp, hardware=hardware)
         self.out.parent.mkdir(parents=True, exist_ok=True)
         spec = launch.world(self.files, self.out, self.recorder, self.start_timeout)
         spec.argv.extend(self.world_args)

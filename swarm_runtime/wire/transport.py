@@ -11,6 +11,7 @@ the endpoint may do anything); callers warn.
 from __future__ import annotations
 
 import json
+import os
 import re
 import socket
 from collections.abc import Iterable
@@ -24,9 +25,12 @@ from swarm_runtime.wire.credentials import Credentials, RunCredentials, dictiona
 
 __all__ = [
     "AGENT_RUNTIME_ENV",
+    "LOWLATENCY_ENV",
+    "LOWLATENCY_MAX_DRONES",
     "block_publisher",
     "client_config",
     "free_tcp_endpoint",
+    "lowlatency_fits",
     "open_session",
     "router_config",
 ]
@@ -39,6 +43,30 @@ AGENT_RUNTIME_ENV: dict[str, str] = {
         "app: (worker_threads: 1))"
     )
 }
+
+
+#: Environment switch of a client's low-latency offer ("1": offer it; see :func:`client_config`).
+LOWLATENCY_ENV = "SWARM_ZENOH_LOWLATENCY"
+#: Zenoh's low-latency transport does not fragment: a message over ~40-60 KB is lost, and the link with it
+#: (measured with 1.10.2: 40,000 B delivered, 60,000 B lost together with the next sample). The largest
+#: message of a simulated run is ``world/state``, whose edges grow as N^2: at 60 drones, every drone
+#: seeing every other, it is 12.5 KB (``tests/test_lockstep_transport.py`` checks the bound).
+LOWLATENCY_MAX_DRONES = 60
+
+
+def lowlatency_fits(n_drones: int, *, hardware: bool = False) -> bool:
+    """Whether a run may use Zenoh's low-latency transport: a simulation of at most
+    :data:`LOWLATENCY_MAX_DRONES` drones (its every message far below the transport's unfragmented limit).
+    A hardware flight keeps the default transport (its links and messages are not bounded here)."""
+    return not hardware and 0 < n_drones <= LOWLATENCY_MAX_DRONES
+
+
+def _lowlatency(config: zenoh.Config) -> None:
+    # No tx pipeline: a put writes the link on the caller's thread (no hand-over to a tx thread and back),
+    # measured -20 % of the world's CPU a lockstep tick and -10 % of an agent's. It needs QoS off (priorities
+    # are not used here). Both ends must ask for it; if either does not, the link is the default one.
+    _insert(config, "transport/unicast/lowlatency", True)
+    _insert(config, "transport/unicast/qos/enabled", False)
 
 
 def _endpoints(value: str | Iterable[str], what: str) -> list[str]:
@@ -60,6 +88,7 @@ def router_config(
     creds: RunCredentials | None = None,
     *,
     timestamping: bool = True,
+    lowlatency: bool = False,
 ) -> zenoh.Config:
     """The config of the run's router (the world server's session).
 
@@ -73,6 +102,9 @@ def router_config(
         should warn.
     timestamping : bool, optional
         Stamp every sample routed (default True), so receivers see the sender-side time.
+    lowlatency : bool, optional
+        Zenoh's low-latency unicast transport with the clients that offer it too (see
+        :func:`lowlatency_fits` for when every message of a run fits it); default off.
 
     Returns
     -------
@@ -89,13 +121,17 @@ def router_config(
     # Each tick the router sends a burst of 2N+1 express samples to the recorder; the default queue (2
     # batches) makes the world's puts wait on it (13 puts: 1139 -> 67 us measured). 32 breaks clients.
     _insert(config, "transport/link/tx/queue/size/data", 16)
+    if lowlatency:
+        _lowlatency(config)
     if creds is not None:
         _insert(config, "transport/auth/usrpwd/dictionary_file", str(dictionary_file(creds)))
         _insert(config, "access_control", acl_config(creds))
     return config
 
 
-def client_config(connect: str | Iterable[str], creds: Credentials | None = None) -> zenoh.Config:
+def client_config(
+    connect: str | Iterable[str], creds: Credentials | None = None, *, lowlatency: bool | None = None
+) -> zenoh.Config:
     """The config of a client of the run's router (agent, recorder, monitor).
 
     Parameters
@@ -104,6 +140,10 @@ def client_config(connect: str | Iterable[str], creds: Credentials | None = None
         The router's endpoint(s).
     creds : Credentials, optional
         This process's user and password; None to connect unauthenticated (an open router).
+    lowlatency : bool, optional
+        Offer Zenoh's low-latency transport: the link is low-latency only if the router asks for it too
+        (else the default transport, as without the offer). None (default): offer it when
+        ``$SWARM_ZENOH_LOWLATENCY`` is ``1`` (``swarm run`` sets it for the processes it starts).
 
     Returns
     -------
@@ -114,6 +154,10 @@ def client_config(connect: str | Iterable[str], creds: Credentials | None = None
     _insert(config, "mode", "client")
     _insert(config, "connect/endpoints", _endpoints(connect, "client connect"))
     _insert(config, "scouting/multicast/enabled", False)
+    if lowlatency is None:
+        lowlatency = os.environ.get(LOWLATENCY_ENV, "") == "1"
+    if lowlatency:
+        _lowlatency(config)
     if creds is not None:
         _insert(config, "transport/auth/usrpwd/user", creds.user)
         _insert(config, "transport/auth/usrpwd/password", creds.password)

@@ -154,3 +154,36 @@ def test_cached_command_keys_still_refuse_what_is_not_a_drones_command() -> None
     assert intake.latest[ids[0]].tick == 0 and intake.latest[ids[1]].tick == -1
     assert len(recorded) == 6  # every sample is recorded, refused or not
     assert set(intake._cmd_keys) <= {keys.cmd("r1", i) for i in ids}
+
+
+def test_the_fast_message_path_writes_the_bytes_of_mcaps_add_message(tmp_path: Path) -> None:
+    """The world's recorder appends each message in one pack (:class:`_MessageAppender`); the file must be
+    byte for byte what mcap's own ``add_message`` writes, across chunk boundaries and flushes, with times
+    out of order and a channel's first message after others'."""
+    import random
+
+    from swarm_runtime.bag.recording import Recording, RecordingWriter
+
+    rng = random.Random(7)
+    samples = []
+    for k in range(3000):
+        key = rng.choice([keys.detections("r1", 0), keys.cmd("r1", 1), keys.world_state("r1"), "swarm/r1/x"])
+        t = 1_700_000_000_000_000_000 + k * 1000 + rng.randint(-5000, 5000)
+        pub = None if rng.random() < 0.3 else t - rng.randint(0, 10**6)
+        samples.append((key, rng.randbytes(rng.randint(0, 600)), t, pub))
+    paths = []
+    for fast in (True, False):
+        path = tmp_path / f"{fast}.mcap"
+        w = RecordingWriter(path, chunk_size=8192, flush_every=700, library="test")
+        assert (w._append is not None) is True  # this mcap has the parts the fast path needs
+        if not fast:
+            w._append = None
+        for i, (key, payload, t, pub) in enumerate(samples):
+            w.write(key, payload, log_time_ns=t, publish_time_ns=pub)
+            if i == 1234:
+                w.flush()
+        w.close()
+        paths.append(path)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    rec = Recording.open(paths[0])
+    assert sum(1 for _ in rec.messages()) == len(samples)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import struct
 import threading
 import time
 from collections import deque
@@ -33,6 +34,58 @@ from swarm_runtime.errors import RecordingError
 from swarm_runtime.wire import keys, messages
 
 _log = logging.getLogger("recording")
+
+#: An MCAP Message record's head: opcode 0x05, record length, channel id, sequence, log time, publish time.
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_FIELDS = 2 + 4 + 8 + 8  # the record's length less the payload
+
+
+class _MessageAppender:
+    """What ``mcap.writer.Writer.add_message`` does to a chunked writer, in one ``struct.pack``.
+
+    The mcap library builds each message through a dataclass and six small writes (12-16 us a message
+    here, on the world's tick thread for every sample); this appends the same bytes to the open chunk and
+    keeps the same statistics, chunk bounds and message index, then lets the writer close the chunk when
+    it is due, as ``add_message`` does. It reaches the writer's private state (mcap 1.6's names): built
+    only when every part is there, else :meth:`RecordingWriter.write` keeps ``add_message``.
+    ``tests/test_lockstep_transport.py`` checks that both give byte-identical files.
+    """
+
+    def __init__(self, writer: Writer) -> None:
+        self._stats = writer._Writer__statistics  # type: ignore[attr-defined]
+        self._chunk = writer._Writer__chunk_builder  # type: ignore[attr-defined]
+        self._maybe_finalize = writer._Writer__maybe_finalize_chunk  # type: ignore[attr-defined]
+        if self._chunk is None:
+            raise AttributeError("not chunked")
+        from mcap.records import MessageIndex
+
+        self._index = MessageIndex
+        self._records = self._chunk.record_writer
+        self._records._buffer.write  # noqa: B018 - present, or AttributeError now rather than later
+
+    def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
+        stats, chunk = self._stats, self._chunk
+        if stats.message_count == 0 or log_time < stats.message_start_time:
+            stats.message_start_time = log_time
+        if log_time > stats.message_end_time:
+            stats.message_end_time = log_time
+        stats.channel_message_counts[channel_id] += 1
+        stats.message_count += 1
+        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
+            chunk.message_start_time = log_time
+        if log_time > chunk.message_end_time:
+            chunk.message_end_time = log_time
+        index = chunk.message_indices.get(channel_id)
+        if not index:
+            index = chunk.message_indices[channel_id] = self._index(channel_id=channel_id, records=[])
+        buf = self._records._buffer
+        index.records.append((log_time, buf.tell()))
+        chunk.num_messages += 1
+        buf.write(
+            _MESSAGE_HEAD.pack(5, _MESSAGE_FIELDS + len(data), channel_id, sequence, log_time, publish_time)
+        )
+        buf.write(data)
+        self._maybe_finalize()
 
 
 class RecordingWriter:
@@ -104,6 +157,11 @@ class RecordingWriter:
             self._fh.close()
             self._closed = True
             raise RecordingError(f"{self._path}: cannot start recording ({exc})") from exc
+        self._append: _MessageAppender | None = None
+        try:
+            self._append = _MessageAppender(self._writer)
+        except AttributeError:  # another mcap version: its own add_message
+            self._append = None
         if scenario_toml is not None:
             self.set_scenario(scenario_toml)
 
@@ -189,13 +247,16 @@ class RecordingWriter:
                 if not isinstance(key, str):
                     raise RecordingError(f"key must be a str, got {type(key).__name__}")
                 state = self._add_channel(key)
-            self._writer.add_message(
-                channel_id=state[0],
-                log_time=int(log_time_ns),
-                data=payload,
-                publish_time=int(publish_time_ns),
-                sequence=state[1],
-            )
+            if self._append is not None:
+                self._append.add(state[0], int(log_time_ns), payload, int(publish_time_ns), state[1])
+            else:
+                self._writer.add_message(
+                    channel_id=state[0],
+                    log_time=int(log_time_ns),
+                    data=payload,
+                    publish_time=int(publish_time_ns),
+                    sequence=state[1],
+                )
             state[1] += 1
             self._total += 1
             self._since_flush += 1

@@ -132,6 +132,7 @@ nav:
       - "Sensing: what it costs": results/sensing-cost.md
       - Engine and ring-12 against 51492ba: results/engine-51492ba.md
       - The compiled engine: results/engine.md
+      - "The lockstep through real processes": results/lockstep.md
       - Runtime: results/runtime.md
       - Live view: results/live-view.md
       - Faults, hostile input, access, multi-host: results/robustness.md

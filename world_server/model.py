@@ -4,15 +4,19 @@ Pure: no Zenoh here."""
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
-from swarm_runtime.control import frames
+from swarm_runtime.control import frames, kernels
+from swarm_runtime.control.kernels import geometry, warm
 from swarm_runtime.dynamics import DronePlant, build_plant
 from swarm_runtime.scenario import Scenario
 
 Command3 = tuple[float, float, float]
+Sensed = dict[int, list[tuple[int, float, float]]]
 HOVER: Command3 = (0.0, 0.0, 0.0)
 #: From this many drones on, :meth:`WorldModel.all_detections` and :meth:`WorldModel.all_proximity` run
 #: vectorised (numpy, N^2 pairs at once); below, the scalar loop is faster.
@@ -20,6 +24,12 @@ VECTOR_MIN_N = 16
 #: Relative band around a range or angle boundary inside which the vectorised path defers a pair to the
 #: scalar definition (numpy's arctan2 / sqrt may differ from math's in the last bits; the band is far wider).
 _BAND = 1e-9
+#: From this many drones on, the sensing and the kinematic step run compiled
+#: (:mod:`swarm_runtime.control.kernels.geometry`, the same arithmetic); below, the kernel's fixed cost
+#: (arrays in and out) exceeds the Python loop's.
+COMPILED_MIN_N = 5
+#: Ids up to this size in magnitude cross the compiled pair loop as floats exactly (2**53).
+_EXACT_ID = 2**53
 
 
 class WorldModel:
@@ -68,7 +78,11 @@ class WorldModel:
         return seen
 
     def all_detections(self) -> dict[int, list[tuple[int, float, float]]]:
-        """:meth:`detections` of every drone (vectorised from :data:`VECTOR_MIN_N` drones on, same result)."""
+        """:meth:`detections` of every drone (compiled, or vectorised from :data:`VECTOR_MIN_N` drones on:
+        the same result)."""
+        both = self._sensed_compiled(proximity=False)
+        if both is not None:
+            return both[0]
         if len(self.poses) < VECTOR_MIN_N:
             return {i: self.detections(i) for i in self.ids}
         return self._sensed_vectorised(fov=True)
@@ -157,9 +171,13 @@ class WorldModel:
         return sensed
 
     def all_proximity(self) -> dict[int, list[tuple[int, float, float]]]:
-        """:meth:`proximity` of every drone (vectorised from :data:`VECTOR_MIN_N` drones on, same result)."""
+        """:meth:`proximity` of every drone (compiled, or vectorised from :data:`VECTOR_MIN_N` drones on:
+        the same result)."""
         if self.proximity_range <= 0.0:
             return {i: [] for i in self.ids}
+        both = self._sensed_compiled(proximity=True)
+        if both is not None:
+            return both[1]
         if len(self.poses) < VECTOR_MIN_N:
             return {i: self.proximity(i) for i in self.ids}
         return self._sensed_vectorised(fov=False)
@@ -169,8 +187,13 @@ class WorldModel:
     ) -> tuple[dict[int, list[tuple[int, float, float]]], dict[int, list[tuple[int, float, float]]]]:
         """``(all_detections(), all_proximity())``, the same lists. Below :data:`VECTOR_MIN_N` drones with
         the proximity sensor on, one scalar pass over the pairs serves both sensors: a pair's body-frame
-        offset is the same arithmetic in :meth:`detections` and :meth:`proximity`."""
+        offset is the same arithmetic in :meth:`detections` and :meth:`proximity`. With the kernels
+        compiled, one call of :func:`~swarm_runtime.control.kernels.geometry.sense_pairs` (the same
+        arithmetic) serves both, whatever the count."""
         reach_p = self.proximity_range
+        both = self._sensed_compiled(proximity=reach_p > 0.0)
+        if both is not None:
+            return both
         if reach_p <= 0.0 or len(self.poses) >= VECTOR_MIN_N:
             return self.all_detections(), self.all_proximity()
         half_beta, reach = self.beta_rad / 2.0, self.detection_range
@@ -197,6 +220,66 @@ class WorldModel:
             seen_all[i], near_all[i] = seen, near
         return seen_all, near_all
 
+    def _sensed_compiled(self, proximity: bool) -> tuple[Sensed, Sensed] | None:
+        """``(all_detections(), all_proximity())`` by the compiled pair loop, or None when the kernels are
+        not compiled or the kernel leaves the tick to the Python (a pose not finite, a distance within
+        :data:`~swarm_runtime.control.kernels.geometry.RANGE_BAND` of a range, odd parameters). Without
+        ``proximity`` the second dict has empty lists."""
+        half_beta, reach = self.beta_rad / 2.0, self.detection_range
+        reach_p = self.proximity_range if proximity else 0.0
+        if not (kernels.COMPILED and 0.0 < reach < math.inf and 0.0 <= half_beta < math.inf):
+            return None
+        if len(self.poses) < COMPILED_MIN_N:
+            return None
+        if not reach_p < math.inf:
+            return None
+        layout = self._layout()
+        if layout is None:
+            return None
+        order, ids_f, id_rows, out, start = layout
+        n = ids_f.shape[0]
+        try:
+            pose = np.array(order(self.poses) if n > 1 else [self.poses[k] for k in self.poses], dtype=float)
+        except (TypeError, ValueError, OverflowError):  # odd poses: the Python decides
+            return None
+        if pose.shape != (n, 3):
+            return None
+        if "world" not in warm.WARM:
+            warm.warm_up(("world",))
+        if not geometry.sense_pairs(pose, ids_f, half_beta, reach, reach_p, geometry.RANGE_BAND, out, start):
+            return None
+        cut = start.tolist()
+        js, xs, ys = out[:, : cut[-1]].tolist()
+        flat = list(zip(map(int, js), xs, ys, strict=True))
+        seen = {i: flat[cut[r] : cut[r + 1]] for i, r in id_rows}
+        near = {i: flat[cut[n + r] : cut[n + r + 1]] for i, r in id_rows}
+        return seen, near
+
+    def _layout(self) -> tuple[Any, np.ndarray, tuple[tuple[int, int], ...], np.ndarray, np.ndarray] | None:
+        """What the compiled pair loop needs besides the poses, kept while the drones stay the same: a getter
+        of the poses in increasing id order, the ids as floats, each of :attr:`ids` with its row, and the
+        kernel's output arrays. None when the ids cannot cross as floats exactly (then the Python decides)."""
+        key = (tuple(self.poses), self.ids)
+        kept = getattr(self, "_kept_layout", None)
+        if kept is not None and kept[0] == key:
+            return kept[1]
+        order = sorted(self.poses)
+        n = len(order)
+        if not order or not all(type(j) is int and -_EXACT_ID <= j <= _EXACT_ID for j in order):
+            return None
+        row = {j: k for k, j in enumerate(order)}
+        if any(i not in row for i in self.ids):
+            return None
+        layout = (
+            operator.itemgetter(*order),
+            np.array(order, dtype=float),
+            tuple((i, row[i]) for i in self.ids),
+            np.empty((3, max(2 * n * (n - 1), 1))),
+            np.empty(2 * n + 1, dtype=np.int64),
+        )
+        self._kept_layout = (key, layout)
+        return layout
+
     @staticmethod
     def edges(detections: Mapping[int, list[tuple[int, float, float]]]) -> list[tuple[int, int]]:
         """Directed edges ``(i, j)``: i detects j."""
@@ -208,18 +291,41 @@ class WorldModel:
         if self.dynamics is not None:
             self.dynamics.step(self.poses, commands)
             return
+        if kernels.COMPILED and len(self.ids) >= COMPILED_MIN_N and self._step_compiled(commands):
+            return
         for i in self.ids:
             u = commands.get(i, HOVER)
             pose = frames.integrate_body_velocity(self.poses[i], u, self.dt)
             if all(math.isfinite(v) for v in pose):  # ground truth never becomes NaN/inf
                 self.poses[i] = pose
 
+    def _step_compiled(self, commands: Mapping[int, Command3]) -> bool:
+        """:meth:`step` with the kinematic plant by :func:`~swarm_runtime.control.kernels.geometry.integrate_poses`
+        (the same arithmetic); False, nothing done, when it cannot (a value not a float, a pose not finite):
+        then the Python loop decides."""
+        ids = self.ids
+        try:
+            pose = np.array([self.poses[i] for i in ids], dtype=float).reshape(-1, 3)
+            u = np.array([commands.get(i, HOVER) for i in ids], dtype=float).reshape(-1, 3)
+        except (TypeError, ValueError, OverflowError):
+            return False
+        if pose.shape[0] != len(ids) or u.shape[0] != len(ids):
+            return False
+        if "world" not in warm.WARM:
+            warm.warm_up(("world",))
+        new = np.empty((len(ids), 3))
+        if not geometry.integrate_poses(pose, u, float(self.dt), new):
+            return False
+        self.poses.update(zip(ids, map(tuple, new.tolist()), strict=True))
+        return True
+
     def prepare(self) -> None:
         """Ready the plant before the first tick (crazyflow loads and compiles its simulator: seconds);
-        nothing for the kinematic and lag plants."""
+        nothing for the kinematic and lag plants. The world's compiled kernels loaded (or compiled once)."""
         prepare = getattr(self.dynamics, "prepare", None)
         if prepare is not None:
             prepare()
+        warm.warm_up(("world",))
 
     def twist(self, drone_id: int) -> Command3 | None:
         """Drone ``drone_id``'s measured body-frame velocity ``(vx, vy, omega)`` (what its odometry gives),

@@ -46,6 +46,7 @@ from swarm_runtime.errors import ParameterError
 Point = tuple[float, float]
 _np_sin, _np_cos = np.sin, np.cos
 
+
 @dataclass(frozen=True)
 class Density:
     """The importance density phi(q) of eq. (13): uniform, or an isotropic Gaussian.
@@ -76,6 +77,32 @@ class Density:
                 raise ParameterError("gaussian density needs mean [x, y] and sigma > 0")
             return cls("gaussian", (float(mean[0]), float(mean[1])), float(sigma))
         raise ParameterError(f"unknown density kind {kind!r}")
+
+
+def _density_of(spec: Any) -> Density:
+    """:meth:`Density.of` of ``spec``, kept for a frozen dataclass spec (a scenario's ``DensityConfig``, the
+    same object every tick) by identity, as ``voronoi._ccw_entry`` keeps Q: its answer cannot change."""
+    if type(spec) is Density:
+        return spec
+    hit = _DENSITY_BY_ID.get(id(spec))
+    if hit is not None and hit[0] is spec:
+        return hit[1]
+    dens = Density.of(spec)  # raises for a bad spec, every time (nothing kept)
+    params = getattr(type(spec), "__dataclass_params__", None)
+    if params is not None and params.frozen:
+        try:
+            hash(spec)  # frozen with hashable fields (no list inside): immutable all through
+        except TypeError:
+            return dens
+        if len(_DENSITY_BY_ID) >= 64:
+            _DENSITY_BY_ID.clear()
+        _DENSITY_BY_ID[id(spec)] = (spec, dens)  # holding spec keeps its id from being reused
+    return dens
+
+
+_DENSITY_BY_ID: dict[int, tuple[Any, Density]] = {}
+#: The uniform coverage kernel's detections when there are none (it only reads them).
+_NO_DETECTIONS = np.empty((0, 3))
 
 
 # --------------------------------------------------------------- fan decomposition of cell = polygon ∩ disc
@@ -374,7 +401,7 @@ def coverage_command_body(
     :func:`~swarm_runtime.control.kernels.cell.uniform_coverage_command` (the same operations, bit for bit);
     otherwise the Python functions, one after the other.
     """
-    dens = density if type(density) is Density else Density.of(density)
+    dens = density if type(density) is Density else _density_of(density)
     if dens.kind == "uniform" and kernels.COMPILED:
         if "uniform" not in warm.WARM:
             warm.warm_up(("uniform",))
@@ -383,7 +410,7 @@ def coverage_command_body(
             float(pose[0]),
             float(pose[1]),
             float(pose[2]),
-            np.array(detections, dtype=float).reshape(-1, 3),
+            np.array(detections, dtype=float).reshape(-1, 3) if len(detections) else _NO_DETECTIONS,
             _ccw_array_of_bounds(bounds),
             r,
             (2.0 / 3.0) * r**3,

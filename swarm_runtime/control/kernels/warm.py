@@ -20,8 +20,9 @@ import numpy as np
 from swarm_runtime.control.kernels import COMPILED, compile_lock, numba_setup
 
 #: The kernel groups: ``uniform`` (the uniform-density cell and coverage command), ``gaussian`` (the
-#: Gaussian-density cell moments), ``fewest-edges`` (the enumeration of ``relaxation = "fewest-edges"``).
-GROUPS = ("uniform", "gaussian", "fewest-edges")
+#: Gaussian-density cell moments), ``fewest-edges`` (the enumeration of ``relaxation = "fewest-edges"``),
+#: ``world`` (the world model's sensing and step, :mod:`~swarm_runtime.control.kernels.geometry`).
+GROUPS = ("uniform", "gaussian", "fewest-edges", "world")
 
 #: The groups loaded in this process so far (every group at once without numba: nothing to load).
 WARM: set[str] = set(GROUPS) if not COMPILED else set()
@@ -60,7 +61,17 @@ def _fewest_edges() -> None:
         )  # fmt: skip
 
 
+def _world() -> None:
+    from swarm_runtime.control.kernels import geometry
+
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 1.0]])
+    out, start = np.empty((3, 4)), np.empty(5, dtype=np.int64)
+    geometry.sense_pairs(poses, np.array([1.0, 2.0]), 0.8, 3.0, 1.5, geometry.RANGE_BAND, out, start)
+    geometry.integrate_poses(poses, np.array([[0.1, 0.0, 0.2], [0.0, 0.1, 0.0]]), 0.02, np.empty((2, 3)))
+
+
 _LOADERS = {"uniform": _uniform, "gaussian": _gaussian, "fewest-edges": _fewest_edges}
+_LOADERS["world"] = _world  # the world's pair loop and step (kernels.geometry): WorldModel.prepare
 
 
 def warm_up(groups: Iterable[str] | None = None) -> None:

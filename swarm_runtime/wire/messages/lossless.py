@@ -24,46 +24,91 @@ def _plain_id(v: Any) -> bool:
     return type(v) is int and 0 <= v <= _INT_LIMIT
 
 
+# Finiteness without a call per value: ``v - v`` is 0.0 for a finite float and nan for inf and nan, and a sum
+# with a nan term is nan, so a sum of such differences is 0.0 exactly when every value is finite.
+
+
 def _plain_floats(values: Any, length: int) -> bool:
     if type(values) is not tuple or len(values) != length:
         return False
-    for v in values:  # noqa: SIM110 - a loop: all() over a generator costs twice as much here
-        if type(v) is not float or v - v:  # v - v is 0.0 when finite, nan for inf and nan
+    spread = 0.0
+    for v in values:
+        if type(v) is not float:
             return False
-    return True
+        spread += v - v
+    return spread == 0.0
+
+
+def _plain_triple(values: Any) -> bool:
+    """:func:`_plain_floats` of length 3, unrolled (a pose, a command: every message of every tick)."""
+    if type(values) is not tuple or len(values) != 3:
+        return False
+    a, b, c = values
+    return type(a) is float and type(b) is float and type(c) is float and (a - a) + (b - b) + (c - c) == 0.0
 
 
 def _plain_stamp(tick: Any, t: Any) -> bool:
-    return _plain_id(tick) and type(t) is float and t - t == 0.0 and t >= 0.0
+    return type(tick) is int and 0 <= tick <= _INT_LIMIT and type(t) is float and t - t == 0.0 and t >= 0.0
 
 
 def _plain_points(points: Any, width: int) -> bool:
-    """A tuple of ``(id, float, ..., float)`` tuples of ``width`` (3, 4 or 5) items (unrolled: this runs for
-    every message of every tick)."""
+    """A tuple of ``(id, float, ..., float)`` tuples of ``width`` (3, 4 or 5) items, or of ``(id, id)`` pairs
+    (``width`` 2, the edges): unrolled per width, since this runs for every message of every tick."""
     if type(points) is not tuple or len(points) > MAX_ITEMS:
         return False
-    float_ = float
-    for item in points:
+    float_, limit = float, _INT_LIMIT
+    if width == 3:
+        for item in points:
+            if type(item) is not tuple or len(item) != 3:
+                return False
+            j, x, y = item
+            if type(j) is not int or type(x) is not float_ or type(y) is not float_:
+                return False
+            if not 0 <= j <= limit or (x - x) + (y - y) != 0.0:
+                return False
+        return True
+    if width == 4:
+        for item in points:
+            if type(item) is not tuple or len(item) != 4:
+                return False
+            j, x, y, z = item
+            if type(j) is not int or type(x) is not float_ or type(y) is not float_ or type(z) is not float_:
+                return False
+            if not 0 <= j <= limit or (x - x) + (y - y) + (z - z) != 0.0:
+                return False
+        return True
+    if width == 2:
+        for item in points:
+            if type(item) is not tuple or len(item) != 2:
+                return False
+            i, j = item
+            if type(i) is not int or type(j) is not int or not (0 <= i <= limit and 0 <= j <= limit):
+                return False
+        return True
+    for item in points:  # an h entry with the range row: (id, h1, h2, h3, h4)
         if type(item) is not tuple or len(item) != width:
             return False
-        if width == 3:
-            j, x, y = item
-            z = 0.0
-        elif width == 4:
-            j, x, y, z = item
-        else:  # an h entry with the range row: (id, h1, h2, h3, h4)
-            j, x, y, z, w = item
-            if type(w) is not float_ or w - w:
-                return False
-        if type(j) is not int or type(x) is not float_ or type(y) is not float_ or type(z) is not float_:
+        j = item[0]
+        if type(j) is not int or not 0 <= j <= limit:
             return False
-        if not 0 <= j <= _INT_LIMIT or x - x or y - y or z - z:
+        spread = 0.0
+        for v in item[1:]:
+            if type(v) is not float_:
+                return False
+            spread += v - v
+        if spread != 0.0:
             return False
     return True
 
 
 def _plain_ids(ids: Any) -> bool:
-    return type(ids) is tuple and len(ids) <= MAX_ITEMS and all(_plain_id(j) for j in ids)
+    if type(ids) is not tuple or len(ids) > MAX_ITEMS:
+        return False
+    limit = _INT_LIMIT
+    for j in ids:  # noqa: SIM110 - a loop: all() over a generator costs twice as much here
+        if type(j) is not int or not 0 <= j <= limit:
+            return False
+    return True
 
 
 def lossless_detections(msg: Detections) -> Detections | None:
@@ -71,12 +116,12 @@ def lossless_detections(msg: Detections) -> Detections | None:
     if (
         type(msg) is Detections
         and _plain_stamp(msg.tick, msg.t)
-        and _plain_floats(msg.pose, 3)
+        and _plain_triple(msg.pose)
         and _plain_points(msg.neighbors, 3)
         and _plain_points(msg.proximity, 3)
-        and _plain_captured(msg.captured, msg.tick)
-        and _plain_captured(msg.proximity_captured, msg.tick)
-        and (msg.twist is None or _plain_floats(msg.twist, 3))
+        and (msg.captured is None or _plain_captured(msg.captured, msg.tick))
+        and (msg.proximity_captured is None or _plain_captured(msg.proximity_captured, msg.tick))
+        and (msg.twist is None or _plain_triple(msg.twist))
     ):
         return msg
     return None
@@ -94,14 +139,14 @@ def lossless_cmd(msg: Command) -> Command | None:
         type(msg) is Command
         and type(qp) is QpReport
         and _plain_stamp(msg.tick, msg.t)
-        and _plain_floats(msg.u, 3)
-        and _plain_floats(msg.u_des, 3)
+        and _plain_triple(msg.u)
+        and _plain_triple(msg.u_des)
         and type(qp.status) is str
         and qp.status in QP_STATUSES
         and type(qp.solve_us) is float
         and qp.solve_us - qp.solve_us == 0.0
         and _plain_ids(qp.used)
-        and (_plain_points(qp.h, 4) or _plain_points(qp.h, 5))
+        and _plain_h(qp.h)
         and _plain_ids(qp.proximity)
     ):
         return None
@@ -114,12 +159,18 @@ def lossless_cmd(msg: Command) -> Command | None:
         return None
     if qp.inputs is not None and not _plain_inputs(qp.inputs):
         return None
-    twist = qp.twist
-    if twist is not None and not (
-        type(twist) is tuple and len(twist) == 3 and all(type(v) is float and not v - v for v in twist)
-    ):
+    if qp.twist is not None and not _plain_triple(qp.twist):
         return None
     return msg
+
+
+def _plain_h(h: Any) -> bool:
+    """``qp.h``: a tuple of ``(id, h1, h2, h3)`` items, or of ``(id, h1, h2, h3, h4)`` with the range row."""
+    if type(h) is not tuple or not h:
+        return type(h) is tuple
+    first = h[0]
+    width = len(first) if type(first) is tuple else 0
+    return (width == 4 or width == 5) and _plain_points(h, width)
 
 
 def _plain_inputs(rows: Any) -> bool:
@@ -166,9 +217,8 @@ def lossless_world_state(msg: WorldState) -> WorldState | None:
         and len(msg.extra) <= 64
     ):
         return None
-    for edge in msg.edges:
-        if type(edge) is not tuple or len(edge) != 2 or not (_plain_id(edge[0]) and _plain_id(edge[1])):
-            return None
+    if not _plain_points(msg.edges, 2):
+        return None
     for key, value in msg.extra.items():
         if type(key) is not str or key in ("tick", "t", "poses", "edges") or len(key) > 256:
             return None

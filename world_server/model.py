@@ -80,7 +80,7 @@ class WorldModel:
     def all_detections(self) -> dict[int, list[tuple[int, float, float]]]:
         """:meth:`detections` of every drone (compiled, or vectorised from :data:`VECTOR_MIN_N` drones on:
         the same result)."""
-        both = self._sensed_compiled(proximity=False)
+        both = self._sensed_compiled(proximity=False) if len(self.poses) >= COMPILED_MIN_N else None
         if both is not None:
             return both[0]
         if len(self.poses) < VECTOR_MIN_N:
@@ -175,7 +175,7 @@ class WorldModel:
         the same result)."""
         if self.proximity_range <= 0.0:
             return {i: [] for i in self.ids}
-        both = self._sensed_compiled(proximity=True)
+        both = self._sensed_compiled(proximity=True) if len(self.poses) >= COMPILED_MIN_N else None
         if both is not None:
             return both[1]
         if len(self.poses) < VECTOR_MIN_N:
@@ -191,7 +191,7 @@ class WorldModel:
         compiled, one call of :func:`~swarm_runtime.control.kernels.geometry.sense_pairs` (the same
         arithmetic) serves both, whatever the count."""
         reach_p = self.proximity_range
-        both = self._sensed_compiled(proximity=reach_p > 0.0)
+        both = self._sensed_compiled(reach_p > 0.0) if len(self.poses) >= COMPILED_MIN_N else None
         if both is not None:
             return both
         if reach_p <= 0.0 or len(self.poses) >= VECTOR_MIN_N:
@@ -228,8 +228,6 @@ class WorldModel:
         half_beta, reach = self.beta_rad / 2.0, self.detection_range
         reach_p = self.proximity_range if proximity else 0.0
         if not (kernels.COMPILED and 0.0 < reach < math.inf and 0.0 <= half_beta < math.inf):
-            return None
-        if len(self.poses) < COMPILED_MIN_N:
             return None
         if not reach_p < math.inf:
             return None
@@ -293,10 +291,11 @@ class WorldModel:
             return
         if kernels.COMPILED and len(self.ids) >= COMPILED_MIN_N and self._step_compiled(commands):
             return
+        isfinite = math.isfinite
         for i in self.ids:
             u = commands.get(i, HOVER)
             pose = frames.integrate_body_velocity(self.poses[i], u, self.dt)
-            if all(math.isfinite(v) for v in pose):  # ground truth never becomes NaN/inf
+            if isfinite(pose[0]) and isfinite(pose[1]) and isfinite(pose[2]):  # truth never becomes NaN/inf
                 self.poses[i] = pose
 
     def _step_compiled(self, commands: Mapping[int, Command3]) -> bool:

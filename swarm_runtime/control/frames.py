@@ -91,8 +91,8 @@ def integrate_body_velocity(pose: Sequence[float], u: Sequence[float], dt: float
     tuple
         The world pose after ``dt``, theta wrapped to (-pi, pi].
     """
-    x, y, theta = (float(v) for v in pose)
-    vx, vy, omega = (float(v) for v in u)
+    x, y, theta = map(float, pose)
+    vx, vy, omega = map(float, u)
     phi = omega * dt
     if abs(phi) < 1e-4:
         phi2 = phi * phi

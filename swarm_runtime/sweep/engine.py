@@ -125,6 +125,18 @@ def _over_the_wire(msg):
     return same if same is not None else decode(encode(msg))
 
 
+def _detections_over_the_wire(msg: Detections) -> Detections:
+    """:func:`_over_the_wire` of a detections message (the call per drone and tick without the lookup)."""
+    same = messages.lossless_detections(msg)
+    return same if same is not None else messages.decode_detections(messages.encode_detections(msg))
+
+
+def _cmd_over_the_wire(msg: Command) -> Command:
+    """:func:`_over_the_wire` of a command."""
+    same = messages.lossless_cmd(msg)
+    return same if same is not None else messages.decode_cmd(messages.encode_cmd(msg))
+
+
 def run_lockstep(
     scenario: Scenario,
     *,
@@ -164,10 +176,10 @@ def run_lockstep(
         applied: dict[int, tuple[float, float, float]] = {}
         sent = time.perf_counter()
         for i in ids:
-            received = _over_the_wire(sensed[i])
+            received = _detections_over_the_wire(sensed[i])
             if keep_dets:
                 out.dets[i].append((tick, received))
-            wire = _over_the_wire(controllers[i].step(received))
+            wire = _cmd_over_the_wire(controllers[i].step(received))
             out.cmds[i].append((wire.tick, wire))
             vx, vy, omega = wire.u
             if math.hypot(vx, vy) > speed_limit or abs(omega) > omega_limit:

@@ -144,13 +144,15 @@ def integrate_poses(poses: np.ndarray, commands: np.ndarray, dt: float, new: np.
     Returns
     -------
     bool
-        False when a new pose is not finite (the caller then takes the Python path, which keeps such a
+        False when a command or a new pose is not finite (the caller then takes the Python path, which keeps such a
         drone where it was, or raises where ``math.remainder`` raises; ``new`` is incomplete).
     """
     n = poses.shape[0]
     for r in range(n):
         x, y, theta = poses[r, 0], poses[r, 1], poses[r, 2]
         vx, vy, omega = commands[r, 0], commands[r, 1], commands[r, 2]
+        if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(omega)):
+            return False  # (the interpreter's sin / cos raise for inf, libm's give nan)
         phi = omega * dt
         if abs(phi) < 1e-4:
             phi2 = phi * phi

@@ -113,14 +113,21 @@ def _plain_ids(ids: Any) -> bool:
 
 def lossless_detections(msg: Detections) -> Detections | None:
     """``msg`` if ``decode_detections(encode_detections(msg))`` is equal to it with the same types, else None."""
+    if type(msg) is not Detections:
+        return None
+    tick, t, pose = msg.tick, msg.t, msg.pose
+    if type(tick) is not int or type(t) is not float or type(pose) is not tuple or len(pose) != 3:
+        return None
+    x, y, theta = pose  # the stamp and the pose inline (every message of every tick)
+    if type(x) is not float or type(y) is not float or type(theta) is not float:
+        return None
+    if not (0 <= tick <= _INT_LIMIT and t >= 0.0 and (t - t) + (x - x) + (y - y) + (theta - theta) == 0.0):
+        return None
     if (
-        type(msg) is Detections
-        and _plain_stamp(msg.tick, msg.t)
-        and _plain_triple(msg.pose)
-        and _plain_points(msg.neighbors, 3)
+        _plain_points(msg.neighbors, 3)
         and _plain_points(msg.proximity, 3)
-        and (msg.captured is None or _plain_captured(msg.captured, msg.tick))
-        and (msg.proximity_captured is None or _plain_captured(msg.proximity_captured, msg.tick))
+        and (msg.captured is None or _plain_captured(msg.captured, tick))
+        and (msg.proximity_captured is None or _plain_captured(msg.proximity_captured, tick))
         and (msg.twist is None or _plain_triple(msg.twist))
     ):
         return msg
@@ -134,28 +141,47 @@ def _plain_captured(captured: Any, tick: int) -> bool:
 
 def lossless_cmd(msg: Command) -> Command | None:
     """``msg`` if ``decode_cmd(encode_cmd(msg))`` is equal to it with the same types, else None."""
-    qp = msg.qp
-    if not (
-        type(msg) is Command
-        and type(qp) is QpReport
-        and _plain_stamp(msg.tick, msg.t)
-        and _plain_triple(msg.u)
-        and _plain_triple(msg.u_des)
-        and type(qp.status) is str
-        and qp.status in QP_STATUSES
-        and type(qp.solve_us) is float
-        and qp.solve_us - qp.solve_us == 0.0
-        and _plain_ids(qp.used)
-        and _plain_h(qp.h)
-        and _plain_ids(qp.proximity)
+    if type(msg) is not Command:
+        return None
+    qp, tick, t, u, u_des = msg.qp, msg.tick, msg.t, msg.u, msg.u_des
+    if (
+        type(qp) is not QpReport
+        or type(tick) is not int
+        or type(t) is not float
+        or type(u) is not tuple
+        or type(u_des) is not tuple
+        or len(u) != 3
+        or len(u_des) != 3
     ):
         return None
-    fov, distance = qp.slack_fov, qp.slack_distance
-    if (
-        type(fov) is not float
-        or type(distance) is not float
-        or not (0.0 <= fov < math.inf and 0.0 <= distance < math.inf)
+    # The stamp, the two commands and the report's scalars inline (every command of every tick).
+    (ux, uy, uw), (dx, dy, dw) = u, u_des
+    status, solve_us, fov, distance = qp.status, qp.solve_us, qp.slack_fov, qp.slack_distance
+    float_ = float
+    if not (
+        type(ux) is float_
+        and type(uy) is float_
+        and type(uw) is float_
+        and type(dx) is float_
+        and type(dy) is float_
+        and type(dw) is float_
+        and type(solve_us) is float_
+        and type(fov) is float_
+        and type(distance) is float_
+        and type(status) is str
     ):
+        return None
+    spread = (t - t) + (ux - ux) + (uy - uy) + (uw - uw) + (dx - dx) + (dy - dy) + (dw - dw)
+    if not (
+        spread + (solve_us - solve_us) == 0.0
+        and 0 <= tick <= _INT_LIMIT
+        and t >= 0.0
+        and 0.0 <= fov < math.inf
+        and 0.0 <= distance < math.inf
+        and status in QP_STATUSES
+    ):
+        return None
+    if not (_plain_ids(qp.used) and _plain_h(qp.h) and _plain_ids(qp.proximity)):
         return None
     if qp.inputs is not None and not _plain_inputs(qp.inputs):
         return None

@@ -22,8 +22,9 @@ from swarm_runtime.control.kernels import COMPILED, compile_lock, numba_setup
 #: The kernel groups: ``cbf`` (the FOV CBF's selection, rows and exact steps 0 and 0b: every FovCbf
 #: loads it when it is built), ``uniform`` (the uniform-density cell and coverage command), ``gaussian``
 #: (the Gaussian-density cell moments), ``fewest-edges`` (the enumeration of ``relaxation = "fewest-edges"``),
-#: ``tracks`` (the velocity estimator's fits, ``neighbor_model = "estimated"``).
-GROUPS = ("cbf", "uniform", "gaussian", "fewest-edges", "tracks")
+#: ``tracks`` (the velocity estimator's fits, ``neighbor_model = "estimated"``), ``world`` (the world
+#: model's sensing and step, :mod:`~swarm_runtime.control.kernels.geometry`).
+GROUPS = ("cbf", "uniform", "gaussian", "fewest-edges", "tracks", "world")
 
 #: The groups loaded in this process so far (every group at once without numba: nothing to load).
 WARM: set[str] = set(GROUPS) if not COMPILED else set()
@@ -104,12 +105,22 @@ def _tracks() -> None:
     tracks.window_fits(frames, 0, 4, 0.07, 0.1, 3, np.empty(6))
 
 
+def _world() -> None:
+    from swarm_runtime.control.kernels import geometry
+
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 1.0]])
+    out, start = np.empty((3, 4)), np.empty(5, dtype=np.int64)
+    geometry.sense_pairs(poses, np.array([1.0, 2.0]), 0.8, 3.0, 1.5, geometry.RANGE_BAND, out, start)
+    geometry.integrate_poses(poses, np.array([[0.1, 0.0, 0.2], [0.0, 0.1, 0.0]]), 0.02, np.empty((2, 3)))
+
+
 _LOADERS = {
     "cbf": _cbf,
     "uniform": _uniform,
     "gaussian": _gaussian,
     "fewest-edges": _fewest_edges,
     "tracks": _tracks,
+    "world": _world,  # the world's pair loop and step (kernels.geometry): WorldModel.prepare
 }
 
 

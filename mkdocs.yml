@@ -135,6 +135,7 @@ nav:
       - "The compiled CBF solve (cbfjit)": results/cbfjit.md
       - "The sensing sweep's tracked variants: profile and kernels": results/tracksjit.md
       - "The lockstep through real processes": results/lockstep.md
+      - "The world model and the engine's glue (worldjit)": results/worldjit.md
       - Runtime: results/runtime.md
       - Live view: results/live-view.md
       - Faults, hostile input, access, multi-host: results/robustness.md

@@ -158,9 +158,17 @@ def test_a_vehicle_whose_setpoints_stop_arriving_fails_safe_and_the_world_says_s
         rc = f.finish()
     assert rc == 0, f.fly.describe()
     events, states = f.recording()
-    (ev,) = kinds(events, "vehicle")  # its failsafe text or its mode change, whichever came first
-    assert ev.drones == (2,) and ("OFFBOARD -> AUTO.LAND" in ev.reason or "Failsafe activated" in ev.reason)
-    seen = first_report_tick(f.out, 2, lambda r: r.mode == "AUTO.LAND" or r.failsafe is not None)
+    # Its failsafe text, its mode change or its landed state (the failsafe's landing), whichever the world
+    # read first: when two arrive within one tick (a loaded machine), the watch names the landed state.
+    (ev,) = kinds(events, "vehicle")
+    assert ev.drones == (2,) and (
+        "OFFBOARD -> AUTO.LAND" in ev.reason
+        or "Failsafe activated" in ev.reason
+        or "landed state landing (no landing was commanded)" in ev.reason
+    )
+    seen = first_report_tick(
+        f.out, 2, lambda r: r.mode == "AUTO.LAND" or r.failsafe is not None or r.landed == "landing"
+    )
     assert 0 <= (ev.tick - seen) * (states[1].t - states[0].t) <= DETECT_S
     assert_state_true_from(states, ev.tick, 2, "lost")
     assert f.status[2]["failsafes"] >= 1 and f.status[2]["deaf_dropped"] > 0  # its own offboard-loss failsafe

@@ -419,3 +419,26 @@ def layout(rec: Recording) -> dict[str, Any]:
         "attachments": sorted(rec.attachments),
         "profile": rec.profile,
     }
+
+
+def scattered_world_model(n: int, rng, spread: float, proximity: float = 1.5):
+    """ring-12's world model with ``n`` drones of shuffled ids (not in order: rows must still come out
+    sorted) at uniform positions in a ``spread`` x ``spread`` square and uniform headings."""
+    import math
+
+    from swarm_runtime.scenario import load_scenario
+    from world_server.model import WorldModel
+
+    model = WorldModel(load_scenario("ring-12"))
+    ids = [int(j) for j in rng.permutation(3 * n)[:n]]
+    model.ids = tuple(ids)
+    model.proximity_range = proximity
+    model.poses = {
+        j: (
+            float(rng.uniform(0, spread)),
+            float(rng.uniform(0, spread)),
+            float(rng.uniform(-math.pi, math.pi)),
+        )
+        for j in ids
+    }
+    return model

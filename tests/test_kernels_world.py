@@ -8,31 +8,15 @@ import math
 
 import numpy as np
 import pytest
+from helpers import scattered_world_model as _model
 
 from swarm_runtime.control import coverage, frames, kernels
 from swarm_runtime.control.kernels import geometry
-from swarm_runtime.scenario import load_scenario
 from swarm_runtime.scenario.schema import DensityConfig
 from swarm_runtime.wire import messages
 from swarm_runtime.wire.messages import Command, QpReport, WorldState
 from world_server import model as world_model
 from world_server.model import COMPILED_MIN_N, WorldModel
-
-
-def _model(n: int, rng: np.random.Generator, spread: float, proximity: float = 1.5) -> WorldModel:
-    model = WorldModel(load_scenario("ring-12"))
-    ids = [int(j) for j in rng.permutation(3 * n)[:n]]  # ids not in order: rows must still be sorted
-    model.ids = tuple(ids)
-    model.proximity_range = proximity
-    model.poses = {
-        j: (
-            float(rng.uniform(0, spread)),
-            float(rng.uniform(0, spread)),
-            float(rng.uniform(-math.pi, math.pi)),
-        )
-        for j in ids
-    }
-    return model
 
 
 def _python_sensed(model: WorldModel, monkeypatch: pytest.MonkeyPatch):

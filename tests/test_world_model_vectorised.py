@@ -6,25 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from helpers import scattered_world_model as _model
 
-from swarm_runtime.scenario import load_scenario
-from world_server.model import VECTOR_MIN_N, WorldModel
-
-
-def _model(n: int, rng, spread: float, proximity: float = 1.5) -> WorldModel:
-    model = WorldModel(load_scenario("ring-12"))
-    ids = [int(j) for j in rng.permutation(3 * n)[:n]]  # ids not in order: rows must still be sorted
-    model.ids = tuple(ids)
-    model.proximity_range = proximity
-    model.poses = {
-        j: (
-            float(rng.uniform(0, spread)),
-            float(rng.uniform(0, spread)),
-            float(rng.uniform(-math.pi, math.pi)),
-        )
-        for j in ids
-    }
-    return model
+from world_server.model import VECTOR_MIN_N
 
 
 @pytest.mark.parametrize("n", [VECTOR_MIN_N, 30, 80])
